@@ -1,0 +1,39 @@
+# Example 1 of the paper: third-order numerical system, constant delay tau = 1 s.
+# ROS 2 parameter file: `--ros-args --params-file config/example1.yaml`.
+# The same file drives the offline simulator (`dosc-ros simulate --config ...`).
+/**:
+  ros__parameters:
+    n: 3
+    dt: 0.001            # sample period (s)
+    duration: 30.0       # simulated seconds of a run
+    tau:                 # tau(t) = offset + amplitude * sin(frequency * t)
+      offset: 1.0
+      amplitude: 0.0
+      frequency: 1.0
+    deadzone: {m: 1.0, b_r: 2.0, b_l: -2.0}
+    reference:           # y_d = 0.5 sin t + 0.5 cos 0.5t
+      amplitudes: [0.5, 0.5]
+      frequencies: [1.0, 0.5]
+      phases: [0.0, 1.5707963267948966]
+/**/plant:
+  ros__parameters:
+    plant: example1
+    x0: [0.5, 0.0, 0.0]
+    divergence_bound: 1000.0
+/**/controller:
+  ros__parameters:
+    method: paper
+    k: [20.0, 30.0, 40.0]
+    h: [2.0, 4.0, 3.0]
+    g: [1.0, 1.0]
+    Lambda: [0.01, 0.02, 0.01]
+    sigma: [5.0, 8.0, 15.0]
+    p: [8.0, 10.0, 15.0]
+    l: [20.0, 20.0, 50.0]
+    eps: [0.015, 0.01]
+    W0: 0.1
+    rbf:
+      centres: [-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+      width: 1.0
+    sigma_placement: outside   # [reading] see algorithm.md
+    omega_init: zero           # [reading] omega(0) = 0 as the paper simulated

@@ -1,0 +1,38 @@
+# Example 2 of the paper: one-link robot, time-varying delay tau(t) = 0.8 + 0.5 sin t.
+# ROS 2 parameter file: `--ros-args --params-file config/example2.yaml`.
+/**:
+  ros__parameters:
+    n: 3
+    dt: 0.001
+    duration: 30.0
+    tau:
+      offset: 0.8
+      amplitude: 0.5
+      frequency: 1.0
+    deadzone: {m: 2.5, b_r: 2.0, b_l: -2.0}   # [reading] the OCR drops b_l's sign
+    reference:           # y_d = 0.5 sin t
+      amplitudes: [0.5]
+      frequencies: [1.0]
+      phases: [0.0]
+/**/plant:
+  ros__parameters:
+    plant: example2
+    x0: [0.0, 0.0, 0.0]
+    divergence_bound: 1000.0
+/**/controller:
+  ros__parameters:
+    method: paper
+    k: [20.0, 10.0, 10.0]
+    h: [8.0, 8.0, 5.0]
+    g: [2.0, 2.0]
+    Lambda: [0.00011, 0.00011, 0.00011]
+    sigma: [1.0, 1.0, 1.0]
+    p: [9.0, 9.0, 9.0]
+    l: [18.0, 18.0, 18.0]
+    eps: [0.015, 0.01]
+    W0: 0.01
+    rbf:
+      centres: [-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+      width: 1.0
+    sigma_placement: outside
+    omega_init: zero

@@ -1,0 +1,1 @@
+"""Subcommands of ``dosc-ros`` (one module each; see :mod:`dosc_ros.cli`)."""

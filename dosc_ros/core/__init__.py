@@ -1,0 +1,17 @@
+"""The numerical core of dosc_ros: pure numpy/scipy, no rclpy anywhere under here."""
+
+from .actuator import Actuator
+from .controller import ControlOutput, PaperController, PaperGains
+from .deadzone import DeadZone, NoDeadZone
+from .delay import CallableDelay, ConstantDelay, DelayLine, SinusoidalDelay, make_delay
+from .parameters import ConfigError, validate
+from .plants import StrictFeedbackPlant, example1_plant, example2_plant, make_plant
+from .rbf import RBFBasis
+from .reference import CallableReference, SinusoidReference
+
+__all__ = [
+    "Actuator", "CallableDelay", "CallableReference", "ConfigError", "ConstantDelay",
+    "ControlOutput", "DeadZone", "DelayLine", "NoDeadZone", "PaperController", "PaperGains",
+    "RBFBasis", "SinusoidReference", "SinusoidalDelay", "StrictFeedbackPlant", "example1_plant",
+    "example2_plant", "make_delay", "make_plant", "validate",
+]

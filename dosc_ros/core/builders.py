@@ -1,0 +1,36 @@
+"""Build the core objects (plant, actuator, controller) from a parameter dict."""
+
+from __future__ import annotations
+
+from .deadzone import DeadZone
+from .delay import ConstantDelay, SinusoidalDelay
+from .methods import METHODS
+from .plants import make_plant
+from .reference import SinusoidReference
+
+
+def make_delay_from_params(params: dict):
+    """``tau(t)`` from ``tau.offset``, ``tau.amplitude``, ``tau.frequency``."""
+    amplitude = params.get("tau.amplitude", 0.0)
+    if amplitude == 0.0:
+        return ConstantDelay(params["tau.offset"])
+    return SinusoidalDelay(params["tau.offset"], amplitude, params.get("tau.frequency", 1.0))
+
+
+def make_deadzone_from_params(params: dict) -> DeadZone:
+    return DeadZone(params["deadzone.m"], params["deadzone.b_r"], params["deadzone.b_l"])
+
+
+def make_reference_from_params(params: dict) -> SinusoidReference:
+    return SinusoidReference(tuple(params["reference.amplitudes"]),
+                             tuple(params["reference.frequencies"]),
+                             tuple(params["reference.phases"]))
+
+
+def make_plant_from_params(params: dict):
+    return make_plant(params["plant"], params.get("x0"))
+
+
+def make_controller_from_params(params: dict):
+    """The controller of ``params['method']`` (see :mod:`dosc_ros.core.methods`)."""
+    return METHODS[params["method"]].build(params)

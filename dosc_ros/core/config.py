@@ -1,0 +1,115 @@
+"""Reading the suite's ROS 2 parameter YAML files (``config/*.yaml``).
+
+A file holds ``ros__parameters`` blocks keyed by node: ``/**`` (every node),
+``/**/plant``, ``/**/actuator``, ``/**/controller`` (or the bare node names).
+Nested keys are flattened to dotted names, as ROS 2 does.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import yaml
+
+from .parameters import ConfigError, defaults, node_parameters, validate
+
+NODES = ("plant", "actuator", "controller")
+
+
+def config_dir() -> Path:
+    """The package's ``config/`` folder (source tree, or the installed share dir)."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("dosc_ros")) / "config"
+    except Exception:  # noqa: BLE001 - fall back to the source layout's path
+        return here
+
+
+def example_config_path(example: int) -> Path:
+    """``config/example{1,2}.yaml``."""
+    if example not in (1, 2):
+        raise ConfigError("example", f"must be 1 or 2, got {example!r}")
+    return config_dir() / f"example{example}.yaml"
+
+
+def _flatten(prefix: str, tree: dict, out: dict) -> None:
+    for key, value in tree.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict):
+            _flatten(name, value, out)
+        else:
+            out[name] = value
+
+
+def _node_of(key: str) -> str | None:
+    key = key.strip("/")
+    if key in ("**", "*"):
+        return "*"
+    for node in NODES:
+        if key in (node, f"**/{node}") or key.endswith(f"/{node}"):
+            return node
+    return None
+
+
+def read_params_file(path) -> dict[str, dict]:
+    """Parse a params file into ``{"*": {...}, "plant": {...}, ...}`` (flat names).
+
+    Raises
+    ------
+    ConfigError
+        If the file is unreadable, not YAML, or not in the ``ros__parameters`` form.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+    except OSError as exc:
+        raise ConfigError("config", f"cannot read {path}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError("config", f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(document, dict):
+        raise ConfigError("config", f"{path}: expected a mapping of node names to "
+                                    "ros__parameters blocks")
+    blocks: dict[str, dict] = {}
+    for key, block in document.items():
+        node = _node_of(str(key))
+        if node is None:
+            raise ConfigError("config", f"{path}: unknown node key {key!r}; use /**, "
+                                        f"or one of {list(NODES)}")
+        if not isinstance(block, dict) or not isinstance(block.get("ros__parameters"), dict):
+            raise ConfigError("config", f"{path}: block {key!r} has no ros__parameters mapping")
+        flat: dict = {}
+        _flatten("", block["ros__parameters"], flat)
+        blocks.setdefault(node, {}).update(flat)
+    return blocks
+
+
+def load_suite_params(path=None, overrides: dict | None = None) -> dict:
+    """All parameters of the suite as one validated flat dict.
+
+    Defaults, then the file's blocks (``/**`` first, then each node's), then
+    ``overrides``. Names a node does not declare are refused.
+    """
+    params = defaults()
+    if path is not None:
+        blocks = read_params_file(path)
+        for node in ("*",) + NODES:
+            block = blocks.get(node, {})
+            if node != "*":
+                declared = {s.name for s in node_parameters(node)}
+                for name in block:
+                    if name not in declared and name in params:
+                        raise ConfigError(name, f"is not a parameter of the {node} node")
+            params.update(block)
+    if overrides:
+        params.update(overrides)
+    return validate(params)
+
+
+def node_params(params: dict, node: str) -> dict:
+    """The subset of ``params`` that ``node`` declares."""
+    return {s.name: params[s.name] for s in node_parameters(node) if s.name in params}

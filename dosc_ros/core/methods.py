@@ -1,0 +1,70 @@
+"""Registry of controller methods: a new method is one entry.
+
+Each entry builds a controller object from the flat parameter dict. A
+controller object offers ``command(t, x) -> ControlOutput``, ``advance(dt)``,
+``update(t, x, dt)``, ``reset()`` and ``n``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class Method:
+    """A controller method.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    build : callable
+        ``build(params) -> controller``.
+    oracle : bool
+        True for a bound that is not an admissible controller (uses the true plant).
+    """
+
+    name: str
+    description: str
+    build: Callable
+    oracle: bool = False
+
+
+def paper_gains_from_params(params: dict, **options):
+    from .controller import PaperGains
+    return PaperGains(
+        k=tuple(params["k"]), h=tuple(params["h"]), g=tuple(params["g"]),
+        Lambda=tuple(params["Lambda"]), sigma=tuple(params["sigma"]), p=tuple(params["p"]),
+        l=tuple(params["l"]), eps=tuple(params["eps"]), W0=params["W0"],
+        m=params["deadzone.m"], rbf_centres=tuple(params["rbf.centres"]),
+        rbf_width=params["rbf.width"], sigma_placement=params["sigma_placement"],
+        omega_init=params["omega_init"], **options)
+
+
+def _paper_builder(**options):
+    def build(params):
+        from .builders import (make_deadzone_from_params, make_delay_from_params,
+                               make_reference_from_params)
+        from .controller import PaperController
+        return PaperController(paper_gains_from_params(params, **options),
+                               make_deadzone_from_params(params), make_delay_from_params(params),
+                               make_reference_from_params(params))
+    return build
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register(method: Method) -> Method:
+    """Add a method to the registry (replacing one of the same name)."""
+    METHODS[method.name] = method
+    return method
+
+
+register(Method("paper", "the paper's controller: DSC + RBF + observers + auxiliary system",
+                _paper_builder()))
+register(Method("no-compensation", "the paper's controller with the auxiliary system off "
+                "(mu = 0)", _paper_builder(aux_enabled=False)))
+register(Method("no-observer", "the paper's controller with the disturbance observers off "
+                "(D_hat = 0)", _paper_builder(observer_enabled=False)))

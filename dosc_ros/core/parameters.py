@@ -1,0 +1,293 @@
+"""The suite's parameters: one flat, ROS-style namespace, its schema and its rules.
+
+The same names are used in the YAML files under ``config/`` (ROS 2
+``ros__parameters`` blocks), by the offline simulator and by the ROS nodes,
+which declare them with descriptors built from this schema and validate
+every change with :func:`validate`. Nested YAML keys become dotted names
+(``deadzone: {m: 1}`` is ``deadzone.m``), as ROS 2 does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable
+
+
+class ConfigError(ValueError):
+    """A configuration value that breaks a rule; the message names the parameter."""
+
+    def __init__(self, name: str, message: str):
+        super().__init__(f"{name}: {message}")
+        self.name = name
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter.
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        ``double``, ``integer``, ``string``, ``bool`` or ``double_array``.
+    default : Any
+    description : str
+    nodes : tuple of str
+        The nodes that declare it (``plant``, ``actuator``, ``controller``).
+    positive : bool
+        Every value must be > 0 (a ``ParameterDescriptor`` range for scalars).
+    choices : tuple or None
+        Allowed strings.
+    length : str or None
+        For arrays: ``n`` or ``n-1`` (checked against the parameter ``n``).
+    live : bool
+        May change while a run is going.
+    """
+
+    name: str
+    kind: str
+    default: Any
+    description: str
+    nodes: tuple
+    positive: bool = False
+    choices: tuple | None = None
+    length: str | None = None
+    live: bool = False
+    minimum: float | None = None
+
+
+_ALL = ("plant", "actuator", "controller")
+_PC = ("plant", "controller")
+_AC = ("actuator", "controller")
+_C = ("controller",)
+
+
+def _gain(name, default, what, length="n"):
+    return ParamSpec(name, "double_array", default, what, _C, positive=True, length=length,
+                     live=True)
+
+
+#: Method names the controller accepts; :mod:`dosc_ros.core.methods` registers them.
+def method_names() -> tuple:
+    from .methods import METHODS
+    return tuple(METHODS)
+
+
+def plant_names() -> tuple:
+    from .plants import PLANTS
+    return tuple(PLANTS)
+
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    ParamSpec("n", "integer", 3, "system order n >= 2", _ALL, minimum=2),
+    ParamSpec("dt", "double", 0.001, "sample period (s)", _ALL, positive=True),
+    ParamSpec("duration", "double", 30.0, "simulated time of a run (s)", _ALL, positive=True),
+    ParamSpec("tau.offset", "double", 1.0,
+              "input delay tau(t) = offset + amplitude sin(frequency t) (s)", _AC, minimum=0.0),
+    ParamSpec("tau.amplitude", "double", 0.0, "amplitude of the delay's sinusoid (s)", _AC),
+    ParamSpec("tau.frequency", "double", 1.0, "frequency of the delay's sinusoid (rad/s)", _AC),
+    ParamSpec("deadzone.m", "double", 1.0, "dead-zone slope m > 0", _AC, positive=True),
+    ParamSpec("deadzone.b_r", "double", 2.0, "dead-zone right break point b_r > 0", _AC,
+              positive=True),
+    ParamSpec("deadzone.b_l", "double", -2.0, "dead-zone left break point b_l < 0", _AC),
+    ParamSpec("reference.amplitudes", "double_array", [0.5, 0.5],
+              "y_d(t) = sum a_k sin(w_k t + phi_k): amplitudes a_k", _C),
+    ParamSpec("reference.frequencies", "double_array", [1.0, 0.5], "frequencies w_k (rad/s)", _C),
+    ParamSpec("reference.phases", "double_array", [0.0, math.pi / 2], "phases phi_k (rad)", _C),
+    ParamSpec("plant", "string", "example1", "plant model name", ("plant",),
+              choices=None),
+    ParamSpec("x0", "double_array", [0.5, 0.0, 0.0], "initial plant state", ("plant",),
+              length="n"),
+    ParamSpec("divergence_bound", "double", 1000.0,
+              "a run stops as diverged when any |x_i| exceeds this", ("plant",), positive=True),
+    ParamSpec("method", "string", "paper", "controller method", _C),
+    _gain("k", [20.0, 30.0, 40.0], "surface gains k_i > 0"),
+    _gain("h", [2.0, 4.0, 3.0], "auxiliary-system gains h_i > 0"),
+    ParamSpec("g", "double_array", [1.0, 1.0], "auxiliary-system couplings g_1..g_{n-1}", _C,
+              length="n-1", live=True),
+    _gain("Lambda", [0.01, 0.02, 0.01], "weight-adaptation gains Lambda_i > 0 (times I)"),
+    _gain("sigma", [5.0, 8.0, 15.0], "sigma-modification leak sigma_i > 0"),
+    _gain("p", [8.0, 10.0, 15.0], "observer gains p_i > 0"),
+    _gain("l", [20.0, 20.0, 50.0], "observer gains l_i > 0"),
+    _gain("eps", [0.015, 0.01], "DSC filter time constants eps_2..eps_n > 0", length="n-1"),
+    ParamSpec("W0", "double", 0.1, "initial value of every RBF weight", _C),
+    ParamSpec("rbf.centres", "double_array", [float(c) for c in range(-5, 6)],
+              "RBF centres c_j (node j at c_j (1,...,1))", _C),
+    ParamSpec("rbf.width", "double", 1.0, "RBF width eta > 0", _C, positive=True),
+    ParamSpec("sigma_placement", "string", "outside",
+              "[reading] weight law: outside = Lambda z Phi - sigma W; "
+              "inside = Lambda (z Phi - sigma W)", _C, choices=("outside", "inside")),
+    ParamSpec("omega_init", "string", "zero",
+              "[reading] DSC filter initial value: zero (the paper's simulation) or "
+              "alpha (omega_i(0) = alpha_{i-1}(0), eq. 11)", _C, choices=("zero", "alpha")),
+)
+
+SPEC_BY_NAME = {spec.name: spec for spec in SCHEMA}
+
+
+def defaults() -> dict:
+    """Every parameter's default value."""
+    return {s.name: (list(s.default) if isinstance(s.default, list) else s.default)
+            for s in SCHEMA}
+
+
+def node_parameters(node: str) -> tuple[ParamSpec, ...]:
+    """The specs a node declares."""
+    return tuple(s for s in SCHEMA if node in s.nodes)
+
+
+def _finite(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(name, f"must be finite, got {value!r}")
+
+
+def _check_one(spec: ParamSpec, value, n: int | None):
+    name = spec.name
+    if spec.kind == "double":
+        _finite(name, value)
+        if spec.positive and value <= 0:
+            raise ConfigError(name, f"must be > 0, got {value!r}")
+        if spec.minimum is not None and value < spec.minimum:
+            raise ConfigError(name, f"must be >= {spec.minimum}, got {value!r}")
+    elif spec.kind == "integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(name, f"must be an integer, got {value!r}")
+        if spec.minimum is not None and value < spec.minimum:
+            raise ConfigError(name, f"must be >= {int(spec.minimum)}, got {value!r}")
+    elif spec.kind == "string":
+        if not isinstance(value, str):
+            raise ConfigError(name, f"must be a string, got {value!r}")
+        if spec.choices is not None and value not in spec.choices:
+            raise ConfigError(name, f"unknown option {value!r}; known: {list(spec.choices)}")
+    elif spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(name, f"must be true or false, got {value!r}")
+    elif spec.kind == "double_array":
+        if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            raise ConfigError(name, f"must be a list of numbers, got {value!r}")
+        values = list(value)
+        for j, item in enumerate(values):
+            _finite(f"{name}[{j}]", item)
+            if spec.positive and item <= 0:
+                raise ConfigError(name, f"every entry must be > 0, got {item!r} at index {j}")
+        if spec.length is not None and n is not None:
+            want = n if spec.length == "n" else n - 1
+            if len(values) != want:
+                raise ConfigError(name, f"must have {want} entries ({spec.length} with n = {n}), "
+                                        f"got {len(values)}")
+    else:  # pragma: no cover - schema error
+        raise AssertionError(spec.kind)
+
+
+#: Cross-parameter rules: (parameters involved, check(params) -> message or None).
+def _rule_bl(p):
+    if "deadzone.b_l" in p and p["deadzone.b_l"] >= 0:
+        return "deadzone.b_l", f"must be < 0, got {p['deadzone.b_l']!r}"
+    return None
+
+
+def _rule_duration(p):
+    if "duration" in p and "dt" in p and p["duration"] < p["dt"]:
+        return "duration", f"must be >= dt ({p['dt']}), got {p['duration']!r}"
+    return None
+
+
+def _rule_design(p):
+    """The paper's conditions on the auxiliary gains h and g."""
+    if "h" not in p or "g" not in p:
+        return None
+    h, g = list(p["h"]), list(p["g"])
+    n = len(h)
+    if len(g) != n - 1 or n < 2:
+        return None
+    for i in range(n):
+        if i == 0:
+            bound = abs(1 - g[0]) / 2
+            text = "|1 - g_1|/2"
+        elif i == n - 1:
+            bound = abs(1 - g[n - 2]) / 2
+            text = f"|1 - g_{n - 1}|/2"
+        else:
+            bound = (abs(1 - g[i]) + abs(1 - g[i - 1])) / 2
+            text = f"(|1 - g_{i + 1}| + |1 - g_{i}|)/2"
+        if not h[i] > bound:
+            return "h", (f"design condition h_{i + 1} > {text} = {bound:g} fails "
+                         f"(h_{i + 1} = {h[i]:g})")
+    return None
+
+
+def _rule_tau(p):
+    if "tau.offset" not in p:
+        return None
+    a, w = p.get("tau.amplitude", 0.0), p.get("tau.frequency", 1.0)
+    if p["tau.offset"] - abs(a) < 0:
+        return "tau.amplitude", (f"tau(t) would go negative: need tau.offset >= |tau.amplitude| "
+                                 f"({p['tau.offset']} < {abs(a)})")
+    if abs(a * w) >= 1:
+        return "tau.amplitude", (f"|tau.amplitude * tau.frequency| = {abs(a * w):g} >= 1: "
+                                 "the release time t - tau(t) would run backwards")
+    return None
+
+
+def _rule_reference(p):
+    names = ("reference.amplitudes", "reference.frequencies", "reference.phases")
+    if all(name in p for name in names):
+        lengths = [len(list(p[name])) for name in names]
+        if len(set(lengths)) != 1:
+            return "reference.phases", (f"reference amplitudes, frequencies and phases must "
+                                        f"have equal lengths, got {lengths}")
+    return None
+
+
+def _rule_choices(p):
+    if "method" in p and p["method"] not in method_names():
+        return "method", f"unknown method {p['method']!r}; known: {list(method_names())}"
+    if "plant" in p and p["plant"] not in plant_names():
+        return "plant", f"unknown plant {p['plant']!r}; known: {list(plant_names())}"
+    if "plant" in p and "n" in p and p["plant"] in plant_names() and p["n"] != 3:
+        return "n", f"plant {p['plant']!r} has order 3, got n = {p['n']}"
+    return None
+
+
+RULES: tuple[Callable[[dict], tuple | None], ...] = (
+    _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices)
+
+
+def validate(params: dict, extra_rules=()) -> dict:
+    """Check a (partial) parameter set; return it with numbers normalised.
+
+    Parameters
+    ----------
+    params : dict
+        Parameter name to value; names not in the schema are refused.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first parameter that breaks a rule, and the rule.
+    """
+    out = {}
+    for name, value in params.items():
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
+            known = ", ".join(sorted(SPEC_BY_NAME))
+            raise ConfigError(name, f"unknown parameter (known: {known})")
+        if spec.kind == "double" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if spec.kind == "double_array" and isinstance(value, (list, tuple)):
+            value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                     for v in value]
+        out[name] = value
+    n = out.get("n")
+    if n is not None:
+        _check_one(SPEC_BY_NAME["n"], n, None)
+    for name, value in out.items():
+        _check_one(SPEC_BY_NAME[name], value, n)
+    for rule in RULES + tuple(extra_rules):
+        broken = rule(out)
+        if broken:
+            raise ConfigError(*broken)
+    return out

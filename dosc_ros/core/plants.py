@@ -1,0 +1,206 @@
+"""Strict-feedback plants (paper eq. 1): the two examples and a generic one.
+
+``x_i' = f_i(x_1..x_i) + x_{i+1} + d_i(t)`` for ``i < n`` and
+``x_n' = f_n(x) + b u + d_n(t)``, where ``u = D(v(t - tau))`` is the torque the
+actuator applies. ``f`` and ``d`` are unknown to the controller; the plant
+also reports the lumped terms the disturbance observers should follow.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+
+class StrictFeedbackPlant:
+    """A strict-feedback plant of order ``n >= 2``.
+
+    Parameters
+    ----------
+    f : callable or sequence of callables
+        ``f(x) -> sequence of n floats`` or ``[f_1, ..., f_n]``, each ``f_i(x)``
+        taking the whole state (of which it may use only ``x_1..x_i``).
+    d : callable or sequence of callables or None
+        ``d(t) -> sequence of n floats`` or ``[d_1, ..., d_n]``; None is zero.
+    b : float
+        Input gain, nonzero.
+    x0 : sequence of float, shape (n,)
+        Initial state.
+    name : str
+        A label for outputs.
+    open_loop_stable : bool
+        Whether the plant is declared stable with ``u = 0`` (the predictor's
+        identification phase is refused otherwise).
+    """
+
+    def __init__(self, f, d, b: float, x0, name: str = "generic",
+                 open_loop_stable: bool = False):
+        x0 = [float(v) for v in x0]
+        n = len(x0)
+        if n < 2:
+            raise ValueError(f"plant order n must be >= 2, got {n}")
+        if not all(math.isfinite(v) for v in x0):
+            raise ValueError(f"plant x0 must be finite, got {x0}")
+        if not (math.isfinite(b) and b != 0):
+            raise ValueError(f"plant input gain b must be finite and nonzero, got {b!r}")
+        self.n = n
+        self.b = float(b)
+        self.x0 = x0
+        self.name = name
+        self.open_loop_stable = bool(open_loop_stable)
+        self._f = _as_vector_function(f, n, "f")
+        self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
+
+    def f(self, x) -> list[float]:
+        """The unknown nonlinearities ``f_1..f_n`` at state ``x``."""
+        return self._f(x)
+
+    def d(self, t: float) -> list[float]:
+        """The disturbances ``d_1..d_n`` at time ``t``."""
+        return self._d(t)
+
+    def rhs(self, t: float, x, u: float) -> list[float]:
+        """``dx/dt`` with the applied torque ``u`` held."""
+        n = self.n
+        f = self._f(x)
+        d = self._d(t)
+        dx = [f[i] + x[i + 1] + d[i] for i in range(n - 1)]
+        dx.append(f[n - 1] + self.b * u + d[n - 1])
+        return dx
+
+    def step(self, t: float, x, u: float, dt: float) -> list[float]:
+        """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held."""
+        h2 = dt / 2
+        k1 = self.rhs(t, x, u)
+        k2 = self.rhs(t + h2, [a + h2 * b for a, b in zip(x, k1)], u)
+        k3 = self.rhs(t + h2, [a + h2 * b for a, b in zip(x, k2)], u)
+        k4 = self.rhs(t + dt, [a + dt * b for a, b in zip(x, k3)], u)
+        return [a + dt / 6 * (p + 2 * q + 2 * r + s)
+                for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
+
+    def observer_truth(self, t: float, x, v: float, u: float, deadzone) -> list[float]:
+        """What each observer's ``D_hat_i`` converges to at sample time ``t``.
+
+        ``f_i(x) + d_i(t)`` for ``i < n``; for ``i = n`` also the input terms the
+        controller does not model: ``(b - 1) u + D(v) - m v``, where ``u`` is the
+        applied (delayed) torque and ``v`` the current command (with b = 1, as
+        in both examples, this is the spec's ``D(v) - m v``).
+        """
+        f = self._f(x)
+        d = self._d(t)
+        truth = [f[i] + d[i] for i in range(self.n)]
+        truth[-1] += (self.b - 1.0) * u + deadzone(v) - deadzone.m * v
+        return truth
+
+
+def _as_vector_function(spec, n: int, name: str) -> Callable:
+    if callable(spec):
+        def vector(arg):
+            out = [float(v) for v in spec(arg)]
+            if len(out) != n:
+                raise ValueError(f"plant {name} returned {len(out)} values, expected {n}")
+            return out
+        return vector
+    funcs = list(spec)
+    if len(funcs) != n or not all(callable(g) for g in funcs):
+        raise ValueError(f"plant {name} must be a callable or {n} callables")
+    return lambda arg: [float(g(arg)) for g in funcs]
+
+
+# --- Example 1: third-order numerical system -------------------------------
+# [reading] f_1 = -x1 - sin x1; f_2 = x1^2 + x1 x2 + x2 cos x1 ("X7" read as x1^2);
+# f_3 = 0.1 x1 x2 exp(-x3) + 0.5 x3 cos(x1 x2) (the exponent is garbled in the OCR).
+
+def _example1_f(x: Sequence[float]) -> list[float]:
+    x1, x2, x3 = x[0], x[1], x[2]
+    return [-x1 - math.sin(x1),
+            x1 * x1 + x1 * x2 + x2 * math.cos(x1),
+            0.1 * x1 * x2 * math.exp(-x3) + 0.5 * x3 * math.cos(x1 * x2)]
+
+
+def _example1_d(t: float) -> list[float]:
+    return [0.5 * math.cos(t), math.sin(0.5 * t), math.sin(0.2 * t) + 0.5 * math.cos(0.1 * t)]
+
+
+def example1_plant(x0=(0.5, 0.0, 0.0)) -> StrictFeedbackPlant:
+    """The paper's Example 1, ``x(0) = (0.5, 0, 0)``."""
+    return StrictFeedbackPlant(_example1_f, _example1_d, 1.0, x0, name="example1",
+                               open_loop_stable=False)
+
+
+# --- Example 2: one-link robot ----------------------------------------------
+
+ROBOT_CONSTANTS = {"D": 1.0, "B": 1.0, "M": 1.0, "K_m": 10.0, "H": 0.5, "N": 10.0}
+
+
+def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
+                   **constants) -> StrictFeedbackPlant:
+    """The paper's Example 2: ``D q'' + B q' + N sin q = I``, ``M I' + H I = -K_m q' + u``.
+
+    State ``x = (q, q', I/D)``. ``disturbance_frequencies`` (default the
+    paper's 1, 2, 1 rad/s) moves ``d = (0.3 sin w1 t, 0.2 sin w2 t, 0.3 cos w3 t)``.
+    """
+    unknown = set(constants) - set(ROBOT_CONSTANTS)
+    if unknown:
+        raise ValueError(f"example2 plant: unknown constants {sorted(unknown)}")
+    c = {**ROBOT_CONSTANTS, **constants}
+    for key, value in c.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"example2 plant: {key} must be > 0, got {value!r}")
+    D, B, M, K_m, H, N = (c[k] for k in ("D", "B", "M", "K_m", "H", "N"))
+    w1, w2, w3 = (float(w) for w in disturbance_frequencies)
+
+    def f(x):
+        return [0.0, -(N / D) * math.sin(x[0]) - (B / D) * x[1],
+                -(K_m / (M * D)) * x[1] - (H / M) * x[2]]
+
+    def d(t):
+        return [0.3 * math.sin(w1 * t), 0.2 * math.sin(w2 * t), 0.3 * math.cos(w3 * t)]
+
+    name = "example2" if (w1, w2, w3) == (1.0, 2.0, 1.0) else "example2-shifted-disturbance"
+    return StrictFeedbackPlant(f, d, 1.0 / (M * D), x0, name=name, open_loop_stable=True)
+
+
+#: Plants by configuration name. A new plant is one entry: name -> factory(x0).
+PLANTS: dict[str, Callable[..., StrictFeedbackPlant]] = {
+    "example1": example1_plant,
+    "example2": example2_plant,
+    "example2-shifted-disturbance": lambda x0=(0.0, 0.0, 0.0): example2_plant(
+        x0, disturbance_frequencies=(0.37, 1.7, 2.9)),
+}
+
+
+def make_plant(name: str, x0=None) -> StrictFeedbackPlant:
+    """Build a registered plant by name, optionally with its own ``x0``."""
+    if name not in PLANTS:
+        raise ValueError(f"plant: unknown plant {name!r}; known: {sorted(PLANTS)}")
+    return PLANTS[name]() if x0 is None else PLANTS[name](tuple(x0))
+
+
+def open_loop_escape_time(plant: StrictFeedbackPlant, bound: float = 1e3,
+                          horizon: float = 100.0) -> float | None:
+    """First time ``|x|`` exceeds ``bound`` with ``u = 0`` from ``x0`` (None if it does not).
+
+    Uses scipy's adaptive integrator with an event, so the time is not tied to
+    the controller's sample period.
+    """
+    from scipy.integrate import solve_ivp
+
+    def rhs(t, x):
+        return plant.rhs(t, x, 0.0)
+
+    def escape(t, x):
+        return bound - float(np.max(np.abs(x)))
+    escape.terminal = True
+    try:
+        sol = solve_ivp(rhs, (0.0, horizon), plant.x0, events=escape, rtol=1e-9, atol=1e-9,
+                        max_step=0.05)
+    except (OverflowError, ValueError):
+        return None
+    if sol.t_events[0].size:
+        return float(sol.t_events[0][0])
+    if not np.all(np.isfinite(sol.y[:, -1])):
+        return float(sol.t[-1])
+    return None

@@ -1,0 +1,147 @@
+"""The offline simulator: plant, actuator and controller chained in one process.
+
+Each sample ``k`` (``t_k = k dt``): the controller computes ``v_k`` from
+``x_k``; the actuator records ``D(v_k)`` and releases ``D(v(t_k - tau(t_k)))``;
+the plant integrates over ``[t_k, t_k + dt]`` with that torque held (RK4);
+the controller integrates its own states over the same interval. The ROS
+nodes run the same three objects in lock-step and give the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .actuator import Actuator
+from .builders import (make_controller_from_params, make_deadzone_from_params,
+                       make_delay_from_params, make_plant_from_params)
+from .recording import Trajectory, error_metrics
+
+
+def sample_time(k: int, dt: float) -> float:
+    """The time of sample ``k``; every node computes it this way (no accumulated sums)."""
+    return k * dt
+
+
+def sample_count(duration: float, dt: float) -> int:
+    """Samples in a run: ``round(duration / dt)`` (at least 1)."""
+    return max(1, int(round(duration / dt)))
+
+
+@dataclass
+class RunResult:
+    """Outcome of a run: the record and its summary fields."""
+
+    trajectory: Trajectory
+    finished: bool
+    diverged_at: float | None
+    diagnosis: str | None
+    steps: int
+    wall_s: float
+    extras: dict = field(default_factory=dict)
+
+
+def divergence_check(x, bound: float) -> str | None:
+    """A one-line reason if the plant state is non-finite or beyond ``bound``."""
+    for i, value in enumerate(x):
+        if not math.isfinite(value):
+            return f"x{i + 1} is not finite ({value})"
+        if abs(value) > bound:
+            return f"|x{i + 1}| = {abs(value):.6g} exceeds the divergence bound {bound:g}"
+    return None
+
+
+class Loop:
+    """One sampled-data loop over the three core objects (the offline simulator)."""
+
+    def __init__(self, params: dict):
+        self.params = params
+        self.plant = make_plant_from_params(params)
+        self.deadzone = make_deadzone_from_params(params)
+        self.delay = make_delay_from_params(params)
+        self.actuator = Actuator(self.deadzone, self.delay)
+        self.controller = make_controller_from_params(params)
+        self.dt = params["dt"]
+        self.bound = params["divergence_bound"]
+        self.reference = self.controller.reference
+
+    def run(self, duration: float | None = None, progress=None) -> RunResult:
+        """Simulate ``duration`` seconds (default ``params['duration']``).
+
+        Parameters
+        ----------
+        progress : callable, optional
+            ``progress(k, steps)`` called now and then.
+        """
+        duration = self.params["duration"] if duration is None else duration
+        dt = self.dt
+        steps = sample_count(duration, dt)
+        plant, actuator, controller = self.plant, self.actuator, self.controller
+        n = plant.n
+        traj = Trajectory(n, capacity=steps)
+        x = list(plant.x0)
+        diverged_at, diagnosis = None, None
+        report_every = max(1, steps // 100)
+        start = time.perf_counter()
+        k = 0
+        for k in range(steps):
+            t = sample_time(k, dt)
+            out = controller.command(t, x)
+            if not (math.isfinite(out.v) and controller.state_is_finite()):
+                diverged_at, diagnosis = t, f"controller command v is not finite at t = {t:g}"
+                break
+            u = actuator.apply(t, out.v)
+            truth = plant.observer_truth(t, x, out.v, u, self.deadzone)
+            traj.append(t, x, self.reference(t), out.v, u, out.mu, out.z, out.d_hat, truth,
+                        out.w_norm)
+            controller.advance(dt)
+            x = plant.step(t, x, u, dt)
+            reason = divergence_check(x, self.bound)
+            if reason is not None:
+                diverged_at = sample_time(k + 1, dt)
+                diagnosis = f"diverged at t = {diverged_at:g} s: {reason}"
+                k += 1
+                break
+            if progress is not None and k % report_every == 0:
+                progress(k, steps)
+        else:
+            k = steps
+        wall = time.perf_counter() - start
+        return RunResult(traj, diverged_at is None, diverged_at, diagnosis, k, wall)
+
+
+def simulate(params: dict, progress=None) -> RunResult:
+    """Run the offline simulator for ``params`` (validated) and return the result."""
+    return Loop(params).run(progress=progress)
+
+
+def summarise(result: RunResult, params: dict, **fields) -> dict:
+    """The ``summary.json`` fields of a run."""
+    from .builders import make_delay_from_params
+    traj = result.trajectory
+    metrics = error_metrics(traj.column("t"), traj.column("e"), traj.column("v"),
+                            params["duration"])
+    summary = {
+        "tau": make_delay_from_params(params).describe(),
+        "dt": params["dt"],
+        "duration": params["duration"],
+        "method": params["method"],
+        "plant": params["plant"],
+        "finished": result.finished,
+        "diverged_at": result.diverged_at,
+        "diagnosis": result.diagnosis,
+        "steps": result.steps,
+        "wall_s": result.wall_s,
+        "realtime_factor": (result.steps * params["dt"] / result.wall_s
+                            if result.wall_s > 0 else None),
+        **metrics,
+    }
+    summary.update(fields)
+    return summary
+
+
+def as_array(values) -> np.ndarray:
+    return np.asarray(values, dtype=float)

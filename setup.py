@@ -1,0 +1,43 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'dosc_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=[
+        'numpy',
+        'scipy',
+        'matplotlib',
+        'pyyaml',
+    ],
+    extras_require={
+        'test': ['pytest', 'hypothesis', 'ruff'],
+    },
+    zip_safe=True,
+    maintainer='dosc_ros developers',
+    maintainer_email='dev@dosc-ros.local',
+    description=(
+        'Adaptive neural DSC with disturbance observers and an auxiliary system '
+        'for input delay and dead-zone, as ROS 2 nodes'
+    ),
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    python_requires='>=3.10',
+    entry_points={
+        'console_scripts': [
+            'dosc-ros = dosc_ros.cli:main',
+            'plant_node = dosc_ros.nodes.plant_node:main',
+            'actuator_node = dosc_ros.nodes.actuator_node:main',
+            'controller_node = dosc_ros.nodes.controller_node:main',
+        ],
+    },
+)
