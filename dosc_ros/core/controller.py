@@ -152,6 +152,16 @@ class PaperController:
         self.gains = gains
         self._set_gain_arrays()
 
+    def set_parameters(self, params: dict) -> None:
+        """Apply a (validated) flat parameter dict's gains between samples; states are kept.
+
+        The method's own switches (auxiliary system, observers) stay as built.
+        """
+        from .methods import paper_gains_from_params
+        self.set_gains(paper_gains_from_params(
+            params, aux_enabled=self.gains.aux_enabled,
+            observer_enabled=self.gains.observer_enabled))
+
     # -- state ----------------------------------------------------------------
     # Over one sample x is held, so Phi_i is constant and W_i stays in
     # span{W_i(t_k), Phi_i}: W_i = a_i W_i(t_k) + b_i Phi_i, a_i(t_k) = 1, b_i(t_k) = 0.

@@ -2,7 +2,11 @@
 
 Each entry builds a controller object from the flat parameter dict. A
 controller object offers ``command(t, x) -> ControlOutput``, ``advance(dt)``,
-``update(t, x, dt)``, ``reset()`` and ``n``.
+``update(t, x, dt)``, ``reset()``, ``state_is_finite()``, ``n``, ``reference``
+(the ``y_d`` it tracks) and ``set_parameters(params)`` (live tuning between
+samples; raises ValueError for a change it cannot apply). Method-specific
+signals go in ``ControlOutput.extras`` (name -> float or list of floats); the
+controller node publishes them on its internals topic.
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""Benchmarks behind ``dosc-ros bench`` (they print figures; they are not tests)."""
