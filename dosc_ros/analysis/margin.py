@@ -1,0 +1,138 @@
+"""The delay margin of a method: the largest constant delay that still tracks.
+
+One search runs the simulator at the delays :func:`~.bisection.find_margin`
+asks for, in one process; :func:`search_margins` runs several searches
+(one per example and method) in parallel. :func:`check_discretisation`
+reruns the two runs that bracket a margin at finer sample periods.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+from .bisection import find_margin
+from .criterion import TrackingCriterion
+from .escape import escape_time_of_config
+from .runs import RunSpec, check_jobs, run_many, run_one
+
+
+@dataclass(frozen=True)
+class MarginTask:
+    """One margin search: an example, a method and how to judge and search."""
+
+    example: int
+    config_path: str
+    method: str
+    criterion: TrackingCriterion
+    duration: float
+    dt: float
+    start: float = 0.5
+    resolution: float = 0.01
+    max_tau: float = 10.0
+
+    def spec(self, tau: float, dt: float | None = None) -> RunSpec:
+        return RunSpec(self.example, self.config_path, self.method, tau, self.duration,
+                       self.dt if dt is None else dt)
+
+
+def search_margin(task: MarginTask, run=run_one) -> dict:
+    """Bracket and bisect ``task``'s margin with real runs.
+
+    Returns
+    -------
+    dict
+        ``example, method, margin, first_fail, capped, monotone, escape_time,
+        runs`` (every run's outcome with its ``verdict``, in the order tested),
+        ``last_pass`` and ``first_fail_run`` (the two bracketing outcomes, or None).
+    """
+    escape = escape_time_of_config(task.config_path)
+    outcomes: dict[float, dict] = {}
+
+    def passes(tau: float) -> bool:
+        outcome = run(task.spec(tau))
+        outcome["verdict"] = task.criterion.verdict(outcome, escape)
+        outcomes[tau] = outcome
+        return task.criterion.tracks(outcome)
+
+    search = find_margin(passes, start=task.start, resolution=task.resolution,
+                         max_value=task.max_tau)
+    return {
+        "example": task.example,
+        "method": task.method,
+        "margin": search.margin,
+        "first_fail": search.first_fail,
+        "capped": search.capped,
+        "monotone": search.monotone,
+        "escape_time": escape,
+        "max_tau": task.max_tau,
+        "resolution": task.resolution,
+        "runs": [outcomes[tau] for tau, _ in search.evaluations],
+        "last_pass": outcomes.get(search.margin),
+        "first_fail_run": outcomes.get(search.first_fail),
+    }
+
+
+def search_margins(tasks, jobs: int = 1, progress=None) -> list[dict]:
+    """Run :func:`search_margin` for every task, ``jobs`` searches at a time (task order)."""
+    tasks = list(tasks)
+    jobs = check_jobs(jobs)
+    results = []
+    if progress is not None:
+        progress(0, len(tasks))
+    if jobs == 1 or len(tasks) <= 1:
+        for i, task in enumerate(tasks):
+            results.append(search_margin(task))
+            if progress is not None:
+                progress(i + 1, len(tasks))
+        return results
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+        futures = [pool.submit(search_margin, task) for task in tasks]
+        for i, future in enumerate(futures):
+            results.append(future.result())
+            if progress is not None:
+                progress(i + 1, len(tasks))
+    return results
+
+
+def check_discretisation(tasks, margins, dts=(0.0005, 0.00025), jobs: int = 1,
+                         progress=None) -> list[dict]:
+    """Rerun the bracketing delays of each margin at each sample period in ``dts``.
+
+    Parameters
+    ----------
+    tasks : sequence of MarginTask
+    margins : sequence of dict
+        :func:`search_margin` results, one per task.
+    dts : sequence of float
+        Sample periods (s) to rerun at, each > 0.
+
+    Returns
+    -------
+    list of dict
+        One row per rerun: ``example, method, tau, dt, base_dt, base_verdict,
+        verdict, changed`` and the measured ``outcome``.
+    """
+    for dt in dts:
+        if not dt > 0:
+            raise ValueError(f"check_discretisation: every dt must be > 0, got {dt!r}")
+    jobs_list = []
+    for task, margin in zip(tasks, margins):
+        for key in ("last_pass", "first_fail_run"):
+            base = margin[key]
+            if base is None:
+                continue
+            for dt in dts:
+                jobs_list.append((task, base, dt))
+    outcomes = run_many([task.spec(base["tau"], dt) for task, base, dt in jobs_list],
+                        jobs=jobs, progress=progress)
+    rows = []
+    for (task, base, dt), outcome in zip(jobs_list, outcomes):
+        escape = escape_time_of_config(task.config_path)
+        verdict = task.criterion.verdict(outcome, escape)
+        outcome["verdict"] = verdict
+        rows.append({"example": task.example, "method": task.method, "tau": base["tau"],
+                     "dt": dt, "base_dt": task.dt, "base_verdict": base["verdict"],
+                     "verdict": verdict, "changed": verdict != base["verdict"],
+                     "outcome": outcome, "base_outcome": base})
+    return rows
