@@ -72,3 +72,18 @@ register(Method("no-compensation", "the paper's controller with the auxiliary sy
                 "(mu = 0)", _paper_builder(aux_enabled=False)))
 register(Method("no-observer", "the paper's controller with the disturbance observers off "
                 "(D_hat = 0)", _paper_builder(observer_enabled=False)))
+
+
+def _predictor_builder(oracle: bool):
+    def build(params):
+        from .predictor import build_predictor
+        return build_predictor(params, oracle=oracle)
+    return build
+
+
+register(Method("predictor", "predictor feedback beyond the paper: lumped-term observer, "
+                "state-linear model by recursive least squares, DSC on the state predicted at "
+                "the arrival time (shared/docs/predictor.md)", _predictor_builder(False)))
+register(Method("predictor-true-f", "BOUND, not an admissible controller: the predictor given "
+                "the plant's true f (only the disturbances unknown); its error bounds what a "
+                "causal controller can reach", _predictor_builder(True), oracle=True))

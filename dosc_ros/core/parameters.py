@@ -121,6 +121,41 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("omega_init", "string", "zero",
               "[reading] DSC filter initial value: zero (the paper's simulation) or "
               "alpha (omega_i(0) = alpha_{i-1}(0), eq. 11)", _C, choices=("zero", "alpha")),
+    # --- the predictor method (shared/docs/predictor.md; dosc_ros/core/predictor.py) ---
+    ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
+              "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),
+    ParamSpec("predictor.eps", "double_array", [0.02, 0.02],
+              "predictor: DSC filter time constants eps_2..eps_n > 0 (s, arrival time)", _C,
+              positive=True, length="n-1", live=True),
+    ParamSpec("predictor.b", "double", 1.0,
+              "predictor: the plant's input gain b (known to the controller), nonzero", _C,
+              live=True),
+    ParamSpec("predictor.observer_gain", "double", 20.0,
+              "predictor: gain l of the lumped-term observer and regressor filter (1/s)", _C,
+              positive=True, live=True),
+    ParamSpec("predictor.rls_gamma", "double", 1.0,
+              "predictor: least-squares adaptation gain gamma > 0", _C, positive=True,
+              live=True),
+    ParamSpec("predictor.rls_forgetting", "double", 0.2,
+              "predictor: least-squares forgetting factor beta >= 0 (1/s)", _C, minimum=0.0,
+              live=True),
+    ParamSpec("predictor.rls_initial_covariance", "double", 100.0,
+              "predictor: initial covariance Gamma_i(0) = g0 I, g0 > 0", _C, positive=True),
+    ParamSpec("predictor.max_step", "double", 0.005,
+              "predictor: largest RK4 step of the prediction (s), 0 < max_step <= 0.005", _C,
+              positive=True, live=True),
+    ParamSpec("predictor.identification", "bool", False,
+              "predictor: run the open-loop identification phase first (refused unless "
+              "predictor.plant_open_loop_stable)", _C),
+    ParamSpec("predictor.identification_time", "double", 6.0,
+              "predictor: length of the identification phase (s)", _C, minimum=0.0),
+    ParamSpec("predictor.identification_amplitude", "double", 2.0,
+              "predictor: identification input u_c = A sum_j sin(w_j t): A", _C, minimum=0.0),
+    ParamSpec("predictor.identification_frequencies", "double_array", [1.1, 2.3, 3.7],
+              "predictor: identification input frequencies w_j (rad/s)", _C),
+    ParamSpec("predictor.plant_open_loop_stable", "bool", False,
+              "predictor: the configuration declares the plant stable with u = 0 (required "
+              "by the identification phase)", _C),
 )
 
 SPEC_BY_NAME = {spec.name: spec for spec in SCHEMA}
@@ -252,8 +287,29 @@ def _rule_choices(p):
     return None
 
 
+def _rule_predictor(p):
+    """The predictor's step bound, input gain, Euler-step and identification rules."""
+    step = p.get("predictor.max_step")
+    if step is not None and step > 0.005:
+        return "predictor.max_step", (f"must be <= 0.005 s (a coarser prediction step "
+                                      f"destabilised the loop), got {step!r}")
+    if p.get("predictor.b", 1.0) == 0:
+        return "predictor.b", "must be nonzero, got 0"
+    gain, dt = p.get("predictor.observer_gain"), p.get("dt")
+    if gain is not None and dt is not None and gain * dt >= 1:
+        return "predictor.observer_gain", (f"l * dt = {gain * dt:g} must be < 1 (forward "
+                                           "Euler of the observer over one sample)")
+    if p.get("predictor.identification") and \
+            p.get("predictor.plant_open_loop_stable") is False:
+        return "predictor.identification", (
+            "the identification phase drives the plant open loop and is refused: set "
+            "predictor.plant_open_loop_stable: true only for a plant that is stable with u = 0")
+    return None
+
+
 RULES: tuple[Callable[[dict], tuple | None], ...] = (
-    _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices)
+    _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices,
+    _rule_predictor)
 
 
 def validate(params: dict, extra_rules=()) -> dict:

@@ -1,0 +1,68 @@
+"""Observer of the lumped terms ``F_i = f_i(x) + d_i(t)``, driven by the applied input.
+
+For a strict-feedback plant ``x_i' = x_{i+1} + F_i`` (``i < n``),
+``x_n' = b u_a + F_n``:
+
+    F_hat_i = l (x_i - xi_i),   xi(0) = x(0)
+    xi_i'   = x_{i+1} + F_hat_i   (i < n),   xi_n' = b u_a + F_hat_n
+
+so ``F_hat_i' = l (F_i - F_hat_i)``: ``F_hat`` is ``F`` through the first-order
+filter ``l / (s + l)``. The same filter is applied to the state
+(``x_f' = l (x - x_f)``), so that a model fitted to ``F_hat`` sees regressors
+with the same lag. Forward Euler over each sample, inputs held.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class LumpedObserver:
+    """The observer ``F_hat`` and the filtered state ``x_f``.
+
+    Parameters
+    ----------
+    n : int
+        Plant order, >= 2.
+    gain : float
+        ``l > 0`` (1/s).
+    b : float
+        The plant's input gain, nonzero.
+    """
+
+    def __init__(self, n: int, gain: float, b: float):
+        if n < 2:
+            raise ValueError(f"LumpedObserver: n must be >= 2, got {n}")
+        self.n = n
+        self.set_gains(gain, b)
+        self.reset()
+
+    def set_gains(self, gain: float, b: float) -> None:
+        if not (math.isfinite(gain) and gain > 0):
+            raise ValueError(f"LumpedObserver: gain l must be > 0, got {gain!r}")
+        if not (math.isfinite(b) and b != 0):
+            raise ValueError(f"LumpedObserver: b must be finite and nonzero, got {b!r}")
+        self.gain = float(gain)
+        self.b = float(b)
+
+    def reset(self) -> None:
+        """Uninitialised: the first :meth:`estimate` sets ``xi = x_f = x``."""
+        self.xi = None
+        self.x_filtered = None
+
+    def estimate(self, x: np.ndarray) -> np.ndarray:
+        """``F_hat`` at the current state ``x`` (initialising on the first call)."""
+        if self.xi is None:
+            self.xi = np.array(x, dtype=float)
+            self.x_filtered = np.array(x, dtype=float)
+        return self.gain * (x - self.xi)
+
+    def advance(self, x: np.ndarray, f_hat: np.ndarray, u_applied: float, dt: float) -> None:
+        """One Euler step of ``xi`` and ``x_f`` over ``dt`` with ``x`` and ``u_a`` held."""
+        rate = np.empty(self.n)
+        rate[:-1] = x[1:]
+        rate[-1] = self.b * u_applied
+        self.xi = self.xi + dt * (rate + f_hat)
+        self.x_filtered = self.x_filtered + dt * self.gain * (x - self.x_filtered)

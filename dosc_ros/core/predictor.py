@@ -1,0 +1,496 @@
+"""Predictor feedback for long input delays (beyond the paper; ``shared/docs/predictor.md``).
+
+At each sample ``t`` the controller
+
+1. estimates the lumped terms ``F_i = f_i + d_i`` with an observer driven by
+   the applied (delayed) torque (:mod:`dosc_ros.core.lumped_observer`);
+2. fits the state-linear model ``M_i(zeta) = theta_i . [1, zeta_1..zeta_i] + delta_i``
+   to them by recursive least squares with forgetting (:mod:`dosc_ros.core.rls`),
+   ``delta_i`` being the current residual, held over the horizon;
+3. finds the arrival time ``sigma(t)`` of the command it is about to issue
+   (:mod:`dosc_ros.core.arrival`);
+4. predicts ``P = x(sigma)`` by integrating the model from ``x(t)`` over
+   ``[t, sigma]`` with the torques already committed (RK4, equal steps of at
+   most ``max_step``, the torque averaged exactly over each step);
+5. runs dynamic surface control on ``P`` in arrival time and inverts the
+   dead-zone, so that the torque that arrives at ``sigma`` is ``u_c``.
+
+An optional identification phase (open-loop multisine, for plants declared
+open-loop stable only) excites the plant before the feedback starts.
+
+The oracle variant is given the plant's true ``f``: ``M_i = f_i + delta_i``. It
+is a bound on what a causal controller can reach when the disturbances are
+unknown, not an admissible controller.
+
+No stability proof comes with this method. The controller's own states are
+integrated by forward Euler over each sample (as in the doc).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from .arrival import CommittedInput, arrival_rate, arrival_time
+from .controller import ControlOutput
+from .lumped_observer import LumpedObserver
+from .rls import StateLinearRLS
+
+#: Settings that may change on a running controller (the others need a new run).
+LIVE_SETTINGS = ("k", "eps", "b", "observer_gain", "rls_gamma", "rls_forgetting", "max_step")
+
+
+@dataclass(frozen=True)
+class PredictorSettings:
+    """Gains and options of the predictor controller for order ``n = len(k)``.
+
+    Attributes
+    ----------
+    k : tuple of float, length n
+        Surface gains ``k_i > 0``.
+    eps : tuple of float, length n - 1
+        DSC filter time constants ``eps_2..eps_n > 0`` (s, in arrival time).
+    b : float
+        The plant's input gain (known to the controller), nonzero.
+    observer_gain : float
+        ``l > 0`` of the lumped-term observer and the regressor filter (1/s).
+    rls_gamma, rls_forgetting, rls_initial_covariance : float
+        ``gamma > 0``, ``beta >= 0`` (1/s), ``Gamma_i(0) = g0 I`` with ``g0 > 0``.
+    max_step : float
+        Largest RK4 step of the prediction (s), > 0.
+    identification : bool
+        Run the open-loop identification phase first.
+    identification_time : float
+        Its length (s).
+    identification_amplitude : float
+        ``A`` in ``u_c = A sum_j sin(w_j t)``.
+    identification_frequencies : tuple of float
+        The ``w_j`` (rad/s).
+    plant_open_loop_stable : bool
+        The configuration's declaration that the plant is stable with ``u = 0``;
+        the identification phase is refused without it.
+    fast_prediction : bool
+        Use the closed-form composition of the affine RK4 steps (same numbers as
+        the step loop to round-off) instead of the loop.
+    """
+
+    k: tuple = (3.0, 3.0, 3.0)
+    eps: tuple = (0.02, 0.02)
+    b: float = 1.0
+    observer_gain: float = 20.0
+    rls_gamma: float = 1.0
+    rls_forgetting: float = 0.2
+    rls_initial_covariance: float = 100.0
+    max_step: float = 0.005
+    identification: bool = False
+    identification_time: float = 6.0
+    identification_amplitude: float = 2.0
+    identification_frequencies: tuple = (1.1, 2.3, 3.7)
+    plant_open_loop_stable: bool = False
+    fast_prediction: bool = True
+
+    @property
+    def n(self) -> int:
+        return len(self.k)
+
+    def check(self) -> None:
+        """Raise ValueError naming the first setting that is out of range."""
+        n = self.n
+        if n < 2:
+            raise ValueError(f"predictor: k must have n >= 2 entries, got {len(self.k)}")
+        if len(self.eps) != n - 1:
+            raise ValueError(f"predictor: eps must have n - 1 = {n - 1} entries, "
+                             f"got {len(self.eps)}")
+        for name in ("k", "eps"):
+            for j, value in enumerate(getattr(self, name)):
+                if not (math.isfinite(value) and value > 0):
+                    raise ValueError(f"predictor: {name}[{j}] must be > 0, got {value!r}")
+        for name in ("observer_gain", "rls_gamma", "rls_initial_covariance", "max_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"predictor: {name} must be > 0, got {value!r}")
+        for name in ("rls_forgetting", "identification_time", "identification_amplitude"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"predictor: {name} must be >= 0, got {value!r}")
+        if not (math.isfinite(self.b) and self.b != 0):
+            raise ValueError(f"predictor: b must be finite and nonzero, got {self.b!r}")
+        if self.identification and not self.plant_open_loop_stable:
+            raise ValueError("predictor: the identification phase runs the plant open loop and "
+                             "is refused unless the plant is declared open-loop stable")
+
+
+# --- the prediction ----------------------------------------------------------
+
+def linear_model_matrices(theta: np.ndarray, delta: np.ndarray):
+    """``dx/ds = A x + c + b u e_n`` of the strict-feedback chain with the model ``M``.
+
+    ``theta`` is ``(n, n + 1)`` (row ``i``: constant, then ``x_1..x_n`` weights,
+    zeros past ``x_i``); ``delta`` the held residuals.
+    """
+    n = theta.shape[0]
+    A = np.array(theta[:, 1:], dtype=float)
+    A[np.arange(n - 1), np.arange(1, n)] += 1.0
+    return A, theta[:, 0] + delta
+
+
+def predict_affine_loop(A, c, b: float, x0, h: float, u_steps) -> np.ndarray:
+    """RK4 over ``len(u_steps)`` steps of ``h`` of ``x' = A x + c + b u e_n``, ``u`` per step.
+
+    The plain reference implementation (one RK4 step at a time).
+    """
+    x = np.array(x0, dtype=float)
+    for u in u_steps:
+        g = np.array(c, dtype=float)
+        g[-1] += b * u
+        k1 = A @ x + g
+        k2 = A @ (x + 0.5 * h * k1) + g
+        k3 = A @ (x + 0.5 * h * k2) + g
+        k4 = A @ (x + h * k3) + g
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def predict_affine_fast(A, c, b: float, x0, h: float, u_steps) -> np.ndarray:
+    """The same numbers as :func:`predict_affine_loop`, in a few vectorised operations.
+
+    One RK4 step of an affine system with the input held is the affine map
+    ``x -> R x + S (c + b u e_n)`` with ``R = sum_{m<=4} (hA)^m / m!`` and
+    ``S = h sum_{m<=3} (hA)^m / (m + 1)!``, so after ``N`` steps
+    ``x_N = R^N x_0 + sum_j R^(N-1-j) S (c + b u_j e_n)``. The vectors
+    ``R^j w`` (``j < N``) are built by doubling (``log2 N`` matrix products).
+    """
+    u_steps = np.asarray(u_steps, dtype=float)
+    steps = u_steps.size
+    x0 = np.asarray(x0, dtype=float)
+    if steps == 0:
+        return x0.copy()
+    n = x0.size
+    hA = h * np.asarray(A, dtype=float)
+    eye = np.eye(n)
+    hA2 = hA @ hA
+    hA3 = hA2 @ hA
+    R = eye + hA + hA2 / 2.0 + hA3 / 6.0 + (hA3 @ hA) / 24.0
+    S = h * (eye + hA / 2.0 + hA2 / 6.0 + hA3 / 24.0)
+    # Rows 3j, 3j + 1, 3j + 2 of ``krylov`` are R^j x0, R^j S c and R^j S b e_n (as rows,
+    # so one doubling is one matrix product: rows times power^T).
+    size = 1
+    while size < steps:
+        size *= 2
+    krylov = np.empty((3 * size, n))
+    krylov[0] = x0
+    krylov[1] = S @ np.asarray(c, dtype=float)
+    krylov[2] = b * S[:, -1]
+    power = R
+    filled = 1
+    while filled < steps:
+        np.matmul(krylov[:3 * filled], power.T, out=krylov[3 * filled:6 * filled])
+        power = power @ power
+        filled *= 2
+    blocks = krylov[:3 * steps].reshape(steps, 3, n)
+    weights = np.zeros((steps, 3))
+    weights[:, 1] = 1.0
+    weights[:, 2] = u_steps[::-1]
+    return R @ blocks[-1, 0] + np.einsum("jc,jcn->n", weights, blocks)
+
+
+def predict_rk4(model, b: float, x0, h: float, u_steps) -> np.ndarray:
+    """RK4 of ``x_i' = x_{i+1} + M_i(x)``, ``x_n' = M_n(x) + b u`` with ``u`` per step.
+
+    ``model(x) -> sequence of n floats`` is any (nonlinear) model.
+    """
+    x = [float(v) for v in x0]
+    n = len(x)
+
+    def rhs(state, u):
+        m = model(state)
+        out = [state[i + 1] + m[i] for i in range(n - 1)]
+        out.append(m[n - 1] + b * u)
+        return out
+
+    h2, h6 = h / 2.0, h / 6.0
+    for u in u_steps:
+        k1 = rhs(x, u)
+        k2 = rhs([a + h2 * d for a, d in zip(x, k1)], u)
+        k3 = rhs([a + h2 * d for a, d in zip(x, k2)], u)
+        k4 = rhs([a + h * d for a, d in zip(x, k3)], u)
+        x = [a + h6 * (p + 2.0 * (q + r) + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
+    return np.array(x)
+
+
+def prediction_steps(horizon: float, max_step: float) -> int:
+    """Equal RK4 steps over ``horizon``: the fewest with a step ``<= max_step``."""
+    if horizon <= 0:
+        return 0
+    return max(1, int(math.ceil(horizon / max_step - 1e-9)))
+
+
+# --- the controller ------------------------------------------------------------
+
+class PredictorController:
+    """Predictor-feedback DSC for a strict-feedback plant of order ``n >= 2``.
+
+    Parameters
+    ----------
+    settings : PredictorSettings
+    deadzone : DeadZone
+        The actuator's dead-zone (known).
+    delay : delay object
+        ``tau(t)`` (known, evaluated ahead up to the arrival time).
+    reference : reference object
+        ``y_d(t)`` with ``derivative(t)``.
+    dt : float
+        The actuator's sample period (its zero-order hold grid), > 0.
+    true_f : callable, optional
+        The plant's true ``f(x) -> n floats``: the oracle variant (a bound, not
+        an admissible controller). Without it the model is learned.
+    """
+
+    def __init__(self, settings: PredictorSettings, deadzone, delay, reference, dt: float,
+                 true_f=None):
+        settings.check()
+        self.settings = settings
+        self.n = settings.n
+        self.deadzone = deadzone
+        self.delay = delay
+        self.reference = reference
+        self.dt = float(dt)
+        self.true_f = true_f
+        self.oracle = true_f is not None
+        self.observer = LumpedObserver(self.n, settings.observer_gain, settings.b)
+        self.rls = StateLinearRLS(self.n, settings.rls_gamma, settings.rls_forgetting,
+                                  settings.rls_initial_covariance)
+        self.committed = CommittedInput(delay, dt)
+        self.reset()
+
+    # -- configuration --------------------------------------------------------
+    def set_settings(self, settings: PredictorSettings) -> None:
+        """Replace the live settings between samples; states are kept.
+
+        Raises
+        ------
+        ValueError
+            If ``n`` or a setting outside :data:`LIVE_SETTINGS` would change.
+        """
+        settings.check()
+        if settings.n != self.n:
+            raise ValueError(f"predictor: n cannot change while running ({self.n} -> "
+                             f"{settings.n})")
+        for item in fields(PredictorSettings):
+            name = item.name
+            if name not in LIVE_SETTINGS and getattr(settings, name) != getattr(self.settings,
+                                                                                name):
+                raise ValueError(f"predictor.{name} cannot change while running")
+        self.settings = settings
+        self.observer.set_gains(settings.observer_gain, settings.b)
+        self.rls.set_gains(settings.rls_gamma, settings.rls_forgetting)
+
+    def set_parameters(self, params: dict) -> None:
+        """Apply a validated flat parameter dict's ``predictor.*`` settings (live ones only)."""
+        new = predictor_settings_from_params(params)
+        self.set_settings(replace(new, fast_prediction=self.settings.fast_prediction))
+
+    # -- state ----------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the initial values; the first sample re-initialises ``xi``, ``omega``."""
+        self.observer.reset()
+        self.rls.reset()
+        self.committed.reset()
+        self.omega = None              # omega_2..omega_n
+        self.f_filtered = None         # oracle: f(x) through the observer's filter
+        self._held = None
+        self.time = None
+
+    def state_is_finite(self) -> bool:
+        """Whether every controller state is finite."""
+        parts = [self.rls.theta, self.rls.covariance]
+        for extra in (self.observer.xi, self.observer.x_filtered, self.omega, self.f_filtered):
+            if extra is not None:
+                parts.append(np.asarray(extra))
+        return all(bool(np.isfinite(p).all()) for p in parts)
+
+    # -- one sample -------------------------------------------------------------
+    def predict(self, t: float, x: np.ndarray, theta, delta, model=None):
+        """``(P, sigma, H, steps)``: the state predicted at the arrival time of a command at t."""
+        s = self.settings
+        sigma = arrival_time(self.delay, t)
+        horizon = sigma - t
+        steps = prediction_steps(horizon, s.max_step)
+        if steps == 0:
+            return x.copy(), sigma, horizon, 0
+        h = horizon / steps
+        u_steps = self.committed.step_averages(t, horizon, steps)
+        if model is not None:
+            P = predict_rk4(model, s.b, x, h, u_steps)
+        else:
+            A, c = linear_model_matrices(theta, delta)
+            integrate = predict_affine_fast if s.fast_prediction else predict_affine_loop
+            P = integrate(A, c, s.b, x, h, u_steps)
+        return P, sigma, horizon, steps
+
+    def command(self, t: float, x) -> ControlOutput:
+        """The command ``v_k`` at sample time ``t`` from the plant state ``x``; records it."""
+        s = self.settings
+        n = self.n
+        x = np.array([float(v) for v in x])
+        if x.size != n:
+            raise ValueError(f"controller: state has {x.size} entries, expected {n}")
+        f_hat = self.observer.estimate(x)
+        if self.oracle:
+            f_now = np.array([float(v) for v in self.true_f(x)])
+            if self.f_filtered is None:
+                self.f_filtered = f_now.copy()
+            delta = f_hat - self.f_filtered
+            true_f = self.true_f
+
+            def model(zeta):
+                return [a + d for a, d in zip(true_f(zeta), delta)]
+            phi = None
+            theta = np.zeros((n, n + 1))
+        else:
+            f_now, model = None, None
+            phi = self.rls.regressors(self.observer.x_filtered)
+            delta = f_hat - self.rls.fitted(phi)
+            theta = self.rls.theta
+        P, sigma, horizon, steps = self.predict(t, x, theta, delta, model)
+        m_p = np.asarray(model(P) if model is not None else self.rls.evaluate(P) + delta)
+        rate = arrival_rate(self.delay, sigma)
+        z, alpha, u_c = self._surfaces(P, m_p, sigma)
+        identifying = s.identification and t < s.identification_time
+        if identifying:
+            u_c = s.identification_amplitude * sum(
+                math.sin(w * t) for w in s.identification_frequencies)
+        v = self.deadzone.inverse(u_c)
+        self.committed.record(t, self.deadzone(v))
+        u_applied = self.committed.released(t)
+        self._held = (x, f_hat, phi, f_now, u_applied, alpha, rate, identifying)
+        self.time = t
+        row_norms = np.sqrt(np.einsum("ij,ij->i", theta, theta))
+        extras = {
+            "P": P.tolist(), "sigma": float(sigma), "H": float(horizon),
+            "prediction_steps": float(steps), "theta": theta[self.rls.mask].tolist(),
+            "F_hat": f_hat.tolist(), "delta_hat": np.asarray(delta).tolist(),
+            "u_c": float(u_c), "identifying": float(identifying), "oracle": float(self.oracle),
+        }
+        return ControlOutput(v=float(v), z=z, mu=[0.0] * n, d_hat=f_hat.tolist(),
+                             w_norm=row_norms.tolist(), alpha=alpha, u_delayed=u_applied,
+                             extras=extras)
+
+    def _surfaces(self, P, m_p, sigma):
+        """DSC on the prediction in arrival time: ``(z, alpha_1..alpha_{n-1}, u_c)``."""
+        s = self.settings
+        n = self.n
+        k, eps = s.k, s.eps
+        P = P.tolist()
+        m_p = [float(v) for v in m_p]
+        yd, yd_rate = self.reference(sigma), self.reference.derivative(sigma)
+        if self.omega is None:
+            # omega_i(0) = alpha_{i-1}(0), filled in order i = 2..n.
+            self.omega = [0.0] * (n - 1)
+            for i in range(1, n):
+                self.omega[i - 1] = self._chain(P, m_p, yd, yd_rate, k, eps, upto=i)[1][i - 1]
+        z, alpha, u_c = self._chain(P, m_p, yd, yd_rate, k, eps, upto=n)
+        return z, alpha, u_c
+
+    def _chain(self, P, m_p, yd, yd_rate, k, eps, upto):
+        n = self.n
+        omega = self.omega
+        z = [P[0] - yd]
+        alpha = [-k[0] * z[0] - m_p[0] + yd_rate]
+        u_c = math.nan
+        for i in range(1, upto):
+            z.append(P[i] - omega[i - 1])
+            filt = (alpha[i - 1] - omega[i - 1]) / eps[i - 1]
+            value = -z[i - 1] - k[i] * z[i] - m_p[i] + filt
+            if i < n - 1:
+                alpha.append(value)
+            else:
+                u_c = value / self.settings.b
+        return z, alpha, u_c
+
+    def advance(self, dt: float) -> None:
+        """Integrate the controller's states over ``dt`` (forward Euler, inputs held)."""
+        if self._held is None:
+            raise RuntimeError("controller: advance() called before command()")
+        if not dt > 0:
+            raise ValueError(f"controller: dt must be > 0, got {dt!r}")
+        x, f_hat, phi, f_now, u_applied, alpha, rate, identifying = self._held
+        self.observer.advance(x, f_hat, u_applied, dt)
+        if self.oracle:
+            gain = self.settings.observer_gain
+            self.f_filtered = self.f_filtered + dt * gain * (f_now - self.f_filtered)
+        else:
+            self.rls.advance(phi, f_hat, dt)
+        eps = self.settings.eps
+        if identifying:
+            self.omega = list(alpha)  # held equal to alpha: no filter transient at the switch
+        else:
+            self.omega = [w + dt * rate * (a - w) / e
+                          for w, a, e in zip(self.omega, alpha, eps)]
+        self._held = None
+
+    def update(self, t: float, x, dt: float) -> ControlOutput:
+        """``command(t, x)`` then ``advance(dt)``; returns the command's output."""
+        out = self.command(t, x)
+        self.advance(dt)
+        return out
+
+
+# --- from the flat parameter namespace -------------------------------------------
+
+def predictor_settings_from_params(params: dict) -> PredictorSettings:
+    """The ``predictor.*`` block of a (validated) parameter dict."""
+    p = "predictor."
+    return PredictorSettings(
+        k=tuple(params[p + "k"]), eps=tuple(params[p + "eps"]), b=params[p + "b"],
+        observer_gain=params[p + "observer_gain"], rls_gamma=params[p + "rls_gamma"],
+        rls_forgetting=params[p + "rls_forgetting"],
+        rls_initial_covariance=params[p + "rls_initial_covariance"],
+        max_step=params[p + "max_step"], identification=params[p + "identification"],
+        identification_time=params[p + "identification_time"],
+        identification_amplitude=params[p + "identification_amplitude"],
+        identification_frequencies=tuple(params[p + "identification_frequencies"]),
+        plant_open_loop_stable=params[p + "plant_open_loop_stable"])
+
+
+def check_identification_allowed(params: dict) -> None:
+    """Refuse the identification phase unless the plant is declared (and registered) stable.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``predictor.identification`` when the configuration does not
+        declare ``predictor.plant_open_loop_stable``, or when the registered
+        plant named by ``plant`` is not open-loop stable.
+    """
+    from .parameters import ConfigError
+    from .plants import PLANTS, make_plant
+    if not params.get("predictor.identification", False):
+        return
+    if not params.get("predictor.plant_open_loop_stable", False):
+        raise ConfigError("predictor.identification",
+                          "the identification phase drives the plant open loop and is refused: "
+                          "set predictor.plant_open_loop_stable: true only for a plant that is "
+                          "stable with u = 0")
+    name = params.get("plant")
+    if name in PLANTS and not make_plant(name).open_loop_stable:
+        raise ConfigError("predictor.identification",
+                          f"plant {name!r} is registered as not open-loop stable, so the "
+                          "identification phase is refused (the configuration's "
+                          "predictor.plant_open_loop_stable: true contradicts it)")
+
+
+def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
+    """The predictor controller (or, with ``oracle``, the true-f bound) for ``params``."""
+    from .builders import (make_deadzone_from_params, make_delay_from_params,
+                           make_plant_from_params, make_reference_from_params)
+    check_identification_allowed(params)
+    true_f = None
+    if oracle:
+        plant = make_plant_from_params(params)
+        true_f = plant.f
+    return PredictorController(predictor_settings_from_params(params),
+                               make_deadzone_from_params(params), make_delay_from_params(params),
+                               make_reference_from_params(params), params["dt"], true_f=true_f)

@@ -1,0 +1,146 @@
+"""The predictor controller: registration, parameters, refusals, live tuning, closed loop."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dosc_ros.core.builders import make_controller_from_params
+from dosc_ros.core.config import example_config_path, load_suite_params
+from dosc_ros.core.methods import METHODS
+from dosc_ros.core.parameters import ConfigError, validate
+from dosc_ros.core.predictor import PredictorController
+from dosc_ros.core.simulator import simulate, summarise
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+IDENTIFY = {"predictor.identification": True, "predictor.plant_open_loop_stable": True}
+
+
+def _params(example=2, **overrides):
+    overrides = {k.replace("__", "."): v for k, v in overrides.items()}
+    return load_suite_params(example_config_path(example), {"method": "predictor", **overrides})
+
+
+def test_both_methods_registered_and_oracle_labelled_as_bound():
+    assert not METHODS["predictor"].oracle
+    oracle = METHODS["predictor-true-f"]
+    assert oracle.oracle
+    assert "bound" in oracle.description.lower()
+    assert "not an admissible controller" in oracle.description
+
+
+def test_predictor_defaults_let_the_paper_example_files_run_it():
+    for example in (1, 2):
+        controller = make_controller_from_params(_params(example))
+        assert isinstance(controller, PredictorController)
+        assert controller.n == 3 and not controller.oracle
+
+
+@pytest.mark.parametrize("name", ["predictor_example1.yaml", "predictor_example2.yaml"])
+def test_predictor_config_files_load_and_build(name):
+    params = load_suite_params(CONFIG / name)
+    assert params["method"] == "predictor"
+    assert isinstance(make_controller_from_params(params), PredictorController)
+
+
+def test_identification_refused_without_the_stability_declaration():
+    with pytest.raises(ConfigError, match="predictor.identification") as info:
+        _params(2, **{"predictor.identification": True})
+    assert "open loop" in str(info.value)
+
+
+def test_identification_refused_on_a_plant_registered_unstable():
+    # Example 1 escapes open loop: even a (false) declaration in the configuration is refused
+    # when the controller is built against the registered plant.
+    params = _params(1, **IDENTIFY)
+    for method in ("predictor", "predictor-true-f"):
+        with pytest.raises(ConfigError, match="predictor.identification") as info:
+            METHODS[method].build(params)
+        assert "'example1'" in str(info.value) and "not open-loop stable" in str(info.value)
+
+
+def test_identification_allowed_on_the_stable_robot():
+    controller = make_controller_from_params(_params(2, **IDENTIFY))
+    out = controller.command(0.0, [0.0, 0.0, 0.0])
+    # t = 0: u_c = A (sin 0 + sin 0 + sin 0) = 0, the identification input, not feedback.
+    assert out.extras["identifying"] == 1.0 and out.extras["u_c"] == 0.0
+
+
+@pytest.mark.parametrize("name,value,match", [
+    ("predictor.max_step", 0.01, "0.005"),
+    ("predictor.b", 0.0, "nonzero"),
+    ("predictor.observer_gain", 2000.0, "l \\* dt"),
+    ("predictor.k", [3.0, 3.0], "3 entries"),
+    ("predictor.rls_forgetting", -0.1, ">= 0"),
+])
+def test_bad_predictor_parameters_are_named(name, value, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        _params(2, **{name: value})
+    assert info.value.name == name
+
+
+def test_output_fields_and_extras():
+    controller = make_controller_from_params(_params(2, **{"tau.offset": 1.0,
+                                                          "tau.amplitude": 0.0}))
+    out = controller.update(0.0, [0.1, 0.0, 0.0], 0.001)
+    assert len(out.z) == 3 and len(out.alpha) == 2 and out.mu == [0.0] * 3
+    assert out.d_hat == out.extras["F_hat"] and len(out.w_norm) == 3
+    assert out.extras["sigma"] == pytest.approx(1.0) and out.extras["H"] == pytest.approx(1.0)
+    assert out.extras["prediction_steps"] == 200.0
+    assert len(out.extras["P"]) == 3 and len(out.extras["theta"]) == 2 + 3 + 4
+    for value in out.extras.values():
+        assert all(isinstance(v, float) for v in (value if isinstance(value, list) else [value]))
+    assert controller.state_is_finite()
+
+
+def test_live_tuning_keeps_states_and_refuses_fixed_settings():
+    params = _params(2)
+    controller = make_controller_from_params(params)
+    for k in range(50):
+        controller.update(k * 0.001, [0.01 * k, 0.0, 0.0], 0.001)
+    xi = controller.observer.xi.copy()
+    controller.set_parameters(validate({**params, "predictor.k": [4.0, 4.0, 4.0]}))
+    assert controller.settings.k == (4.0, 4.0, 4.0)
+    assert np.array_equal(controller.observer.xi, xi)
+    for name, value in (("predictor.identification_time", 3.0),
+                        ("predictor.rls_initial_covariance", 10.0)):
+        with pytest.raises(ValueError, match=name):
+            controller.set_parameters(validate({**params, name: value}))
+
+
+def test_reset_returns_to_the_first_sample():
+    controller = make_controller_from_params(_params(2))
+    first = controller.update(0.0, [0.2, 0.1, 0.0], 0.001).v
+    for k in range(1, 30):
+        controller.update(k * 0.001, [0.2, 0.1, 0.0], 0.001)
+    controller.reset()
+    assert controller.update(0.0, [0.2, 0.1, 0.0], 0.001).v == first
+
+
+def test_fast_and_loop_prediction_give_the_same_closed_loop():
+    # 0.5 s of Example 2 at tau = 1 s: commands agree to 1e-8 relative (round-off of the
+    # two orders of summation, fed back for 500 samples).
+    from dataclasses import replace
+    params = _params(2, **{"tau.offset": 1.0, "tau.amplitude": 0.0})
+    fast = make_controller_from_params(params)
+    slow = make_controller_from_params(params)
+    slow.settings = replace(slow.settings, fast_prediction=False)
+    x = [0.05, 0.0, 0.0]
+    for k in range(500):
+        a = fast.update(k * 0.001, x, 0.001)
+        b = slow.update(k * 0.001, x, 0.001)
+        assert a.v == pytest.approx(b.v, rel=1e-8, abs=1e-9)
+        x = [x[0] + 0.001 * x[1], x[1] + 0.001 * math.sin(k * 0.01), 0.0]
+
+
+def test_closed_loop_example2_tau_1_tracks_under_the_sweep_criterion():
+    # The sweep's criterion: finished and rms_error_last10s <= 0.05 (a tenth of the
+    # reference amplitude 0.5). 30 s with the identification phase; measured 0.0173 on
+    # this machine (max |v| 10.3), so the bound has a margin of ~3x, not a tuned edge.
+    params = _params(2, **{"tau.offset": 1.0, "tau.amplitude": 0.0, **IDENTIFY})
+    result = simulate(params)
+    summary = summarise(result, params)
+    assert result.finished, result.diagnosis
+    assert summary["rms_error_last10s"] <= 0.05
+    assert summary["max_abs_v"] < 50.0
