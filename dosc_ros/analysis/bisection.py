@@ -25,17 +25,20 @@ class MarginSearch:
         passed (then the margin is at least ``max_value``).
     evaluations : list of (float, bool)
         Every value tested, in order, with its result.
-    monotone : bool
-        False if some tested value passed above one that failed (the test is
-        then not monotone over what was seen and the margin is the bisection's
-        answer between the bracketing runs, not the largest passing value).
+
+    Notes
+    -----
+    Bracketing and bisection only ever test between the largest pass and the
+    smallest fail seen so far, so what they see is always consistent with a
+    monotone test: a test that is not monotone (e.g. tracks again at a larger
+    delay) cannot be detected from these evaluations. Cross-check against an
+    independent grid (the sweep).
     """
 
     margin: float | None
     first_fail: float | None
     resolution: float
     evaluations: list = field(default_factory=list)
-    monotone: bool = True
 
     @property
     def capped(self) -> bool:
@@ -91,12 +94,8 @@ def find_margin(passes: Callable[[float], bool], start: float = 0.5,
         return results[k]
 
     def finish(lo, hi) -> MarginSearch:
-        passed = [v for v, ok in evaluations if ok]
-        failed = [v for v, ok in evaluations if not ok]
-        monotone = not (passed and failed and max(passed) > min(failed))
         return MarginSearch(None if lo is None else value_of(lo),
-                            None if hi is None else value_of(hi), resolution,
-                            evaluations, monotone)
+                            None if hi is None else value_of(hi), resolution, evaluations)
 
     if test(k_start):
         lo, hi = k_start, None

@@ -42,7 +42,7 @@ def search_margin(task: MarginTask, run=run_one) -> dict:
     Returns
     -------
     dict
-        ``example, method, margin, first_fail, capped, monotone, escape_time,
+        ``example, method, margin, first_fail, capped, escape_time,
         runs`` (every run's outcome with its ``verdict``, in the order tested),
         ``last_pass`` and ``first_fail_run`` (the two bracketing outcomes, or None).
     """
@@ -63,7 +63,6 @@ def search_margin(task: MarginTask, run=run_one) -> dict:
         "margin": search.margin,
         "first_fail": search.first_fail,
         "capped": search.capped,
-        "monotone": search.monotone,
         "escape_time": escape,
         "max_tau": task.max_tau,
         "resolution": task.resolution,

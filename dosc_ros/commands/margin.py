@@ -5,10 +5,10 @@ track, halving down while they do not) and bisects it to --resolution
 (0.01 s), judging each run by the tracking criterion (finished without
 divergence and rms_error_last10s <= --threshold). Reports the margin with
 the two runs that bracket it and every run tested. The search assumes
-tracking is monotone in tau; if a tested tau tracked above one that did
-not, the report says so. --check-dt [DTS] reruns the bracketing runs at
-finer sample periods (default 0.0005,0.00025 s) and reports whether any
-verdict changes. Writes DIR/margin.md and DIR/margin.json.
+tracking is monotone in tau: it cannot see a delay that tracks again above
+one that did not (cross-check with a sweep). --check-dt [DTS] reruns the
+two bracketing runs at finer sample periods (default 0.0005,0.00025 s) and
+reports whether any verdict changes. Writes DIR/margin.md and DIR/margin.json.
 """
 
 from __future__ import annotations
@@ -62,9 +62,6 @@ def margin_lines(result: dict) -> list[str]:
              "    runs tested, in order: " + "; ".join(
                  f"{o['tau']:g} {'tracked' if o['verdict'] == 'tracked' else o['verdict']}"
                  for o in result["runs"])]
-    if not result["monotone"]:
-        lines.append("    WARNING: not monotone: a tested delay tracked above one that did "
-                     "not; the margin is the bisection's boundary, other delays may track")
     return lines
 
 
