@@ -36,11 +36,15 @@ def example_config_path(example: int) -> Path:
     return config_dir() / f"example{example}.yaml"
 
 
-def _flatten(prefix: str, tree: dict, out: dict) -> None:
+def _flatten(prefix: str, tree: dict, out: dict, path=None, _open=()) -> None:
     for key, value in tree.items():
         name = f"{prefix}.{key}" if prefix else str(key)
         if isinstance(value, dict):
-            _flatten(name, value, out)
+            # A YAML alias can make a mapping contain itself: refuse instead of recursing.
+            if id(value) in _open or value is tree:
+                raise ConfigError(name, f"{path}: the mapping contains itself (a YAML alias "
+                                        "cycle)")
+            _flatten(name, value, out, path, _open + (id(tree),))
         else:
             out[name] = value
 
@@ -71,6 +75,11 @@ def read_params_file(path) -> dict[str, dict]:
         raise ConfigError("config", f"cannot read {path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         raise ConfigError("config", f"{path} is not valid YAML: {exc}") from None
+    except (ValueError, RecursionError) as exc:
+        # A scalar YAML cannot build (a date that does not exist, "!!int abc"), text that is
+        # not UTF-8, or nesting too deep to parse.
+        raise ConfigError("config", f"{path} is not a valid YAML parameter file: "
+                                    f"{type(exc).__name__}: {exc}") from None
     if not isinstance(document, dict):
         raise ConfigError("config", f"{path}: expected a mapping of node names to "
                                     "ros__parameters blocks")
@@ -83,7 +92,7 @@ def read_params_file(path) -> dict[str, dict]:
         if not isinstance(block, dict) or not isinstance(block.get("ros__parameters"), dict):
             raise ConfigError("config", f"{path}: block {key!r} has no ros__parameters mapping")
         flat: dict = {}
-        _flatten("", block["ros__parameters"], flat)
+        _flatten("", block["ros__parameters"], flat, path)
         blocks.setdefault(node, {}).update(flat)
     return blocks
 

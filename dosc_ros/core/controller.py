@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from operator import mul
 
 import numpy as np
 
@@ -139,6 +140,10 @@ class PaperController:
             self._w_leak_list = [a * b for a, b in zip(lam, sig)]
         self._aux = bool(g.aux_enabled)
         self._obs = bool(g.observer_enabled)
+        # Per step i: (k_i, h_i, g_{i-1}, eps_i, p_i, l_i, weight gain, weight leak).
+        self._step_gains = tuple(zip(self._k, self._h, self._g, self._eps, self._p, self._l,
+                                     self._w_gain_list, self._w_leak_list))
+        self._leak_cache = {}
 
     def set_gains(self, gains: PaperGains) -> None:
         """Replace gains between samples (live tuning); states are kept.
@@ -165,9 +170,11 @@ class PaperController:
     # -- state ----------------------------------------------------------------
     # Over one sample x is held, so Phi_i is constant and W_i stays in
     # span{W_i(t_k), Phi_i}: W_i = a_i W_i(t_k) + b_i Phi_i, a_i(t_k) = 1, b_i(t_k) = 0.
-    # RK4 on (a_i, b_i) is RK4 on W_i at the cost of two scalars, and every
-    # other state is a scalar: the sample is integrated on one flat list
-    #     y = [mu_1..mu_n, omega_1..omega_n, rho_1..rho_n, phi_1..phi_n, a_1..a_n, b_1..b_n]
+    # RK4 on (a_i, b_i) is RK4 on W_i at the cost of two scalars. a_i' = -leak_i a_i
+    # involves nothing else, so its RK4 stage values are the same every sample and are
+    # computed once per dt (_leak_stages). Every other state is a scalar: the sample is
+    # integrated on one flat list
+    #     y = [mu_1..mu_n, omega_1..omega_n, rho_1..rho_n, phi_1..phi_n, b_1..b_n]
     # (omega_1 is an unused slot kept at 0 so that every block has n entries).
 
     @property
@@ -190,64 +197,119 @@ class PaperController:
     def reset(self) -> None:
         """Return to the initial values (mu = phi = 0, gamma = 0, W = W0, omega per option)."""
         n = self.n
-        self._y = [0.0] * (4 * n) + [1.0] * n + [0.0] * n
-        self.W = np.full((n, self.N), float(self.gains.W0))
+        self._y = [0.0] * (5 * n)
+        # Two (W, Phi) stacks: a sample reads one and writes the next W into the other.
+        self._stacks = np.empty((2, 2, n, self.N))
+        self._products = np.empty((2, n, self.N))
+        self._current = 0
+        self.W = self._stacks[0, 0]
+        self.W.fill(float(self.gains.W0))
         self._w_sq = np.einsum("ij,ij->i", self.W, self.W).tolist()
         self.record = DelayLine(self.delay)
         self._initialised = False
-        self._held = None
+        self._sample = None
         self.time = None
 
-    def _evaluate(self, y, held, rates: bool):
-        """The signals at ``y`` with the sample's inputs ``held``; with ``rates``, dy/dt.
+    def _leak_stages(self, dt: float):
+        """RK4 of ``a_i' = -leak_i a_i`` from ``a_i = 1`` over ``dt``.
 
-        ``held = (x, yd, yd_dot, c, q, v, dv, u_del)`` where ``c_i = W_i(t_k) . Phi_i``
-        and ``q_i = |Phi_i|^2``. Returns ``dy`` or ``(z, mu, d_hat, alpha)``.
+        Returns ``(stage values at the 2nd, 3rd and 4th RK4 points, a_i(t_k + dt), ab)``,
+        ``ab`` a (2, n, 1) array whose row 0 holds ``a_i(t_k + dt)`` (row 1 is scratch for
+        ``b``). These are the expressions RK4 on the flat list would evaluate, so the numbers
+        are identical.
         """
-        n = self.n
-        x, yd, yd_dot, c, q, v, dv, u_del = held
-        k, h, g, eps, l, p = self._k, self._h, self._g, self._eps, self._l, self._p
+        cached = self._leak_cache.get(dt)
+        if cached is None:
+            h2, h6 = dt / 2, dt / 6
+            s2, s3, s4, final = [], [], [], []
+            for leak in self._w_leak_list:
+                k1 = -leak * 1.0
+                s2.append(1.0 + h2 * k1)
+                k2 = -leak * s2[-1]
+                s3.append(1.0 + h2 * k2)
+                k3 = -leak * s3[-1]
+                s4.append(1.0 + dt * k3)
+                k4 = -leak * s4[-1]
+                final.append(1.0 + h6 * (k1 + 2 * (k2 + k3) + k4))
+            ab = np.zeros((2, self.n, 1))
+            ab[0, :, 0] = final
+            cached = self._leak_cache[dt] = ((s2, s3, s4), final, ab)
+        return cached
+
+    def _signals(self, y, x, yd, yd_dot, c, q):
+        """``(z, mu, d_hat, alpha)`` at ``y``; ``alpha[-1]`` is ``m v`` (eq. 61 times m).
+
+        ``c_i = W_i(t_k) . Phi_i`` and ``q_i = |Phi_i|^2``; ``W_i = a_i W_i(t_k) + b_i Phi_i``
+        with ``a_i = 1`` at a sample time.
+        """
+        n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
         aux, obs = self._aux, self._obs
-        gain, leak = self._w_gain_list, self._w_leak_list
-        n2, n3, n4, n5 = 2 * n, 3 * n, 4 * n, 5 * n
-        dy = [0.0] * (6 * n) if rates else None
         zs, mus, d_hats, alphas = [], [], [], []
         z_prev = mu_prev = alpha_prev = 0.0
-        for i in range(n):
+        for i, (k, h, g, eps, p, l, gain, leak) in enumerate(self._step_gains):
             mu = y[i] if aux else 0.0
+            if i == 0:
+                z = x[0] - yd - mu
+                od = yd_dot            # plays omega_1' (eq. 17)
+            else:
+                omega = y[n + i]
+                z = x[i] - omega - mu
+                od = (alpha_prev - omega) / eps
+            gamma = z - y[n2 + i]
+            d_hat = l * (gamma - y[n3 + i]) if obs else 0.0
+            w_phi = c[i] + y[n4 + i] * q[i]
+            alpha = -z_prev - k * z - w_phi - d_hat - h * mu - g * mu_prev + od
+            zs.append(z)
+            mus.append(mu)
+            d_hats.append(d_hat)
+            alphas.append(alpha)
+            z_prev, mu_prev, alpha_prev = z, mu, alpha
+        return zs, mus, d_hats, alphas
+
+    def _rates(self, y, ac):
+        """``dy/dt`` at ``y`` with the sample's inputs held; ``ac_i = a_i W_i(t_k) . Phi_i``.
+
+        One pass over the steps i = 1..n (alpha_{i-1} feeds omega_i'), written for speed:
+        this runs four times per sample.
+        """
+        x, x_next, yd, yd_dot, q, u_in = self._sample
+        n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
+        aux, obs = self._aux, self._obs
+        last = n - 1
+        dy = [0.0] * (5 * n)
+        z_prev = mu_prev = alpha_prev = 0.0
+        for i, (k, h, g, eps, p, l, gain, leak) in enumerate(self._step_gains):
+            if aux:
+                mu = y[i]
+                mu_next = y[i + 1] if i < last else 0.0
+            else:
+                mu = mu_next = 0.0
             if i == 0:
                 z = x[0] - yd - mu
                 od = yd_dot            # plays omega_1' in rho_1' (eq. 23)
             else:
                 omega = y[n + i]
                 z = x[i] - omega - mu
-                od = (alpha_prev - omega) / eps[i]
+                od = (alpha_prev - omega) / eps
+                dy[n + i] = od
             gamma = z - y[n2 + i]
-            d_hat = l[i] * (gamma - y[n3 + i]) if obs else 0.0
-            w_phi = y[n4 + i] * c[i] + y[n5 + i] * q[i]
-            # alpha_n is m v (eq. 61 before dividing by m).
-            alpha = -z_prev - k[i] * z - w_phi - d_hat - h[i] * mu - g[i] * mu_prev + od
-            if rates:
-                mu_next = (y[i + 1] if aux else 0.0) if i < n - 1 else 0.0
-                if aux:
-                    dmu = mu_next - h[i] * mu - g[i] * mu_prev
-                    dy[i] = dmu + (u_del - dv if i == n - 1 else 0.0)
-                if i > 0:
-                    dy[n + i] = od
-                if obs:
-                    x_next = x[i + 1] if i < n - 1 else self._m * v
-                    dy[n2 + i] = p[i] * gamma + x_next - od - mu_next + h[i] * mu \
-                        + g[i] * mu_prev
-                    dy[n3 + i] = -p[i] * gamma + d_hat
-                dy[n4 + i] = -leak[i] * y[n4 + i]
-                dy[n5 + i] = gain[i] * z - leak[i] * y[n5 + i]
+            b = y[n4 + i]
+            if aux:
+                # mu_n' carries the input mismatch D(v(t - tau)) - D(v(t)) (eq. 9).
+                dmu = mu_next - h * mu - g * mu_prev
+                dy[i] = dmu + u_in if i == last else dmu
+            if obs:
+                d_hat = l * (gamma - y[n3 + i])
+                dy[n2 + i] = p * gamma + x_next[i] - od - mu_next + h * mu + g * mu_prev
+                dy[n3 + i] = -p * gamma + d_hat
             else:
-                zs.append(z)
-                mus.append(mu)
-                d_hats.append(d_hat)
-                alphas.append(alpha)
-            z_prev, mu_prev, alpha_prev = z, mu, alpha
-        return dy if rates else (zs, mus, d_hats, alphas)
+                d_hat = 0.0
+            dy[n4 + i] = gain * z - leak * b
+            if i < last:
+                w_phi = ac[i] + b * q[i]
+                alpha_prev = -z_prev - k * z - w_phi - d_hat - h * mu - g * mu_prev + od
+                z_prev, mu_prev = z, mu
+        return dy
 
     # -- sampled-data stepping ------------------------------------------------
     def command(self, t: float, x) -> ControlOutput:
@@ -256,69 +318,76 @@ class PaperController:
         Call ``advance(dt)`` afterwards to integrate the controller's states
         over the sample period (``update`` does both).
         """
-        x = [float(v) for v in x]
+        x = list(map(float, x))
         if len(x) != self.n:
             raise ValueError(f"controller: state has {len(x)} entries, expected {self.n}")
         yd = self.reference(t)
         yd_dot = self.reference.derivative(t)
-        Phi = self.basis.cascade(x)
-        c = np.einsum("ij,ij->i", self.W, Phi).tolist()
-        q = np.einsum("ij,ij->i", Phi, Phi).tolist()
-        held = [x, yd, yd_dot, c, q, 0.0, 0.0, 0.0]
+        stack = self._stacks[self._current]      # stack[0] = W, stack[1] <- Phi
+        self.basis.cascade(x, out=stack[1])
+        # c_i = W_i . Phi_i and q_i = |Phi_i|^2 in one call.
+        c, q = np.einsum("kij,ij->ki", stack, stack[1]).tolist()
         if not self._initialised:
-            self._initialise(held)
-        z, mu, d_hat, alpha = self._evaluate(self._y, held, rates=False)
+            self._initialise(x, yd, yd_dot, c, q)
+        z, mu, d_hat, alpha = self._signals(self._y, x, yd, yd_dot, c, q)
         v = alpha[-1] / self._m
         dv = self.deadzone(v)
         self.record.record(t, dv)
         u_del = self.record.release(t)
-        held[5:] = v, dv, u_del
-        self._held = held
-        self._phi = Phi
+        self._sample = (x, x[1:] + [self._m * v], yd, yd_dot, q, u_del - dv)
+        self._c = c
         self.time = t
         return ControlOutput(v=v, z=z, mu=mu, d_hat=d_hat,
-                             w_norm=[math.sqrt(s) for s in self._w_sq], alpha=alpha[:-1],
+                             w_norm=list(map(math.sqrt, self._w_sq)), alpha=alpha[:-1],
                              u_delayed=u_del)
 
-    def _initialise(self, held):
-        # gamma(0) = 0, so rho_i(0) = z_i(0); omega per the [reading] option.
+    def _initialise(self, x, yd, yd_dot, c, q):
+        # gamma(0) = 0, so rho_i(0) = z_i(0) and D_hat_i(0) = 0; omega per the [reading] option.
         n = self.n
+        y = self._y
         if self.gains.omega_init == "alpha":
-            # alpha_{i-1}(0) depends on omega_{i-1}(0): fill in order i = 2..n.
+            # alpha_{i-1}(0) depends on omega_{i-1}(0) and on D_hat_{i-1}(0) = 0: fill in order
+            # i = 2..n, setting rho = z first so that every gamma (and D_hat) used is 0.
             for i in range(1, n):
-                self._y[n + i] = self._evaluate(self._y, held, rates=False)[3][i - 1]
-        z = self._evaluate(self._y, held, rates=False)[0]
-        self._y[2 * n:3 * n] = z
+                y[2 * n:3 * n] = self._signals(y, x, yd, yd_dot, c, q)[0]
+                y[n + i] = self._signals(y, x, yd, yd_dot, c, q)[3][i - 1]
+        y[2 * n:3 * n] = self._signals(y, x, yd, yd_dot, c, q)[0]
         self._initialised = True
 
     def advance(self, dt: float) -> None:
         """Integrate the controller's states over ``dt`` by RK4, the last command's inputs held."""
-        if self._held is None:
+        if self._sample is None:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
-        held = self._held
-        f = self._evaluate
+        (a2, a3, a4), a_end, ab = self._leak_stages(dt)
+        c = self._c
+        f = self._rates
         y = self._y
         h2 = dt / 2
-        k1 = f(y, held, True)
-        k2 = f([a + h2 * b for a, b in zip(y, k1)], held, True)
-        k3 = f([a + h2 * b for a, b in zip(y, k2)], held, True)
-        k4 = f([a + dt * b for a, b in zip(y, k3)], held, True)
+        k1 = f(y, c)                           # a_i = 1 at the sample time
+        k2 = f([a + h2 * b for a, b in zip(y, k1)], list(map(mul, a2, c)))
+        k3 = f([a + h2 * b for a, b in zip(y, k2)], list(map(mul, a3, c)))
+        k4 = f([a + dt * b for a, b in zip(y, k3)], list(map(mul, a4, c)))
         h6 = dt / 6
         y = [a + h6 * (p + 2 * (q + r) + w) for a, p, q, r, w in zip(y, k1, k2, k3, k4)]
         n = self.n
-        a, b = y[4 * n:5 * n], y[5 * n:]
-        ab = np.array(y[4 * n:]).reshape(2, n, 1)
-        self.W = ab[0] * self.W + ab[1] * self._phi
-        # |a W + b Phi|^2 from scalars, so the norms cost no pass over W.
-        c, q = held[3], held[4]
-        self._w_sq = [ai * ai * w + 2 * ai * bi * ci + bi * bi * qi
-                      for ai, bi, w, ci, qi in zip(a, b, self._w_sq, c, q)]
-        y[4 * n:5 * n] = [1.0] * n
-        y[5 * n:] = [0.0] * n
+        b = y[4 * n:]
+        ab[1, :, 0] = b
+        stacks, current = self._stacks, self._current
+        # W <- a W + b Phi (two ufunc calls), into the other stack.
+        products = np.multiply(stacks[current], ab, out=self._products)
+        np.add(products[0], products[1], out=stacks[1 - current, 0])
+        self._current = 1 - current
+        self.W = stacks[1 - current, 0]
+        # |a W + b Phi|^2 from scalars, so the norms cost no pass over W. Rounding can take
+        # the sum a hair below 0 when W passes near 0: clamp, so sqrt never sees it.
+        q = self._sample[4]
+        self._w_sq = [max(ai * ai * w + 2 * ai * bi * ci + bi * bi * qi, 0.0)
+                      for ai, bi, w, ci, qi in zip(a_end, b, self._w_sq, c, q)]
+        y[4 * n:] = [0.0] * n
         self._y = y
-        self._held = None
+        self._sample = None
 
     def update(self, t: float, x, dt: float) -> ControlOutput:
         """``command(t, x)`` then ``advance(dt)``; returns the command's output."""
@@ -327,5 +396,9 @@ class PaperController:
         return out
 
     def state_is_finite(self) -> bool:
-        """Whether every controller state is finite."""
-        return all(math.isfinite(v) for v in self._y) and bool(np.isfinite(self.W).all())
+        """Whether every controller state is finite.
+
+        The weights are checked through their sum (one reduction): a sum of finite weights
+        that overflows (|W| near 1e308) also counts as not finite.
+        """
+        return all(map(math.isfinite, self._y)) and math.isfinite(self.W.sum())

@@ -63,22 +63,33 @@ class StrictFeedbackPlant:
 
     def rhs(self, t: float, x, u: float) -> list[float]:
         """``dx/dt`` with the applied torque ``u`` held."""
-        n = self.n
-        f = self._f(x)
-        d = self._d(t)
-        dx = [f[i] + x[i + 1] + d[i] for i in range(n - 1)]
-        dx.append(f[n - 1] + self.b * u + d[n - 1])
+        return self._rates(x, self._f(x), self._d(t), self.b * u)
+
+    @staticmethod
+    def _rates(x, f, d, bu) -> list[float]:
+        """``dx/dt`` from ``f(x)``, ``d(t)`` and the input term ``b u``."""
+        dx = [fi + x_next + di for fi, x_next, di in zip(f, x[1:], d)]   # i < n
+        dx.append(f[-1] + bu + d[-1])
         return dx
 
     def step(self, t: float, x, u: float, dt: float) -> list[float]:
-        """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held."""
+        """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held.
+
+        ``d`` is evaluated once per distinct time (t, t + dt/2, t + dt): the two
+        midpoint stages share ``d(t + dt/2)``.
+        """
+        f, rates, bu = self._f, self._rates, self.b * u
         h2 = dt / 2
-        k1 = self.rhs(t, x, u)
-        k2 = self.rhs(t + h2, [a + h2 * b for a, b in zip(x, k1)], u)
-        k3 = self.rhs(t + h2, [a + h2 * b for a, b in zip(x, k2)], u)
-        k4 = self.rhs(t + dt, [a + dt * b for a, b in zip(x, k3)], u)
-        return [a + dt / 6 * (p + 2 * q + 2 * r + s)
-                for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
+        d_mid = self._d(t + h2)
+        k1 = rates(x, f(x), self._d(t), bu)
+        x2 = [a + h2 * b for a, b in zip(x, k1)]
+        k2 = rates(x2, f(x2), d_mid, bu)
+        x3 = [a + h2 * b for a, b in zip(x, k2)]
+        k3 = rates(x3, f(x3), d_mid, bu)
+        x4 = [a + dt * b for a, b in zip(x, k3)]
+        k4 = rates(x4, f(x4), self._d(t + dt), bu)
+        h6 = dt / 6
+        return [a + h6 * (p + 2 * q + 2 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
 
     def observer_truth(self, t: float, x, v: float, u: float, deadzone) -> list[float]:
         """What each observer's ``D_hat_i`` converges to at sample time ``t``.
@@ -95,7 +106,19 @@ class StrictFeedbackPlant:
         return truth
 
 
+def _returns_float_list(func: Callable) -> Callable:
+    """Mark a built-in plant function that already returns a list of n floats.
+
+    The plant then calls it directly instead of through the converting, length-checking
+    wrapper that user callables get (a few microseconds per RK4 stage).
+    """
+    func.returns_float_list = True
+    return func
+
+
 def _as_vector_function(spec, n: int, name: str) -> Callable:
+    if callable(spec) and getattr(spec, "returns_float_list", False):
+        return spec
     if callable(spec):
         def vector(arg):
             out = [float(v) for v in spec(arg)]
@@ -113,6 +136,7 @@ def _as_vector_function(spec, n: int, name: str) -> Callable:
 # [reading] f_1 = -x1 - sin x1; f_2 = x1^2 + x1 x2 + x2 cos x1 ("X7" read as x1^2);
 # f_3 = 0.1 x1 x2 exp(-x3) + 0.5 x3 cos(x1 x2) (the exponent is garbled in the OCR).
 
+@_returns_float_list
 def _example1_f(x: Sequence[float]) -> list[float]:
     x1, x2, x3 = x[0], x[1], x[2]
     return [-x1 - math.sin(x1),
@@ -120,6 +144,7 @@ def _example1_f(x: Sequence[float]) -> list[float]:
             0.1 * x1 * x2 * math.exp(-x3) + 0.5 * x3 * math.cos(x1 * x2)]
 
 
+@_returns_float_list
 def _example1_d(t: float) -> list[float]:
     return [0.5 * math.cos(t), math.sin(0.5 * t), math.sin(0.2 * t) + 0.5 * math.cos(0.1 * t)]
 
@@ -152,10 +177,12 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
     D, B, M, K_m, H, N = (c[k] for k in ("D", "B", "M", "K_m", "H", "N"))
     w1, w2, w3 = (float(w) for w in disturbance_frequencies)
 
+    @_returns_float_list
     def f(x):
         return [0.0, -(N / D) * math.sin(x[0]) - (B / D) * x[1],
                 -(K_m / (M * D)) * x[1] - (H / M) * x[2]]
 
+    @_returns_float_list
     def d(t):
         return [0.3 * math.sin(w1 * t), 0.2 * math.sin(w2 * t), 0.3 * math.cos(w3 * t)]
 

@@ -28,6 +28,7 @@ class RBFBasis:
             raise ValueError(f"rbf width must be > 0, got {width!r}")
         self.centres = centres
         self.width = float(width)
+        self._scale = -1.0 / self.width ** 2
 
     @property
     def size(self) -> int:
@@ -40,20 +41,23 @@ class RBFBasis:
         diff = z[None, :] - self.centres[:, None]
         return np.exp(-np.einsum("ji,ji->j", diff, diff) / self.width ** 2)
 
-    def cascade(self, x) -> np.ndarray:
+    def cascade(self, x, out=None) -> np.ndarray:
         """Evaluate ``Phi_i(x_1..x_i)`` for every i at once.
 
         Parameters
         ----------
         x : array_like, shape (n,)
+        out : ndarray, shape (n, N), optional
+            Where to write the result (saves an allocation per sample).
 
         Returns
         -------
         ndarray, shape (n, N)
             Row i-1 is ``Phi_i``; the squared distances accumulate over i.
         """
+        # Five ufunc calls in place: on a 3 x 11 array the call overhead is the cost.
         d = np.subtract.outer(np.asarray(x, dtype=float), self.centres)
         np.multiply(d, d, out=d)
-        np.cumsum(d, axis=0, out=d)
-        np.multiply(d, -1.0 / self.width ** 2, out=d)
-        return np.exp(d, out=d)
+        np.add.accumulate(d, axis=0, out=d)
+        np.multiply(d, self._scale, out=d)
+        return np.exp(d, out=d if out is None else out)

@@ -41,18 +41,10 @@ class Trajectory:
             grown = np.empty((2 * self._data.shape[0], self._data.shape[1]))
             grown[:self._rows] = self._data[:self._rows]
             self._data = grown
-        n = self.n
-        row = self._data[self._rows]
-        row[0] = t
-        row[1:n + 1] = x
-        row[n + 1] = yd
-        row[n + 2] = x[0] - yd
-        row[n + 3] = v
-        row[n + 4] = u
-        base = n + 5
-        for block in (mu, z, d_hat, d_true, w_norm):
-            row[base:base + n] = block
-            base += n
+        # One assignment of the whole row: a numpy call per block would cost more than the
+        # values themselves.
+        self._data[self._rows] = [t, *x, yd, x[0] - yd, v, u, *mu, *z, *d_hat, *d_true,
+                                  *w_norm]
         self._rows += 1
 
     @property

@@ -46,6 +46,8 @@ class RunResult:
 
 def divergence_check(x, bound: float) -> str | None:
     """A one-line reason if the plant state is non-finite or beyond ``bound``."""
+    if all(map(math.isfinite, x)) and max(map(abs, x)) <= bound:
+        return None                      # the common case, without a Python-level loop
     for i, value in enumerate(x):
         if not math.isfinite(value):
             return f"x{i + 1} is not finite ({value})"
@@ -87,19 +89,36 @@ class Loop:
         report_every = max(1, steps // 100)
         start = time.perf_counter()
         k = 0
+        # Bound methods as locals: this loop runs once per sample.
+        command, advance, apply = controller.command, controller.advance, actuator.apply
+        state_is_finite, truth_of, append = (controller.state_is_finite, plant.observer_truth,
+                                             traj.append)
+        step, reference, deadzone, bound = plant.step, self.reference, self.deadzone, self.bound
+        isfinite = math.isfinite
         for k in range(steps):
             t = sample_time(k, dt)
-            out = controller.command(t, x)
-            if not (math.isfinite(out.v) and controller.state_is_finite()):
+            out = command(t, x)
+            if not (isfinite(out.v) and state_is_finite()):
                 diverged_at, diagnosis = t, f"controller command v is not finite at t = {t:g}"
                 break
-            u = actuator.apply(t, out.v)
-            truth = plant.observer_truth(t, x, out.v, u, self.deadzone)
-            traj.append(t, x, self.reference(t), out.v, u, out.mu, out.z, out.d_hat, truth,
-                        out.w_norm)
-            controller.advance(dt)
-            x = plant.step(t, x, u, dt)
-            reason = divergence_check(x, self.bound)
+            u = apply(t, out.v)
+            truth = truth_of(t, x, out.v, u, deadzone)
+            append(t, x, reference(t), out.v, u, out.mu, out.z, out.d_hat, truth, out.w_norm)
+            advance(dt)
+            try:
+                x = step(t, x, u, dt)
+            except (ArithmeticError, ValueError) as exc:
+                # A state still inside the bound can overflow a plant function within the
+                # step (Example 1's exp(-x3) does below x3 = -709): that is a divergence,
+                # reported like one, not a crash. Other ValueErrors are plant bugs.
+                if not (isinstance(exc, ArithmeticError) or str(exc) == "math domain error"):
+                    raise
+                diverged_at = sample_time(k + 1, dt)
+                diagnosis = (f"diverged at t = {diverged_at:g} s: the plant could not be "
+                             f"integrated from x = {[float(f'{v:.6g}') for v in x]} ({exc})")
+                k += 1
+                break
+            reason = divergence_check(x, bound)
             if reason is not None:
                 diverged_at = sample_time(k + 1, dt)
                 diagnosis = f"diverged at t = {diverged_at:g} s: {reason}"
