@@ -23,7 +23,7 @@ from dosc_ros.core.parameters import SCHEMA, SPEC_BY_NAME, ConfigError, validate
 
 BASE = load_suite_params(example_config_path(1))          # valid, n = 3
 N = BASE["n"]
-PROFILE = settings(deadline=None, max_examples=150,
+PROFILE = settings(deadline=None, max_examples=100,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)

@@ -59,6 +59,11 @@ def _node_of(key: str) -> str | None:
     return None
 
 
+def _one_line(exc: Exception) -> str:
+    """The message of ``exc`` on one line (PyYAML's span several: problem, then position)."""
+    return "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+
+
 def read_params_file(path) -> dict[str, dict]:
     """Parse a params file into ``{"*": {...}, "plant": {...}, ...}`` (flat names).
 
@@ -74,12 +79,12 @@ def read_params_file(path) -> dict[str, dict]:
     except OSError as exc:
         raise ConfigError("config", f"cannot read {path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError("config", f"{path} is not valid YAML: {exc}") from None
+        raise ConfigError("config", f"{path} is not valid YAML: {_one_line(exc)}") from None
     except (ValueError, RecursionError) as exc:
         # A scalar YAML cannot build (a date that does not exist, "!!int abc"), text that is
         # not UTF-8, or nesting too deep to parse.
         raise ConfigError("config", f"{path} is not a valid YAML parameter file: "
-                                    f"{type(exc).__name__}: {exc}") from None
+                                    f"{type(exc).__name__}: {_one_line(exc)}") from None
     if not isinstance(document, dict):
         raise ConfigError("config", f"{path}: expected a mapping of node names to "
                                     "ros__parameters blocks")
