@@ -87,10 +87,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "input delay tau(t) = offset + amplitude sin(frequency t) (s)", _AC, minimum=0.0),
     ParamSpec("tau.amplitude", "double", 0.0, "amplitude of the delay's sinusoid (s)", _AC),
     ParamSpec("tau.frequency", "double", 1.0, "frequency of the delay's sinusoid (rad/s)", _AC),
-    ParamSpec("deadzone.m", "double", 1.0, "dead-zone slope m > 0", _AC, positive=True),
-    ParamSpec("deadzone.b_r", "double", 2.0, "dead-zone right break point b_r > 0", _AC,
+    # The plant declares the dead-zone too: its observer ground truth contains D(v) - m v.
+    ParamSpec("deadzone.m", "double", 1.0, "dead-zone slope m > 0", _ALL, positive=True),
+    ParamSpec("deadzone.b_r", "double", 2.0, "dead-zone right break point b_r > 0", _ALL,
               positive=True),
-    ParamSpec("deadzone.b_l", "double", -2.0, "dead-zone left break point b_l < 0", _AC),
+    ParamSpec("deadzone.b_l", "double", -2.0, "dead-zone left break point b_l < 0", _ALL),
     ParamSpec("reference.amplitudes", "double_array", [0.5, 0.5],
               "y_d(t) = sum a_k sin(w_k t + phi_k): amplitudes a_k", _C),
     ParamSpec("reference.frequencies", "double_array", [1.0, 0.5], "frequencies w_k (rad/s)", _C),
@@ -121,6 +122,23 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("omega_init", "string", "zero",
               "[reading] DSC filter initial value: zero (the paper's simulation) or "
               "alpha (omega_i(0) = alpha_{i-1}(0), eq. 11)", _C, choices=("zero", "alpha")),
+    # -- node-only parameters (the ROS node suite; the offline simulator ignores them) --
+    ParamSpec("mode", "string", "lockstep",
+              "lockstep: the plant advances a sample only when its torque has come; "
+              "realtime: the plant integrates on a wall-clock timer", _ALL,
+              choices=("lockstep", "realtime")),
+    ParamSpec("silence_timeout", "double", 5.0,
+              "seconds a node waits for its expected input before reporting the upstream "
+              "node silent", _ALL, positive=True),
+    ParamSpec("retry_period", "double", 0.5,
+              "lock-step: seconds after which the plant re-publishes state k when torque k "
+              "has not come (the other nodes answer a repeat from their cache)", ("plant",),
+              positive=True),
+    ParamSpec("autostart", "bool", True,
+              "start the loop once the plant's links are matched (false: wait for a "
+              "message on plant/start)", ("plant",)),
+    ParamSpec("publish_clock", "bool", True,
+              "publish the simulated time on /clock (rosgraph_msgs/Clock)", ("plant",)),
     # --- the predictor method (shared/docs/predictor.md; dosc_ros/core/predictor.py) ---
     ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
               "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),

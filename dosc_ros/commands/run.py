@@ -1,0 +1,147 @@
+"""Run the controller as three ROS 2 node processes (plant, actuator, controller).
+
+Starts the nodes as child processes (no launch files), waits until they have
+discovered each other, runs the loop lock-step (the default: the same numbers
+as `simulate`) or in real time, records the topics, and writes trajectory.csv,
+summary.json (with the mode) and the figures to --out. Every child is ended
+on success, failure, Ctrl-C and SIGTERM. Exit status: 0 finished,
+3 diverged (data up to the divergence kept), 1 a node died or fell silent
+(data so far kept, the node named), 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, CommandLineError
+from .common import Progress, add_run_arguments, make_out_dir, params_from_args
+
+
+def add_arguments(parser) -> None:
+    add_run_arguments(parser, default_out="results/run")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep (deterministic, = simulate) or realtime (wall clock)")
+    parser.add_argument("--namespace", default="/dosc",
+                        help="ROS namespace of the suite (default /dosc)")
+    parser.add_argument("--discovery-timeout", type=float, default=30.0,
+                        help="seconds to wait for the nodes to find each other")
+    parser.add_argument("--silence-timeout", type=float, default=None,
+                        help="seconds without progress before a node is reported silent")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM to the entry script, handled as Ctrl-C is."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def main(args) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from ..core.simulator import sample_count
+    from ..ros.executors import make_executor
+    from ..ros.processes import NodeProcesses, write_params_file
+    from ..ros.recorder import Recorder
+    from ..ros.supervisor import SuiteError, Supervisor
+    from .simulate import report_line, write_outputs
+
+    overrides = {"mode": args.mode}
+    if args.silence_timeout is not None:
+        if not args.silence_timeout > 0:
+            raise CommandLineError("--silence-timeout: expected a number > 0")
+        overrides["silence_timeout"] = args.silence_timeout
+    params = params_from_args(args)
+    from ..core.parameters import validate
+    params = validate({**params, **overrides})
+    namespace = "/" + args.namespace.strip("/")
+    out_dir = make_out_dir(args.out)
+    params_file = write_params_file(out_dir / "ros_params.yaml", params)
+    steps = sample_count(params["duration"], params["dt"])
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    previous_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    executor = make_executor(context)
+    recorder = None
+    outcome = None
+    processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env)
+    try:
+        recorder = Recorder(params["n"], steps, params["mode"], context=context,
+                            namespace=namespace, node_name="run_recorder")
+        executor.add_node(recorder)
+        processes.start()
+        print(f"started plant, actuator, controller (pids {processes.pids}) in {namespace}, "
+              f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}", file=sys.stderr)
+        supervisor = Supervisor(recorder, executor, params, alive=processes.ended)
+        try:
+            supervisor.wait_for_discovery(args.discovery_timeout)
+        except SuiteError as exc:
+            print(f"dosc-ros run: error: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+        progress = Progress(f"run example {args.example} ({params['mode']})")
+        supervisor.start()
+        outcome = supervisor.run()
+        progress.close()
+    except KeyboardInterrupt:
+        print("dosc-ros run: interrupted; stopping the nodes", file=sys.stderr)
+        if recorder is not None and outcome is None:
+            outcome = Supervisor(recorder, executor, params)._outcome(
+                "interrupted", "interrupted", 0.0)
+    finally:
+        codes = processes.stop()
+        signal.signal(signal.SIGTERM, previous_term)
+    try:
+        if outcome is None:
+            return EXIT_INTERRUPTED
+        summary = _summary(outcome, params, args, namespace, env, codes)
+        write_outputs(out_dir, outcome.result.trajectory, summary,
+                      figures=not args.no_figures)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        if recorder is not None:
+            recorder.destroy_node()
+        rclpy.try_shutdown(context=context)
+    print(f"wrote {out_dir}/trajectory.csv, summary.json"
+          + ("" if args.no_figures else " and figures"), file=sys.stderr)
+    if outcome.state == "finished":
+        print(report_line(summary))
+        return EXIT_OK
+    if outcome.state == "diverged":
+        print(report_line(summary), file=sys.stderr)
+        return EXIT_DIVERGED
+    if outcome.state == "interrupted":
+        return EXIT_INTERRUPTED
+    print(f"dosc-ros run: error: {outcome.fault}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def _summary(outcome, params, args, namespace, env, codes) -> dict:
+    from ..core.simulator import summarise
+
+    plant = outcome.plant_status or {}
+    fields = {
+        "example": args.example,
+        "mode": params["mode"],
+        "namespace": namespace,
+        "ros_domain_id": int(env.get("ROS_DOMAIN_ID", "0") or 0),
+        "outcome": outcome.state,
+        "fault": outcome.fault,
+        "node_exit_codes": codes,
+        "rejected": {role: (status or {}).get("counters")
+                     for role, status in outcome.recorder_status.items()},
+    }
+    if params["mode"] == "realtime":
+        for key in ("latency_median_s", "latency_p99_s", "latency_samples", "late", "missed"):
+            fields[key] = plant.get(key)
+        fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")
+    else:
+        fields["repeats"] = plant.get("repeats")
+    return summarise(outcome.result, params, **fields)

@@ -1,0 +1,87 @@
+"""The actuator node: the dead-zone and the input delay between controller and plant.
+
+Takes ``controller/command`` (k, t, v), records ``D(v)`` at the command's
+time stamp ``t_k`` and releases ``D(v(t_k - tau(t_k)))`` on
+``actuator/torque`` as (k, t, u, v, D(v)): the torque carries the command
+it answers, so the plant's observer ground truth needs no second topic. In
+lock-step a repeated command is answered from the cache and a command for
+any sample but the next is refused; in real time any newer command is
+taken (release by time stamp).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from std_msgs.msg import Float64MultiArray
+
+from ..core.actuator import Actuator
+from ..core.builders import make_deadzone_from_params, make_delay_from_params
+from ..core.simulator import sample_time
+from ..ros.base import SuiteNode, run_node
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, MessageError, check_array,
+                            make_array_message, sample_index)
+
+
+class ActuatorNode(SuiteNode):
+    """The actuator node (see the module docstring)."""
+
+    def __init__(self, params: dict | None = None, **kwargs):
+        super().__init__("actuator", params, **kwargs)
+        p = self.params
+        self.deadzone = make_deadzone_from_params(p)
+        self.actuator = Actuator(self.deadzone, make_delay_from_params(p))
+        self.dt = p["dt"]
+        self.last_k = -1
+        self.last_command_at = None   # monotonic time of the last accepted command (watchdog)
+        self._torque_msg = make_array_message(TORQUE_FIELDS)
+        self._command_size = len(COMMAND_FIELDS)
+        self.torque_pub = self.create_publisher(Float64MultiArray, TOPICS["torque"],
+                                                self.profile("loop"))
+        self.command_sub = self.create_subscription(Float64MultiArray, TOPICS["command"],
+                                                    self.on_command, self.profile("command"))
+        self.publish_status("running", k=-1)
+
+    def on_command(self, msg) -> None:
+        data = msg.data
+        try:
+            check_array(data, self._command_size, TOPICS["command"])
+            k = sample_index(data[0], TOPICS["command"])
+        except MessageError as exc:
+            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+            return
+        t = sample_time(k, self.dt)
+        if data[1] != t:
+            self.reject("time", f"command k = {k} carries t = {data[1]!r}, expected {t!r}")
+            return
+        if k == self.last_k:
+            self.counters["duplicate"] += 1  # a repeat: answer it from the cache
+            self.torque_pub.publish(self._torque_msg)
+            return
+        if k < self.last_k:
+            self.reject("stale", f"command for sample {k} after sample {self.last_k}")
+            return
+        if self.mode != "realtime" and k != self.last_k + 1:
+            self.reject("future", f"command for sample {k} while expecting {self.last_k + 1}")
+            return
+        v = data[2]
+        u = self.actuator.apply(t, v)
+        self.last_k = k
+        self.last_command_at = time.monotonic()
+        out = self._torque_msg.data
+        out[0] = k
+        out[1] = t
+        out[2] = u
+        out[3] = v
+        out[4] = self.deadzone(v)
+        self.torque_pub.publish(self._torque_msg)
+
+
+def main(argv=None) -> int:
+    """``actuator_node [--ros-args ...]``."""
+    return run_node(ActuatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""The controller node: the DSC, the observers and the auxiliary system over ROS 2.
+
+Takes ``plant/state`` (k, t, x), answers with ``controller/command`` (k, t,
+v), then publishes ``controller/estimates`` (D_hat) and
+``controller/internals`` (z, mu, ||W||, the virtual controls and the
+method's extras). In lock-step the controller integrates its own states
+right after publishing the command (the same ``command`` / ``advance`` order
+as the offline simulator, while the actuator and plant work); a repeated
+state is answered from the cache and a state for any sample but the next is
+refused. In real time it acts on the newest state: the states are
+integrated over the time since the last command just before the next one.
+
+Live tuning: the gains (``live`` in the schema) may be set through the
+standard parameter services; a change is validated as a whole parameter set
+and tried on a copy of the controller in the on-set callback (refused with
+the reason otherwise) and applied at the next sample boundary.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+
+from rcl_interfaces.msg import SetParametersResult
+from std_msgs.msg import Float64MultiArray
+
+from ..core.builders import make_controller_from_params
+from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
+from ..core.simulator import sample_time
+from ..ros.base import SuiteNode, run_node
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, check_array,
+                            estimate_fields, flatten_extras, internals_fields,
+                            make_array_message, sample_index, state_fields)
+from ..ros.parameters import changed_values
+
+
+class ControllerNode(SuiteNode):
+    """The controller node (see the module docstring).
+
+    Parameters
+    ----------
+    params : dict, optional
+        Injected parameter values.
+    controller : object, optional
+        A controller object replacing ``make_controller_from_params(params)``.
+    **kwargs
+        See :class:`dosc_ros.ros.base.SuiteNode`.
+    """
+
+    def __init__(self, params: dict | None = None, controller=None, **kwargs):
+        super().__init__("controller", params, **kwargs)
+        p = self.params
+        self.controller = controller if controller is not None \
+            else make_controller_from_params(p)
+        self.n = p["n"]
+        self.dt = p["dt"]
+        self.last_k = -1
+        self.applied_changes = []   # (k, {name: value}) of live changes, in order
+        self._pending = None
+        self._deferred_advance = False
+        self._state_size = len(state_fields(self.n))
+        self._command_msg = make_array_message(COMMAND_FIELDS)
+        self._estimates_msg = make_array_message(estimate_fields(self.n))
+        self._internals_msg = None
+        self._internals_keys = None
+        self.command_pub = self.create_publisher(Float64MultiArray, TOPICS["command"],
+                                                 self.profile("command"))
+        self.estimates_pub = self.create_publisher(Float64MultiArray, TOPICS["estimates"],
+                                                   self.profile("record"))
+        self.internals_pub = self.create_publisher(Float64MultiArray, TOPICS["internals"],
+                                                   self.profile("record"))
+        self.state_sub = self.create_subscription(Float64MultiArray, TOPICS["state"],
+                                                  self.on_state, self.profile("loop"))
+        self.add_on_set_parameters_callback(self.check_parameters)
+        self.add_post_set_parameters_callback(self.accept_parameters)
+        self.publish_status("running", k=-1)
+
+    # -- live parameters ----------------------------------------------------------
+    def check_parameters(self, parameters) -> SetParametersResult:
+        """On-set: refuse a change that breaks a rule or that the controller cannot apply."""
+        changes = changed_values(parameters)
+        for name in changes:
+            spec = SPEC_BY_NAME.get(name)
+            if spec is not None and not spec.live:
+                return SetParametersResult(successful=False,
+                                           reason=f"{name}: cannot change while running")
+        candidate = {**self.params, **(self._pending or {}), **changes}
+        try:
+            candidate = validate(candidate)
+            copy.deepcopy(self.controller).set_parameters(candidate)
+        except (ConfigError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def accept_parameters(self, parameters) -> None:
+        """Post-set: queue the accepted change for the next sample boundary."""
+        self._pending = {**(self._pending or {}), **changed_values(parameters)}
+
+    def _apply_pending(self, k: int) -> None:
+        changes, self._pending = self._pending, None
+        self.params = validate({**self.params, **changes})
+        self.controller.set_parameters(self.params)
+        self.applied_changes.append((k, changes))
+        self.get_logger().info(f"applied {sorted(changes)} from sample {k}")
+
+    # -- the loop -----------------------------------------------------------------
+    def on_state(self, msg) -> None:
+        data = msg.data
+        try:
+            check_array(data, self._state_size, TOPICS["state"])
+            k = sample_index(data[0], TOPICS["state"])
+        except MessageError as exc:
+            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+            return
+        if self.state != "running":
+            self.reject("after_end", f"state for sample {k} while {self.state}")
+            return
+        t = sample_time(k, self.dt)
+        if data[1] != t:
+            self.reject("time", f"state k = {k} carries t = {data[1]!r}, expected {t!r}")
+            return
+        if k == self.last_k:
+            self.counters["duplicate"] += 1  # a repeat: answer it from the cache
+            self.command_pub.publish(self._command_msg)
+            return
+        if k < self.last_k:
+            self.reject("stale", f"state for sample {k} after sample {self.last_k}")
+            return
+        if self.mode != "realtime" and k != self.last_k + 1:
+            self.reject("future", f"state for sample {k} while expecting {self.last_k + 1}")
+            return
+        controller = self.controller
+        if self._deferred_advance:
+            controller.advance((k - self.last_k) * self.dt)
+            self._deferred_advance = False
+        if self._pending:
+            self._apply_pending(k)
+        out = controller.command(t, data[2:])
+        if not (math.isfinite(out.v) and controller.state_is_finite()):
+            self.diagnosis = f"controller command v is not finite at t = {t:g}"
+            self.get_logger().error(self.diagnosis)
+            self.publish_status("diverged", k=k, diverged_at=t, diagnosis=self.diagnosis)
+            return
+        self.last_k = k
+        cmd = self._command_msg.data
+        cmd[0] = k
+        cmd[1] = t
+        cmd[2] = out.v
+        self.command_pub.publish(self._command_msg)
+        if self.mode == "realtime":
+            self._deferred_advance = True
+        else:
+            controller.advance(self.dt)
+        self._publish_signals(k, t, out)
+
+    def _publish_signals(self, k: int, t: float, out) -> None:
+        est = self._estimates_msg
+        est.data[0] = k
+        est.data[1] = t
+        est.data[2:] = _doubles(out.d_hat)
+        self.estimates_pub.publish(est)
+        extras = out.extras or {}
+        if self._internals_keys != tuple(extras):
+            self._internals_keys = tuple(extras)
+            self._internals_msg = make_array_message(internals_fields(self.n, extras))
+        yd = self.controller.reference(t)
+        values = [k, t, out.v, yd, out.u_delayed, *out.z, *out.mu, *out.d_hat, *out.w_norm,
+                  *out.alpha]
+        if extras:
+            values += flatten_extras(extras)
+        self._internals_msg.data = _doubles(values)
+        self.internals_pub.publish(self._internals_msg)
+
+
+def _doubles(values):
+    import array
+    return array.array("d", values)
+
+
+def main(argv=None) -> int:
+    """``controller_node [--ros-args ...]``."""
+    return run_node(ControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

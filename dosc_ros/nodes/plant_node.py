@@ -1,0 +1,271 @@
+"""The plant node: integrates the plant, publishes its state, takes the applied torque.
+
+Lock-step (default): the plant owns time (``t_k = k dt``). It publishes
+``plant/state`` for sample k and waits for ``actuator/torque`` for the same k;
+with exactly that torque it publishes ``plant/disturbance_truth`` for k,
+integrates one RK4 step, publishes ``/clock`` and the state k+1. A torque for
+another sample is refused (counted), so no step is lost or applied twice; a
+state whose torque does not come within ``retry_period`` is published again
+(the other nodes answer a repeat from their cache), and after
+``silence_timeout`` the plant stops and reports itself stalled.
+
+Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
+the past sample with the torque that answered it if it came in time (else
+the last torque, counted as missed) and publishes the new state; it reports
+the state-to-torque latency and the late/missed counts in its status.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from std_msgs.msg import Empty, Float64MultiArray
+
+from ..core.builders import make_deadzone_from_params, make_plant_from_params
+from ..core.simulator import divergence_check, sample_count, sample_time
+from ..ros.base import SuiteNode, run_node
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, MessageError, check_array,
+                            make_array_message, sample_index, state_fields, truth_fields)
+
+try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
+    from rosgraph_msgs.msg import Clock as ClockMsg
+except ImportError:  # pragma: no cover
+    ClockMsg = None
+
+
+class PlantNode(SuiteNode):
+    """The plant simulator node (see the module docstring)."""
+
+    def __init__(self, params: dict | None = None, **kwargs):
+        super().__init__("plant", params, **kwargs)
+        p = self.params
+        self.plant = make_plant_from_params(p)
+        self.deadzone = make_deadzone_from_params(p)
+        self.n = self.plant.n
+        self.dt = p["dt"]
+        self.steps = sample_count(p["duration"], self.dt)
+        self.bound = p["divergence_bound"]
+        self.k = 0
+        self.x = list(self.plant.x0)
+        self.u_held, self.v_held = 0.0, 0.0
+        self.diverged_at = None
+        self.diagnosis = None
+        self._state_msg = make_array_message(state_fields(self.n))
+        self._truth_msg = make_array_message(truth_fields(self.n))
+        self._torque_size = len(TORQUE_FIELDS)
+        self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"],
+                                               self.profile("loop"))
+        self.truth_pub = self.create_publisher(Float64MultiArray, TOPICS["disturbance_truth"],
+                                               self.profile("record"))
+        self.clock_pub = None
+        if p["publish_clock"] and ClockMsg is not None:
+            self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+            self._clock_msg = ClockMsg()
+        self.torque_sub = self.create_subscription(Float64MultiArray, TOPICS["torque"],
+                                                   self.on_torque, self.profile("loop"))
+        self.start_sub = self.create_subscription(Empty, TOPICS["start"], self.on_start,
+                                                  self.profile("start"))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_progress = time.monotonic()
+        self._last_publish = time.monotonic()
+        self.repeats = 0
+        # Real-time bookkeeping: publish time of each state, arrival latency of each torque.
+        self._published_at = np.full(self.steps + 1, math.nan)
+        self.latency = np.full(self.steps + 1, math.nan)
+        self.late = 0
+        self.missed = 0
+        self._pending = None  # real time: the torque that answered the current state
+        self._t0 = None
+        self._tick_timer = None
+        self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
+        self.publish_status("waiting", k=0, steps=self.steps)
+
+    # -- start ------------------------------------------------------------------
+    def links_ready(self) -> bool:
+        """Whether every link of the loop has a publisher and a subscriber (graph view)."""
+        return (self.state_pub.get_subscription_count() >= 1
+                and self.torque_sub.get_publisher_count() >= 1
+                and self.count_publishers(self._resolve(TOPICS["command"])) >= 1
+                and self.count_subscribers(self._resolve(TOPICS["command"])) >= 1)
+
+    def _resolve(self, relative: str) -> str:
+        ns = self.get_namespace().rstrip("/")
+        return f"{ns}/{relative}"
+
+    def on_start(self, _msg=None) -> None:
+        if self.state != "waiting":
+            return
+        self.publish_status("running", k=0, steps=self.steps)
+        self._last_progress = time.monotonic()
+        if self.mode == "realtime":
+            self._t0 = time.monotonic()
+            self._publish_state()
+            self._tick_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
+        else:
+            self._publish_state()
+
+    def on_watch(self) -> None:
+        """Start-up (autostart), lock-step repeats and the silence watchdog."""
+        now = time.monotonic()
+        if self.state == "waiting":
+            if self.params["autostart"] and self.links_ready():
+                self.on_start()
+            return
+        if self.state != "running" or self.mode == "realtime":
+            return
+        if now - self._last_progress > self.params["silence_timeout"]:
+            self.diagnosis = (f"no torque for sample {self.k} within "
+                              f"{self.params['silence_timeout']:g} s (controller or actuator "
+                              "silent)")
+            self.get_logger().error(self.diagnosis)
+            self._stop("stalled")
+        elif now - self._last_publish > self.params["retry_period"]:
+            self.repeats += 1
+            self._publish_state()
+
+    # -- the loop ---------------------------------------------------------------
+    def _publish_state(self) -> None:
+        k = self.k
+        msg = self._state_msg
+        msg.data[0] = k
+        msg.data[1] = sample_time(k, self.dt)
+        msg.data[2:] = self._x_array()
+        self._last_publish = time.monotonic()
+        self._published_at[k] = self._last_publish
+        self.state_pub.publish(msg)
+
+    def _x_array(self):
+        import array
+        return array.array("d", self.x)
+
+    def _parse_torque(self, msg):
+        """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
+        data = msg.data
+        try:
+            check_array(data, self._torque_size, TOPICS["torque"])
+            k = sample_index(data[0], TOPICS["torque"])
+        except MessageError as exc:
+            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+            return None
+        if data[1] != sample_time(k, self.dt):
+            self.reject("time", f"torque k = {k} carries t = {data[1]!r}, expected "
+                                f"{sample_time(k, self.dt)!r}")
+            return None
+        return k, data[2], data[3]
+
+    def on_torque(self, msg) -> None:
+        parsed = self._parse_torque(msg)
+        if parsed is None:
+            return
+        k, u, v = parsed
+        if self.state != "running":
+            self.reject("after_end", f"torque for sample {k} while {self.state}")
+            return
+        if self.mode == "realtime":
+            self._realtime_torque(k, u, v)
+            return
+        if k < self.k:
+            self.reject("duplicate", f"torque for sample {k} already applied (now at {self.k})")
+            return
+        if k > self.k:
+            self.reject("future", f"torque for sample {k} while waiting for {self.k}")
+            return
+        self._integrate(u, v)
+        if self.state == "running":
+            self._publish_state()
+
+    def _integrate(self, u: float, v: float) -> None:
+        """Apply ``u`` over sample ``self.k`` (the simulator's order), then advance k."""
+        k = self.k
+        t = sample_time(k, self.dt)
+        truth = self.plant.observer_truth(t, self.x, v, u, self.deadzone)
+        msg = self._truth_msg
+        msg.data[0] = k
+        msg.data[1] = t
+        msg.data[2:] = _doubles(truth + [u, v])
+        self.truth_pub.publish(msg)
+        self.x = self.plant.step(t, self.x, u, self.dt)
+        self.k = k + 1
+        self._last_progress = time.monotonic()
+        t_next = sample_time(self.k, self.dt)
+        reason = divergence_check(self.x, self.bound)
+        if reason is not None:
+            self.diverged_at = t_next
+            self.diagnosis = f"diverged at t = {t_next:g} s: {reason}"
+            self.get_logger().error(self.diagnosis)
+            self._stop("diverged")
+            return
+        if self.clock_pub is not None:
+            seconds = math.floor(t_next)
+            self._clock_msg.clock.sec = int(seconds)
+            self._clock_msg.clock.nanosec = min(int(round((t_next - seconds) * 1e9)),
+                                                999_999_999)
+            self.clock_pub.publish(self._clock_msg)
+        if self.k >= self.steps:
+            self._stop("finished")
+
+    def _stop(self, state: str) -> None:
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+        self.publish_status(state, k=self.k, steps=self.steps, diverged_at=self.diverged_at,
+                            diagnosis=self.diagnosis, repeats=self.repeats,
+                            **self.realtime_figures())
+
+    # -- real time ----------------------------------------------------------------
+    def _realtime_torque(self, k: int, u: float, v: float) -> None:
+        now = time.monotonic()
+        if k <= self.steps and not math.isnan(self._published_at[k]) \
+                and math.isnan(self.latency[k]):
+            self.latency[k] = now - self._published_at[k]
+        if k == self.k:
+            self._pending = (u, v)
+        elif k < self.k:
+            self.late += 1  # it came after its sample's deadline: the plant held the last one
+
+    def on_tick(self) -> None:
+        """Integrate every sample whose deadline has passed, then publish the newest state."""
+        if self.state != "running":
+            return
+        due = int((time.monotonic() - self._t0) / self.dt)
+        if due <= self.k:
+            return
+        while self.k < due and self.state == "running":
+            if self._pending is not None:
+                self.u_held, self.v_held = self._pending
+            else:
+                self.missed += 1
+            self._pending = None
+            self._integrate(self.u_held, self.v_held)
+        if self.state == "running":
+            self._publish_state()
+
+    def realtime_figures(self) -> dict:
+        """Latency median / p99 (s) and late / missed counts (real time only)."""
+        if self.mode != "realtime":
+            return {}
+        got = self.latency[~np.isnan(self.latency)]
+        return {
+            "latency_median_s": float(np.median(got)) if got.size else None,
+            "latency_p99_s": float(np.percentile(got, 99)) if got.size else None,
+            "latency_samples": int(got.size),
+            "late": self.late,
+            "missed": self.missed,
+        }
+
+
+def _doubles(values):
+    import array
+    return array.array("d", values)
+
+
+def main(argv=None) -> int:
+    """``plant_node [--ros-args ...]``."""
+    return run_node(PlantNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""What the three suite nodes share: parameters, counters, rejections, status, ``main``.
+
+A suite node is an ``rclpy.node.Node`` whose whole set-up happens in
+``__init__``; tests build it with a private context, injected parameters and
+QoS, and spin it on their own executor. Bad input is never fatal: each
+rejected message is counted by reason (``counters``) and logged, throttled.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ..core.parameters import ConfigError
+from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from .messages import TOPICS, MessageError
+from .parameters import declare_node_parameters
+
+DEFAULT_NAMESPACE = "/dosc"
+#: Rejection reasons every node counts (issue 5 adds its own on top).
+REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate", "after_end")
+
+
+class SuiteNode(Node):
+    """Base of the plant, actuator and controller nodes.
+
+    Parameters
+    ----------
+    role : str
+        ``plant``, ``actuator`` or ``controller`` (selects the parameters).
+    params : dict, optional
+        Parameter values injected by the caller (``--ros-args`` still win).
+    context : rclpy.Context, optional
+    namespace : str
+        Default ``/dosc``; ``-r __ns:=/other`` on the command line replaces it.
+    node_name : str, optional
+        Default ``role``.
+    qos : dict, optional
+        Role name (``loop``, ``command``, ``record``, ``status``) -> QoSProfile replacing the
+        suite's default profile for that role.
+    **node_kwargs
+        Passed to ``rclpy.node.Node`` (e.g. ``cli_args``, ``parameter_overrides``).
+    """
+
+    def __init__(self, role: str, params: dict | None = None, *, context=None,
+                 namespace: str = DEFAULT_NAMESPACE, node_name: str | None = None,
+                 qos: dict | None = None, **node_kwargs):
+        super().__init__(node_name or role, namespace=namespace, context=context,
+                         **node_kwargs)
+        self.role = role
+        self.qos_overrides = dict(qos or {})
+        self.params = declare_node_parameters(self, role, params)
+        self.mode = self.params["mode"]
+        self.counters = {reason: 0 for reason in REJECT_REASONS}
+        self._last_log = {}
+        self.state = "ready"
+        self.status_pub = self.create_publisher(String, TOPICS[f"{role}_status"],
+                                                self.profile("status"))
+
+    # -- helpers ---------------------------------------------------------------
+    def profile(self, role: str, default=None):
+        """The QoS profile of ``role``: an injected one, else ``default``, else the suite's."""
+        if role in self.qos_overrides:
+            return self.qos_overrides[role]
+        if default is not None:
+            return default
+        from . import qos
+        return {"loop": qos.loop_qos(self.mode), "command": qos.command_qos(self.mode),
+                "record": qos.record_qos(), "status": qos.status_qos(),
+                "start": qos.start_qos()}[role]
+
+    def reject(self, reason: str, error: MessageError | str, period: float = 2.0) -> None:
+        """Count a refused message under ``reason`` and log it, at most once per ``period``."""
+        self.counters[reason] = self.counters.get(reason, 0) + 1
+        now = time.monotonic()
+        if now - self._last_log.get(reason, -1e9) >= period:
+            self._last_log[reason] = now
+            self.get_logger().warning(f"rejected ({reason}, {self.counters[reason]} so far): "
+                                      f"{error}")
+
+    def publish_status(self, state: str, **fields) -> None:
+        """Publish this node's status word as JSON on ``<role>/status`` (transient local)."""
+        self.state = state
+        body = {"node": self.role, "state": state, "counters": self.counters, **fields}
+        self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
+
+
+def run_node(node_class, argv=None) -> int:
+    """``main()`` of a node: init, build, spin until shutdown (Ctrl-C / SIGTERM), clean up."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .executors import make_executor
+
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    executor = None
+    try:
+        try:
+            node = node_class()
+        except ConfigError as exc:
+            print(f"{node_class.__name__}: configuration error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        executor = make_executor()
+        executor.add_node(node)
+        # spin_once in a loop: EventsExecutor.spin() (Kilted) busy-waits and ignores SIGINT here.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+        return EXIT_OK
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_OK
+    except Exception as exc:  # noqa: BLE001 - a node must say why it stops
+        print(f"{node_class.__name__}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,49 @@
+"""The three nodes and a recorder in one process under one executor (tests, benchmark)."""
+
+from __future__ import annotations
+
+from ..core.simulator import sample_count
+from .executors import make_executor
+from .recorder import Recorder
+from .supervisor import Outcome, Supervisor
+
+
+def run_in_process(params: dict, context, namespace: str = "/dosc",
+                   discovery_timeout: float = 10.0, executor=None) -> Outcome:
+    """Run ``params`` lock-step (or real time) with the three nodes in this process.
+
+    Parameters
+    ----------
+    params : dict
+        Validated suite parameters.
+    context : rclpy.Context
+        An initialised context (the test's private one).
+    """
+    from ..nodes.actuator_node import ActuatorNode
+    from ..nodes.controller_node import ControllerNode
+    from ..nodes.plant_node import PlantNode
+
+    own_executor = executor is None
+    executor = executor or make_executor(context)
+    node_params = {**params, "autostart": False}
+    nodes = []
+    try:
+        for cls in (PlantNode, ActuatorNode, ControllerNode):
+            nodes.append(cls(node_params, context=context, namespace=namespace))
+        recorder = Recorder(params["n"], sample_count(params["duration"], params["dt"]),
+                            params["mode"], context=context, namespace=namespace)
+        nodes.append(recorder)
+        for node in nodes:
+            executor.add_node(node)
+        supervisor = Supervisor(recorder, executor, params)
+        supervisor.wait_for_discovery(discovery_timeout)
+        supervisor.start()
+        outcome = supervisor.run()
+        outcome.nodes = {node.get_name(): node for node in nodes}
+        return outcome
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        if own_executor:
+            executor.shutdown(timeout_sec=1.0)

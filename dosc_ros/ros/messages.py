@@ -1,0 +1,133 @@
+"""Field layouts of the suite's ``std_msgs/msg/Float64MultiArray`` topics.
+
+Every array message carries one ``layout.dim`` entry whose ``label`` names the
+fields in order (``"k,t,x1,x2,x3"``), ``size`` is the field count and
+``stride`` the same, so ``ros2 topic echo`` output reads without the source.
+The first two fields are always the sample index ``k`` (a float holding an
+integer) and the sample time ``t = k dt`` (simulated seconds).
+"""
+
+from __future__ import annotations
+
+import array
+import math
+
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+#: Topic names relative to the suite's namespace (``plant/state`` on a node in ``/dosc`` is
+#: ``/dosc/plant/state``); only ``/clock`` is absolute.
+TOPICS = {
+    "state": "plant/state",
+    "disturbance_truth": "plant/disturbance_truth",
+    "plant_status": "plant/status",
+    "start": "plant/start",
+    "command": "controller/command",
+    "estimates": "controller/estimates",
+    "internals": "controller/internals",
+    "controller_status": "controller/status",
+    "torque": "actuator/torque",
+    "actuator_status": "actuator/status",
+}
+
+
+def numbered(stem: str, count: int, first: int = 1) -> list[str]:
+    """``[stem1, stem2, ...]``."""
+    return [f"{stem}{i}" for i in range(first, first + count)]
+
+
+def state_fields(n: int) -> list[str]:
+    """``k, t, x1..xn``: the plant state at sample k."""
+    return ["k", "t"] + numbered("x", n)
+
+
+COMMAND_FIELDS = ["k", "t", "v"]
+#: The torque for sample k carries the command it answers, so the plant needs one input.
+TORQUE_FIELDS = ["k", "t", "u", "v", "Dv"]
+
+
+def truth_fields(n: int) -> list[str]:
+    """``k, t, Dtrue1..Dtruen, u, v``: what D_hat should follow, and the inputs it used."""
+    return ["k", "t"] + numbered("Dtrue", n) + ["u", "v"]
+
+
+def estimate_fields(n: int) -> list[str]:
+    return ["k", "t"] + numbered("Dhat", n)
+
+
+def internals_fields(n: int, extras: dict | None = None) -> list[str]:
+    """``k, t, v, yd, u_delayed, z.., mu.., Dhat.., Wnorm.., alpha1..alpha_{n-1}``, then extras.
+
+    An extra named ``name`` is one field ``name`` for a float and
+    ``name1..namem`` for a list of m floats.
+    """
+    fields = ["k", "t", "v", "yd", "u_delayed"]
+    for stem in ("z", "mu", "Dhat", "Wnorm"):
+        fields += numbered(stem, n)
+    fields += numbered("alpha", n - 1)
+    for name, value in (extras or {}).items():
+        if isinstance(value, (list, tuple)):
+            fields += numbered(name, len(value))
+        else:
+            fields.append(name)
+    return fields
+
+
+def flatten_extras(extras: dict) -> list[float]:
+    """The values of ``extras`` in :func:`internals_fields` order."""
+    out: list[float] = []
+    for value in extras.values():
+        if isinstance(value, (list, tuple)):
+            out.extend(float(v) for v in value)
+        else:
+            out.append(float(value))
+    return out
+
+
+def make_array_message(fields: list[str]) -> Float64MultiArray:
+    """A preallocated message whose layout labels ``fields``; fill ``data`` and publish."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=",".join(fields), size=len(fields),
+                                          stride=len(fields))]
+    msg.layout.data_offset = 0
+    msg.data = array.array("d", [0.0] * len(fields))
+    return msg
+
+
+def fill(msg: Float64MultiArray, values) -> Float64MultiArray:
+    """Put ``values`` (floats) in ``msg.data`` without the per-element checks of a list."""
+    msg.data = array.array("d", values)
+    return msg
+
+
+def labels(msg: Float64MultiArray) -> list[str]:
+    """The field names a message's layout declares (empty if it has none)."""
+    if not msg.layout.dim:
+        return []
+    return msg.layout.dim[0].label.split(",")
+
+
+class MessageError(ValueError):
+    """A message that breaks its topic's layout; the text says what is wrong."""
+
+
+def check_array(data, size: int, topic: str) -> None:
+    """Refuse a message of the wrong length or with a non-finite value.
+
+    Raises
+    ------
+    MessageError
+        Naming the topic and the fault (``length`` or ``non-finite``).
+    """
+    if len(data) != size:
+        raise MessageError(f"{topic}: expected {size} values, got {len(data)}")
+    for value in data:
+        if not math.isfinite(value):
+            raise MessageError(f"{topic}: non-finite value {value!r}")
+
+
+def sample_index(value: float, topic: str) -> int:
+    """The integer sample index carried as a float; refuse a fractional or negative one."""
+    k = int(value)
+    if k != value or k < 0:
+        raise MessageError(f"{topic}: sample index k = {value!r} is not a non-negative integer")
+    return k

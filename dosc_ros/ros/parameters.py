@@ -1,0 +1,100 @@
+"""Declaring the suite's parameters on a node from :data:`dosc_ros.core.parameters.SCHEMA`.
+
+Each node declares exactly the specs whose ``nodes`` name it, with a
+``ParameterDescriptor`` built from the spec (type, description, a range for
+positive or bounded scalars, ``read_only`` for parameters that cannot change
+while a run is going). Values come, in rising priority, from the schema's
+defaults, the ``params`` a caller injects (tests), and ``--ros-args`` /
+``--params-file`` overrides; the result is validated with the same
+:func:`dosc_ros.core.parameters.validate` as the config loader.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+
+from ..core.parameters import ConfigError, ParamSpec, node_parameters, validate
+
+_TYPES = {
+    "double": ParameterType.PARAMETER_DOUBLE,
+    "integer": ParameterType.PARAMETER_INTEGER,
+    "string": ParameterType.PARAMETER_STRING,
+    "bool": ParameterType.PARAMETER_BOOL,
+    "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+}
+_INT_MAX = 2 ** 63 - 1
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ``ParameterDescriptor`` of one spec."""
+    text = spec.description
+    if spec.choices:
+        text += f" (one of: {', '.join(spec.choices)})"
+    if spec.length:
+        text += f" [{spec.length} entries]"
+    if spec.positive and spec.kind == "double_array":
+        text += " [every entry > 0]"
+    desc = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=text,
+                               read_only=not spec.live)
+    low = 0.0 if spec.positive else spec.minimum
+    if low is not None and spec.kind == "double":
+        # Ranges are inclusive; "> 0" itself is checked by validate() (on-set callback).
+        desc.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                        to_value=sys.float_info.max, step=0.0)]
+        if spec.positive:
+            desc.additional_constraints = "must be > 0"
+    elif low is not None and spec.kind == "integer":
+        desc.integer_range = [IntegerRange(from_value=int(low), to_value=_INT_MAX, step=1)]
+    return desc
+
+
+def to_python(value):
+    """A parameter value as plain Python (arrays become lists of floats)."""
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        return [float(v) for v in value]
+    return value
+
+
+def declare_node_parameters(node, node_name: str, params: dict | None = None) -> dict:
+    """Declare ``node_name``'s parameters on ``node``; return the validated values.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    node_name : str
+        ``plant``, ``actuator`` or ``controller`` (which specs to declare).
+    params : dict, optional
+        Values replacing the schema defaults (``--ros-args`` still win).
+
+    Raises
+    ------
+    ConfigError
+        A value of the wrong type or one that breaks a rule, naming the parameter.
+    """
+    params = params or {}
+    values = {}
+    for spec in node_parameters(node_name):
+        default = params.get(spec.name, spec.default)
+        if spec.kind == "double_array":
+            default = [float(v) for v in default]
+        elif spec.kind == "double" and isinstance(default, int):
+            default = float(default)
+        try:
+            parameter = node.declare_parameter(spec.name, default, descriptor(spec))
+        except InvalidParameterTypeException as exc:
+            raise ConfigError(spec.name, f"has the wrong type ({exc}); expected {spec.kind}") \
+                from None
+        except InvalidParameterValueException as exc:
+            raise ConfigError(spec.name, f"value refused: {exc}") from None
+        values[spec.name] = to_python(parameter.value)
+    return validate(values)
+
+
+def changed_values(parameters: list[Parameter]) -> dict:
+    """``{name: python value}`` of a set-parameters request."""
+    return {p.name: to_python(p.value) for p in parameters}

@@ -1,0 +1,128 @@
+"""Starting the three nodes as child processes and ending every one of them.
+
+Each child runs ``sys.executable -m dosc_ros.nodes.<role>_node --ros-args ...``
+in its own process group (so a signal reaches it and anything it spawned),
+with its output in ``<out>/logs/<role>.log``, and on Linux with a
+parent-death signal so that even a killed entry script leaves no node
+behind. :meth:`NodeProcesses.stop` sends SIGINT, waits, then SIGTERM, waits,
+then SIGKILL, each wait bounded.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+ROLES = ("plant", "actuator", "controller")
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def node_command(role: str, params_file, namespace: str, extra_ros_args=()) -> list[str]:
+    """The command line of one node process."""
+    args = [sys.executable, "-m", f"dosc_ros.nodes.{role}_node", "--ros-args",
+            "--params-file", os.fspath(params_file), "-r", f"__ns:={namespace}"]
+    if namespace.rstrip("/") != "/dosc":
+        # Keep each suite's simulated clock to itself when several share a domain.
+        args += ["-r", f"/clock:={namespace.rstrip('/')}/clock"]
+    if role == "plant":
+        args += ["-p", "autostart:=false"]
+    return args + list(extra_ros_args)
+
+
+class NodeProcesses:
+    """The three node processes of one run (a context manager that always stops them)."""
+
+    def __init__(self, params_file, namespace: str, log_dir, env=None, extra_ros_args=()):
+        self.params_file = Path(params_file)
+        self.namespace = namespace
+        self.log_dir = Path(log_dir)
+        self.env = env
+        self.extra_ros_args = tuple(extra_ros_args)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs = []
+
+    def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for role in ROLES:
+            log = open(self.log_dir / f"{role}.log", "wb")
+            self._logs.append(log)
+            self.procs[role] = subprocess.Popen(
+                node_command(role, self.params_file, self.namespace, self.extra_ros_args),
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                env=self.env, start_new_session=True, preexec_fn=_die_with_parent)
+
+    @property
+    def pids(self) -> dict[str, int]:
+        return {role: proc.pid for role, proc in self.procs.items()}
+
+    def ended(self):
+        """``(role, message)`` of the first child that has exited, else None."""
+        for role, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                how = (f"killed by signal {-code}" if code < 0 else f"exit status {code}")
+                return role, f"{how} (log: {self.log_dir / (role + '.log')})"
+        return None
+
+    def stop(self, grace: float = 5.0) -> dict[str, int | None]:
+        """End every child: SIGINT, then SIGTERM, then SIGKILL; return their exit codes."""
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            running = [p for p in self.procs.values() if p.poll() is None]
+            if not running:
+                break
+            for proc in running:
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+            for proc in running:
+                try:
+                    proc.wait(timeout=wait)
+                except subprocess.TimeoutExpired:
+                    pass
+        for log in self._logs:
+            log.close()
+        return {role: proc.poll() for role, proc in self.procs.items()}
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        return False
+
+
+def write_params_file(path, params: dict) -> Path:
+    """A ROS 2 params file with each node's parameters (nested keys, ``/**/<role>`` blocks)."""
+    import yaml
+
+    from ..core.config import node_params
+
+    document = {}
+    for role in ROLES:
+        tree: dict = {}
+        for name, value in node_params(params, role).items():
+            parts = name.split(".")
+            here = tree
+            for part in parts[:-1]:
+                here = here.setdefault(part, {})
+            here[parts[-1]] = value
+        document[f"/**/{role}"] = {"ros__parameters": tree}
+    path = Path(path)
+    with open(path, "w", encoding="utf-8") as stream:
+        stream.write("# Written by `dosc-ros run`: the validated parameters each node was "
+                     "started with.\n")
+        yaml.safe_dump(document, stream, sort_keys=True)
+    return path

@@ -1,0 +1,61 @@
+"""The suite's QoS profiles, chosen per topic role (see ``docs/ros.md``).
+
+- **loop** (state, command, torque in lock-step): RELIABLE, VOLATILE, KEEP_LAST
+  ``LOOP_DEPTH``. Lock-step has one message in flight per link, so a modest
+  depth never drops a sample, and reliability means no sample is lost on the
+  wire; VOLATILE because a late joiner must not replay old samples into a run.
+- **realtime loop** (state, torque in real time): BEST_EFFORT, KEEP_LAST 1 for
+  the state (the controller acts on the newest state; a stale one is
+  worthless); the command keeps RELIABLE depth 10 since the actuator releases
+  every command by its time stamp.
+- **record** (estimates, internals, disturbance truth): RELIABLE, VOLATILE,
+  KEEP_LAST ``RECORD_DEPTH``: a recorder that falls behind for a while still
+  gets every sample; ``ros2 topic echo`` (RELIABLE by default) matches.
+- **status** (``*/status``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, so a
+  monitor that joins late still reads the last word of each node.
+- **start** (``plant/start``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+LOOP_DEPTH = 100
+RECORD_DEPTH = 5000
+
+
+def loop_qos(mode: str = "lockstep") -> QoSProfile:
+    """State / torque links."""
+    if mode == "realtime":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def command_qos(mode: str = "lockstep") -> QoSProfile:
+    """The controller-to-actuator link: every command matters in both modes."""
+    depth = 10 if mode == "realtime" else LOOP_DEPTH
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def record_qos() -> QoSProfile:
+    """Estimates, internals, disturbance truth (and the recorder's loop subscriptions)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def status_qos() -> QoSProfile:
+    """Each node's last status word, kept for late joiners."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def start_qos() -> QoSProfile:
+    return status_qos()

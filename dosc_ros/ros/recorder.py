@@ -1,0 +1,154 @@
+"""The recorder: subscribes to the suite's topics and assembles ``trajectory.csv`` rows.
+
+Rows are stored by sample index in preallocated arrays (a callback does one
+array copy), so a late or repeated message lands in its own row and
+nothing is double counted. Row k of the trajectory joins ``plant/state`` k
+(x), ``plant/disturbance_truth`` k (D_true and the torque u the plant
+applied) and ``controller/internals`` k (v, y_d, z, mu, D_hat, ||W||).
+``actuator/torque`` is subscribed only to tell which node fell silent.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Empty, Float64MultiArray, String
+
+from ..core.recording import Trajectory
+from .messages import TOPICS, internals_fields, labels, state_fields, truth_fields
+from .qos import record_qos, start_qos, status_qos
+
+ROLES = ("plant", "actuator", "controller")
+
+
+class Recorder(Node):
+    """Records a run of ``steps`` samples of an order-``n`` suite.
+
+    Parameters
+    ----------
+    n, steps : int
+    mode : str
+        ``lockstep`` or ``realtime`` (the state link is best effort in real time).
+    context, namespace, node_name :
+        As for ``rclpy.node.Node``.
+    """
+
+    def __init__(self, n: int, steps: int, mode: str = "lockstep", *, context=None,
+                 namespace: str = "/dosc", node_name: str = "recorder"):
+        super().__init__(node_name, namespace=namespace, context=context)
+        self.n, self.steps, self.mode = n, steps, mode
+        self.x = np.full((steps, n), np.nan)
+        self.truth = np.full((steps, n + 2), np.nan)
+        self.internals = None        # allocated from the first message's layout
+        self.internal_labels = None
+        self.last_k = {"state": -1, "truth": -1, "internals": -1, "torque": -1}
+        self.received = {"state": 0, "truth": 0, "internals": 0, "torque": 0}
+        self.status = {role: None for role in ROLES}
+        self._state_size = len(state_fields(n))
+        self._truth_size = len(truth_fields(n))
+        state_qos = record_qos()
+        if mode == "realtime":
+            state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=state_qos.depth,
+                                   reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.subs = {
+            "state": self.create_subscription(Float64MultiArray, TOPICS["state"],
+                                              self.on_state, state_qos),
+            "truth": self.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
+                                              self.on_truth, record_qos()),
+            "internals": self.create_subscription(Float64MultiArray, TOPICS["internals"],
+                                                  self.on_internals, record_qos()),
+            "torque": self.create_subscription(Float64MultiArray, TOPICS["torque"],
+                                               self.on_torque, state_qos),
+        }
+        for role in ROLES:
+            self.subs[f"{role}_status"] = self.create_subscription(
+                String, TOPICS[f"{role}_status"],
+                lambda msg, role=role: self.on_status(role, msg), status_qos())
+        self.start_pub = self.create_publisher(Empty, TOPICS["start"], start_qos())
+
+    # -- callbacks (kept tiny: one copy into a preallocated row) -------------------
+    def _index(self, data, size: int, topic: str) -> int | None:
+        if len(data) != size:
+            return None
+        k = int(data[0])
+        if not 0 <= k < self.steps:
+            return None
+        self.received[topic] += 1
+        if k > self.last_k[topic]:
+            self.last_k[topic] = k
+        return k
+
+    def on_state(self, msg) -> None:
+        k = self._index(msg.data, self._state_size, "state")
+        if k is not None:
+            self.x[k] = msg.data[2:]
+
+    def on_truth(self, msg) -> None:
+        k = self._index(msg.data, self._truth_size, "truth")
+        if k is not None:
+            self.truth[k] = msg.data[2:]
+
+    def on_internals(self, msg) -> None:
+        if self.internals is None:
+            self.internal_labels = labels(msg) or internals_fields(self.n)
+            self.internals = np.full((self.steps, len(self.internal_labels)), np.nan)
+        k = self._index(msg.data, self.internals.shape[1], "internals")
+        if k is not None:
+            self.internals[k] = msg.data
+
+    def on_torque(self, msg) -> None:
+        data = msg.data
+        if len(data) >= 1 and data[0] > self.last_k["torque"]:
+            self.last_k["torque"] = int(data[0])
+            self.received["torque"] += 1
+
+    def on_status(self, role: str, msg) -> None:
+        try:
+            self.status[role] = json.loads(msg.data)
+        except ValueError:
+            self.status[role] = {"state": "unreadable", "text": msg.data}
+
+    # -- the record --------------------------------------------------------------
+    def complete_rows(self, rows: int) -> bool:
+        """Whether rows ``0..rows-1`` have their state, truth and internals."""
+        if rows <= 0:
+            return True
+        if self.internals is None:
+            return False
+        return bool(np.isfinite(self.x[:rows]).all() and np.isfinite(self.truth[:rows]).all()
+                    and not np.isnan(self.internals[:rows, 0]).any())
+
+    def trajectory(self, rows: int, dt: float, fill_gaps: bool = False) -> tuple:
+        """The first ``rows`` rows as a :class:`Trajectory`, and the count of filled gaps.
+
+        With ``fill_gaps`` (real time), a sample the controller skipped takes the
+        previous sample's controller signals (the command the actuator held);
+        otherwise every row must be complete.
+        """
+        n = self.n
+        traj = Trajectory(n, capacity=max(rows, 1))
+        if rows == 0:
+            return traj, 0
+        if self.internals is None:
+            raise RuntimeError("recorder: no controller internals were received")
+        col = {name: i for i, name in enumerate(self.internal_labels)}
+        internals = self.internals[:rows].copy()
+        gaps = 0
+        if fill_gaps:
+            for k in range(rows):
+                if np.isnan(internals[k, 0]):
+                    gaps += 1
+                    if k > 0:
+                        internals[k] = internals[k - 1]
+        def block(stem):
+            return internals[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
+        z, mu, d_hat, w_norm = block("z"), block("mu"), block("Dhat"), block("Wnorm")
+        v, yd = internals[:, col["v"]], internals[:, col["yd"]]
+        truth = self.truth[:rows]
+        for k in range(rows):
+            traj.append(k * dt, self.x[k], yd[k], v[k], truth[k, n], mu[k], z[k], d_hat[k],
+                        truth[k, :n], w_norm[k])
+        return traj, gaps

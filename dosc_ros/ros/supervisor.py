@@ -1,0 +1,191 @@
+"""Running a suite from a recorder's point of view: discovery, start, watch, diagnose.
+
+The same logic serves the entry script (three child processes) and the
+in-process tests and benchmark (three nodes on one executor): wait (bounded)
+until every link of the loop is matched, send ``plant/start``, spin while
+the recorder takes the topics, stop on the plant's final status or on a
+fault, name a silent node from the newest sample each topic reached, and
+hand back a :class:`dosc_ros.core.simulator.RunResult` of what was recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from std_msgs.msg import Empty
+
+from ..core.simulator import RunResult
+from .executors import spin_until
+from .messages import TOPICS
+
+
+class SuiteError(RuntimeError):
+    """The suite could not start or stopped on a fault (the text names the node)."""
+
+
+@dataclass
+class Outcome:
+    """How a supervised run ended."""
+
+    result: RunResult
+    state: str                 # finished | diverged | stalled | died | interrupted
+    fault: str | None = None   # one line naming the node, for stalled / died
+    plant_status: dict | None = None
+    recorder_status: dict | None = None   # role -> last status of each node
+
+
+class Supervisor:
+    """Watch one run through ``recorder`` spun on ``executor``.
+
+    Parameters
+    ----------
+    recorder : Recorder
+    executor : rclpy executor
+        Has the recorder (and, in-process, the three nodes) added.
+    params : dict
+        The suite's validated parameters.
+    alive : callable, optional
+        ``alive() -> (name, message) | None``: a child process that ended (entry script).
+    """
+
+    def __init__(self, recorder, executor, params: dict, alive=None):
+        self.recorder = recorder
+        self.executor = executor
+        self.params = params
+        self.alive = alive or (lambda: None)
+        self.silence = params["silence_timeout"]
+
+    def _resolve(self, relative: str) -> str:
+        return f"{self.recorder.get_namespace().rstrip('/')}/{relative}"
+
+    def missing_links(self) -> list[str]:
+        """What the graph still lacks, in words (empty when the loop is ready)."""
+        rec = self.recorder
+        need = [
+            (TOPICS["state"], "subscribers", 2, "controller"),
+            (TOPICS["command"], "publishers", 1, "controller"),
+            (TOPICS["command"], "subscribers", 1, "actuator"),
+            (TOPICS["torque"], "publishers", 1, "actuator"),
+            (TOPICS["torque"], "subscribers", 2, "plant"),
+        ]
+        missing = []
+        for topic, kind, count, node in need:
+            name = self._resolve(topic)
+            have = (rec.count_subscribers(name) if kind == "subscribers"
+                    else rec.count_publishers(name))
+            if have < count:
+                missing.append(f"{name} has {have} {kind} (waiting for the {node} node)")
+        for key, node in (("state", "plant"), ("truth", "plant"), ("internals", "controller"),
+                          ("torque", "actuator")):
+            if rec.subs[key].get_publisher_count() < 1:
+                missing.append(f"recorder not yet matched to the {node} node's "
+                               f"{rec.subs[key].topic_name}")
+        if rec.start_pub.get_subscription_count() < 1:
+            missing.append(f"{rec.start_pub.topic_name} has no subscriber (plant node)")
+        for role in ("plant", "actuator", "controller"):
+            if rec.status[role] is None:
+                missing.append(f"no status from the {role} node yet")
+        return missing
+
+    def wait_for_discovery(self, timeout: float) -> None:
+        """Spin until the loop is matched; raise :class:`SuiteError` naming what is missing."""
+        def ready():
+            return self.alive() is None and not self.missing_links()
+        spin_until(self.executor, ready, timeout)
+        dead = self.alive()
+        if dead is not None:
+            raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}")
+        missing = self.missing_links()
+        if missing:
+            raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
+
+    def start(self) -> None:
+        self.recorder.start_pub.publish(Empty())
+
+    def silent_node(self) -> str:
+        """Which node holds up the loop, from the newest sample each topic reached."""
+        last = self.recorder.last_k
+        if last["internals"] < last["state"]:
+            return "controller"
+        if last["torque"] < last["internals"]:
+            return "actuator"
+        return "plant"
+
+    def run(self, start_timeout: float = 10.0) -> Outcome:
+        """Spin until the run ends; return what was recorded and how it ended."""
+        rec = self.recorder
+        wall_start = time.perf_counter()
+        progress_at = time.monotonic()
+        seen = -1
+        state, fault = "interrupted", None
+        plant_started = False
+        try:
+            while True:
+                self.executor.spin_once(timeout_sec=0.1)
+                plant = rec.status["plant"] or {}
+                pstate = plant.get("state")
+                if pstate == "waiting" and not plant_started \
+                        and time.monotonic() - progress_at > start_timeout:
+                    state, fault = "stalled", "the plant node did not start the loop"
+                    break
+                if pstate in ("running", "finished", "diverged", "stalled"):
+                    plant_started = True
+                if pstate in ("finished", "diverged"):
+                    state = pstate
+                    break
+                if pstate == "stalled":
+                    state = "stalled"
+                    node = self.silent_node()
+                    fault = (f"{node} node silent: {plant.get('diagnosis')}; last samples "
+                             f"seen: {rec.last_k}")
+                    break
+                controller = rec.status["controller"] or {}
+                if controller.get("state") == "diverged":
+                    state = "diverged"
+                    break
+                dead = self.alive()
+                if dead is not None:
+                    state, fault = "died", f"{dead[0]} node died at sample " \
+                                           f"{rec.last_k['state']}: {dead[1]}"
+                    break
+                if rec.last_k["state"] != seen:
+                    seen = rec.last_k["state"]
+                    progress_at = time.monotonic()
+                elif plant_started and time.monotonic() - progress_at > self.silence + 2.0:
+                    state = "stalled"
+                    fault = (f"{self.silent_node()} node silent: no new plant state for "
+                             f"{self.silence + 2.0:g} s after sample {seen}; last samples "
+                             f"seen: {rec.last_k}")
+                    break
+        except KeyboardInterrupt:
+            state, fault = "interrupted", "interrupted"
+        wall = time.perf_counter() - wall_start
+        return self._outcome(state, fault, wall)
+
+    def _outcome(self, state: str, fault: str | None, wall: float) -> Outcome:
+        rec = self.recorder
+        dt = self.params["dt"]
+        plant = rec.status["plant"] or {}
+        controller = rec.status["controller"] or {}
+        diverged_at, diagnosis = None, fault
+        if state == "finished":
+            rows = rec.steps
+        elif state == "diverged" and plant.get("state") == "diverged":
+            rows = int(plant["k"])           # the simulator's step count at a divergence
+            diverged_at, diagnosis = plant.get("diverged_at"), plant.get("diagnosis")
+        elif state == "diverged":
+            rows = int(controller["k"])
+            diverged_at, diagnosis = controller.get("diverged_at"), controller.get("diagnosis")
+        else:
+            rows = rec.last_k["truth"] + 1
+        realtime = self.params["mode"] == "realtime"
+        # Let the recording topics catch up with the loop (bounded).
+        spin_until(self.executor, lambda: rec.complete_rows(rows), 5.0 if not realtime else 1.0)
+        if not realtime:
+            while rows > 0 and not rec.complete_rows(rows):
+                rows -= 1     # keep every complete row of a run that stopped on a fault
+        traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
+        result = RunResult(traj, state == "finished", diverged_at, diagnosis, rows, wall)
+        result.extras = {"controller_gaps": gaps}
+        return Outcome(result, state, fault, plant, dict(rec.status))

@@ -1,0 +1,81 @@
+"""Shared pytest fixtures: a private ROS domain, a private rclpy context and executor.
+
+``ros_domain`` gives each test a ``ROS_DOMAIN_ID`` no other pytest process on
+this machine holds at the same time: ids 1..100 are claimed with an exclusive
+``fcntl`` lock on ``/tmp/dosc_ros_domain_<id>.lock`` (released when the test
+ends or its process dies), and the test's ``os.environ`` gets
+``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (child
+processes inherit them). ``ros_context`` is an initialised ``rclpy.Context``
+on that domain, ``ros_executor`` an executor on it; both are torn down in
+``finally`` blocks.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+
+import pytest
+
+DOMAIN_IDS = range(1, 101)
+LOCK_DIR = "/tmp"
+
+
+def claim_domain_id():
+    """``(domain_id, lock_file)``: the first free id, starting at a random one."""
+    ids = list(DOMAIN_IDS)
+    start = random.Random(os.getpid()).randrange(len(ids))
+    for domain_id in ids[start:] + ids[:start]:
+        path = os.path.join(LOCK_DIR, f"dosc_ros_domain_{domain_id}.lock")
+        handle = open(path, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain_id, handle
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}")
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """A ROS_DOMAIN_ID held by this test alone; set in os.environ with localhost discovery."""
+    domain_id, handle = claim_domain_id()
+    try:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        yield domain_id
+    finally:
+        fcntl.flock(handle, fcntl.LOCK_UN)
+        handle.close()
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """An initialised private ``rclpy.Context`` on the test's domain."""
+    rclpy = pytest.importorskip("rclpy")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def ros_executor(ros_context):
+    """An executor (EventsExecutor if available) on ``ros_context``."""
+    from dosc_ros.ros.executors import make_executor
+
+    executor = make_executor(ros_context)
+    try:
+        yield executor
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+
+
+def spin_until(executor, predicate, timeout: float = 5.0) -> bool:
+    """Spin ``executor`` until ``predicate()`` or ``timeout`` s; True if it came true."""
+    from dosc_ros.ros.executors import spin_until as _spin_until
+    return _spin_until(executor, predicate, timeout)

@@ -1,0 +1,251 @@
+"""Node-level tests: each node in-process on a private context, fed hand-made messages.
+
+Every wait is bounded (``spin_until`` with a timeout); equalities on floats are
+exact because a node must do precisely the core's arithmetic on the values it
+receives (the lock-step suite's bit-identity with ``simulate`` rests on it).
+"""
+
+from __future__ import annotations
+
+import array
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Empty, Float64MultiArray  # noqa: E402
+
+from conftest import spin_until  # noqa: E402
+from dosc_ros.core.actuator import Actuator  # noqa: E402
+from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
+                                    make_deadzone_from_params, make_delay_from_params,
+                                    make_plant_from_params)
+from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
+from dosc_ros.ros.messages import TOPICS, labels, state_fields  # noqa: E402
+from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, start_qos  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def params():
+    return load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 0.05})
+
+
+class Probe:
+    """A helper node: publishers and collecting subscriptions on the suite's topics."""
+
+    def __init__(self, context, executor):
+        self.node = rclpy.create_node("probe", namespace="/dosc", context=context)
+        executor.add_node(self.node)
+        self.executor = executor
+        self.got = {}
+
+    def listen(self, key, qos):
+        self.got[key] = []
+        self.node.create_subscription(Float64MultiArray, TOPICS[key],
+                                      lambda m: self.got[key].append(m), qos)
+
+    def publisher(self, key, qos, kind=Float64MultiArray):
+        return self.node.create_publisher(kind, TOPICS[key], qos)
+
+    def send(self, pub, values):
+        msg = Float64MultiArray()
+        msg.data = array.array("d", values)
+        pub.publish(msg)
+
+    def matched(self, pub, count=1):
+        return spin_until(self.executor, lambda: pub.get_subscription_count() >= count, 10.0)
+
+
+def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_executor, params):
+    from dosc_ros.nodes.plant_node import PlantNode
+
+    plant = PlantNode({**params, "autostart": False, "retry_period": 30.0},
+                      context=ros_context)
+    ros_executor.add_node(plant)
+    probe = Probe(ros_context, ros_executor)
+    probe.listen("state", loop_qos())
+    probe.listen("disturbance_truth", record_qos())
+    torque = probe.publisher("torque", loop_qos())
+    start = probe.publisher("start", start_qos(), Empty)
+    assert probe.matched(torque) and probe.matched(start)
+    assert spin_until(ros_executor, lambda: plant.state_pub.get_subscription_count() >= 1, 10)
+    start.publish(Empty())
+    assert spin_until(ros_executor, lambda: len(probe.got["state"]) == 1)
+    first = probe.got["state"][0]
+    assert labels(first) == state_fields(3)
+    assert list(first.data) == [0.0, 0.0, 0.5, 0.0, 0.0]
+
+    probe.send(torque, [1, 0.001, 0.7, 2.0, 0.0])          # a torque for a future sample
+    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5, 9.0])        # wrong length
+    probe.send(torque, [0, 0.0, float("nan"), 2.5, 0.5])   # non-finite
+    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5])             # the right one
+    assert spin_until(ros_executor, lambda: len(probe.got["state"]) == 2)
+    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5])             # the same again: already applied
+    assert spin_until(ros_executor, lambda: plant.counters["duplicate"] == 1)
+
+    core = make_plant_from_params(params)
+    deadzone = make_deadzone_from_params(params)
+    expected_x = core.step(0.0, core.x0, 0.7, 0.001)
+    assert list(probe.got["state"][1].data) == [1.0, 0.001, *expected_x]
+    assert len(probe.got["state"]) == 2, "a rejected or repeated torque must not advance"
+    truth = probe.got["disturbance_truth"][0]
+    assert list(truth.data) == [0.0, 0.0, *core.observer_truth(0.0, core.x0, 2.5, 0.7, deadzone),
+                                0.7, 2.5]
+    assert plant.counters["future"] == 1
+    assert plant.counters["length"] == 1
+    assert plant.counters["non_finite"] == 1
+
+
+def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_executor, params):
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+
+    actuator = ActuatorNode(params, context=ros_context)
+    ros_executor.add_node(actuator)
+    probe = Probe(ros_context, ros_executor)
+    probe.listen("torque", loop_qos())
+    command = probe.publisher("command", command_qos())
+    assert probe.matched(command)
+    assert spin_until(ros_executor, lambda: actuator.torque_pub.get_subscription_count() >= 1,
+                      10)
+    commands = [3.0 + 0.01 * k for k in range(150)]   # 0.15 s of commands, tau = 0.1 s
+    for k, v in enumerate(commands):   # one in flight at a time, as in lock-step
+        probe.send(command, [k, k * 0.001, v])
+        if k == 10:
+            probe.send(command, [3, 0.003, 9.0])             # stale: refused
+            probe.send(command, [11, 0.0115, 9.0])           # wrong time stamp: refused
+        assert spin_until(ros_executor, lambda: len(probe.got["torque"]) == k + 1)
+    reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
+    deadzone = make_deadzone_from_params(params)
+    for k, v in enumerate(commands):
+        data = list(probe.got["torque"][k].data)
+        assert data == [k, k * 0.001, reference.apply(k * 0.001, v), v, deadzone(v)]
+    assert list(probe.got["torque"][50].data)[2] == 0.0, "nothing released before t = tau"
+    assert list(probe.got["torque"][149].data)[2] > 0.0
+    assert actuator.counters["stale"] == 1 and actuator.counters["time"] == 1
+
+
+def test_controller_answers_each_state_and_repeats_from_cache(ros_context, ros_executor,
+                                                              params):
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    controller = ControllerNode(params, context=ros_context)
+    ros_executor.add_node(controller)
+    probe = Probe(ros_context, ros_executor)
+    for key in ("command",):
+        probe.listen(key, command_qos())
+    for key in ("estimates", "internals"):
+        probe.listen(key, record_qos())
+    state = probe.publisher("state", loop_qos())
+    assert probe.matched(state)
+    assert spin_until(ros_executor, lambda: controller.command_pub.get_subscription_count() >= 1
+                      and controller.internals_pub.get_subscription_count() >= 1, 10)
+    core = make_controller_from_params(params)
+    x = [[0.5, 0.0, 0.0], [0.49, 0.02, -0.1], [0.48, 0.03, -0.3]]
+    for k, xk in enumerate(x):
+        probe.send(state, [k, k * 0.001, *xk])
+        if k == 1:
+            probe.send(state, [1, 0.001, *xk])               # a repeat: answered from cache
+            probe.send(state, [5, 0.005, *xk])               # a gap in lock-step: refused
+            probe.send(state, [2, 0.002, float("inf"), 0.0, 0.0])   # non-finite: refused
+    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 4
+                      and len(probe.got["internals"]) == 3)
+    expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]
+    commands = [list(m.data) for m in probe.got["command"]]
+    assert commands == [[0, 0.0, expected[0].v], [1, 0.001, expected[1].v],
+                        [1, 0.001, expected[1].v], [2, 0.002, expected[2].v]]
+    assert list(probe.got["estimates"][2].data) == [2, 0.002, *expected[2].d_hat]
+    internals = probe.got["internals"][2]
+    fields = labels(internals)
+    row = dict(zip(fields, internals.data))
+    assert row["z1"] == expected[2].z[0] and row["Wnorm3"] == expected[2].w_norm[2]
+    assert row["alpha2"] == expected[2].alpha[1] and row["mu3"] == expected[2].mu[2]
+    assert controller.counters == {**controller.counters, "duplicate": 1, "future": 1,
+                                   "non_finite": 1}
+
+
+def test_parameters_are_declared_with_descriptors_and_read_from_the_params_file(
+        ros_context):
+    from dosc_ros.nodes.controller_node import ControllerNode
+    from dosc_ros.nodes.plant_node import PlantNode
+
+    path = str(example_config_path(2))
+    controller = ControllerNode(context=ros_context,
+                                cli_args=["--ros-args", "--params-file", path])
+    plant = PlantNode(context=ros_context, cli_args=["--ros-args", "--params-file", path])
+    suite = load_suite_params(path)
+    try:
+        for name in ("k", "h", "Lambda", "tau.offset", "deadzone.b_r", "method"):
+            assert controller.params[name] == suite[name], name
+        assert plant.params["plant"] == "example2" and plant.params["x0"] == suite["x0"]
+        k = controller.describe_parameter("k")
+        assert not k.read_only and "surface gains" in k.description
+        dt = controller.describe_parameter("dt")
+        assert dt.read_only and dt.floating_point_range[0].from_value == 0.0
+        n = plant.describe_parameter("n")
+        assert n.integer_range[0].from_value == 2
+        assert controller.get_fully_qualified_name() == "/dosc/controller"
+    finally:
+        controller.destroy_node()
+        plant.destroy_node()
+
+
+def test_a_bad_params_file_value_is_refused_naming_the_parameter(ros_context, tmp_path):
+    from dosc_ros.core.parameters import ConfigError
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**/controller:\n  ros__parameters:\n    h: [2.0, 4.0, -3.0]\n")
+    with pytest.raises(ConfigError, match="^h: every entry must be > 0"):
+        ControllerNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(bad)])
+
+
+def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
+        ros_context, ros_executor, params):
+    """Through the standard parameter services (an AsyncParameterClient)."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    controller = ControllerNode(params, context=ros_context)
+    ros_executor.add_node(controller)
+    probe = Probe(ros_context, ros_executor)
+    client = AsyncParameterClient(probe.node, "/dosc/controller")
+    assert spin_until(ros_executor, lambda: client.services_are_ready(), 10.0)
+
+    def set_params(parameters):
+        future = client.set_parameters(parameters)
+        assert spin_until(ros_executor, future.done, 10.0)
+        return future.result().results
+
+    state = probe.publisher("state", loop_qos())
+    probe.listen("command", command_qos())
+    assert probe.matched(state)
+    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0])
+    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 1)
+
+    good = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0, 40.0])])
+    assert good[0].successful, good[0].reason
+    negative = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [-1.0, 30.0, 40.0])])
+    assert not negative[0].successful
+    assert negative[0].reason == "k: every entry must be > 0, got -1.0 at index 0"
+    design = set_params([Parameter("h", Parameter.Type.DOUBLE_ARRAY, [2.0, 4.0, 0.0])])
+    assert not design[0].successful and design[0].reason.startswith("h:")
+    short = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0])])
+    assert not short[0].successful and "must have 3 entries" in short[0].reason
+    frozen = set_params([Parameter("dt", Parameter.Type.DOUBLE, 0.002)])
+    assert not frozen[0].successful
+    assert controller.get_parameter("k").value.tolist() == [25.0, 30.0, 40.0]
+    assert controller.get_parameter("dt").value == 0.001
+
+    probe.send(state, [1, 0.001, 0.49, 0.01, 0.0])
+    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 2)
+    assert controller.applied_changes == [(1, {"k": [25.0, 30.0, 40.0]})]
+    assert controller.controller.gains.k == (25.0, 30.0, 40.0)
+    # The same two samples on a core controller with the change made between them.
+    core = make_controller_from_params(params)
+    core.update(0.0, [0.5, 0.0, 0.0], 0.001)
+    core.set_parameters({**params, "k": [25.0, 30.0, 40.0]})
+    assert probe.got["command"][1].data[2] == core.command(0.001, [0.49, 0.01, 0.0]).v
