@@ -148,24 +148,3 @@ def test_sweep_command_rejects_bad_input(argv, message, tmp_path, capsys):
     assert code == 2
     assert message in capsys.readouterr().err
 
-
-def test_an_overflowing_plant_step_becomes_a_divergence_not_a_crash():
-    import math
-
-    from dosc_ros.analysis.runs import guard_plant_overflow
-    from dosc_ros.core.plants import StrictFeedbackPlant
-    from dosc_ros.core.simulator import divergence_check
-
-    # exp(1000 x1) overflows at x1 = 1: the guarded step reports a non-finite state, which
-    # the simulator's divergence check flags at that sample.
-    plant = StrictFeedbackPlant([lambda x: math.exp(1000 * x[0]), lambda x: 0.0], None, 1.0,
-                                (1.0, 0.0))
-    events = guard_plant_overflow(plant)
-    x = plant.step(0.0, [1.0, 0.0], 0.0, 0.001)
-    assert divergence_check(x, 1e3) is not None and events[0][0] == 0.0
-    # Any other error is a bug in the plant and must still raise.
-    broken = StrictFeedbackPlant([lambda x: float("not a number"), lambda x: 0.0], None, 1.0,
-                                 (0.0, 0.0))
-    guard_plant_overflow(broken)
-    with pytest.raises(ValueError, match="could not convert"):
-        broken.step(0.0, [0.0, 0.0], 0.0, 0.001)

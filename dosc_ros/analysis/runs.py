@@ -66,17 +66,11 @@ def run_one(spec: RunSpec) -> dict:
         offset of a time-varying one (``tau_constant`` False).
     """
     from ..core.config import load_suite_params
-    from ..core.simulator import Loop, summarise
+    from ..core.simulator import simulate, summarise
 
     params = load_suite_params(spec.config_path, spec.overrides())
-    loop = Loop(params)
-    overflowed = guard_plant_overflow(loop.plant)
-    result = loop.run()
+    result = simulate(params)
     summary = summarise(result, params)
-    if overflowed and result.diverged_at is not None:
-        summary["diagnosis"] = (f"diverged at t = {result.diverged_at:g} s: the plant's "
-                                f"right-hand side failed inside an RK4 step "
-                                f"({overflowed[0][1]}): the state was diverging")
     constant = params["tau.amplitude"] == 0.0
     return {
         "example": spec.example,
@@ -94,30 +88,6 @@ def run_one(spec: RunSpec) -> dict:
         "max_abs_error_last10s": summary["max_abs_error_last10s"],
         "wall_s": summary["wall_s"],
     }
-
-
-def guard_plant_overflow(plant) -> list:
-    """Make a math range/domain error inside ``plant.step`` a non-finite state.
-
-    A diverging state can make the plant's right-hand side overflow in an RK4
-    stage (e.g. Example 1's ``exp(-x3)`` for ``x3 < -709``, which is inside
-    the divergence bound 1000), and ``math.sin`` of an infinite stage raises.
-    The guarded step returns an infinite state instead, so the simulator
-    declares divergence at that sample rather than the run raising. Returns a
-    list that gets ``(t, message)`` each time this happens.
-    """
-    step, events = plant.step, []
-
-    def guarded_step(t, x, u, dt):
-        try:
-            return step(t, x, u, dt)
-        except (OverflowError, ValueError) as exc:
-            if not isinstance(exc, OverflowError) and str(exc) != "math domain error":
-                raise
-            events.append((t, str(exc)))
-            return [math.inf] * len(x)
-    plant.step = guarded_step
-    return events
 
 
 def default_jobs() -> int:
