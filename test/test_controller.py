@@ -278,3 +278,34 @@ def test_non_finite_state_is_detected():
     c.command(1e-3, [math.nan, 0.0])
     c.advance(1e-3)
     assert not c.state_is_finite()
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+@pytest.mark.parametrize("aux, obs", [(True, True), (False, True), (True, False),
+                                      (False, False)])
+def test_generated_fast_forms_equal_the_loop_forms_exactly(n, aux, obs):
+    # The controller runs straight-line code generated for its n and gains; the loops over
+    # the steps (_signals, _rates) are the readable statement of the same expressions. On
+    # random states, inputs and gains (g of either sign) both must give identical floats.
+    rng = np.random.default_rng(100 * n + 10 * aux + obs)
+
+    def vec(size, low=0.1, high=5.0):
+        return tuple(float(v) for v in rng.uniform(low, high, size))
+    c = PaperController(
+        PaperGains(k=vec(n), h=vec(n, 3.0, 6.0), g=vec(n - 1, -1.0, 2.0), Lambda=vec(n),
+                   sigma=vec(n), p=vec(n), l=vec(n), eps=vec(n - 1, 0.01, 0.1), W0=0.05,
+                   aux_enabled=aux, observer_enabled=obs),
+        DeadZone(1.5, 0.5, -0.5), ConstantDelay(0.003), SINE)
+    for k in range(20):
+        x = rng.uniform(-1, 1, n).tolist()
+        out = c.command(k * 1e-3, x)
+        c._y[:4 * n] = rng.uniform(-1, 1, 4 * n).tolist()   # any state, not only reachable
+        c._y[n] = 0.0                                       # the unused omega_1 slot
+        x_k, x_next, yd, yd_dot, q, u_in = c._sample
+        args = (c._y, x_k, yd, yd_dot, c._c, q)
+        assert c._fast_signals(*args) == c._signals(*args)
+        (a2, a3, a4), _, _ = c._leak_stages(1e-3)
+        fast = c._rk4(c._y, x_k, x_next, yd, yd_dot, c._c, q, u_in, a2, a3, a4, 1e-3)
+        assert fast == c._sample_rk4_reference(1e-3)
+        assert math.isfinite(out.v)
+        c.advance(1e-3)

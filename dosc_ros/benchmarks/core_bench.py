@@ -8,6 +8,7 @@ dt = 1 ms. Targets are printed beside the figures; a miss never fails.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 
@@ -69,6 +70,13 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[rank]
 
 
+def _load() -> str:
+    try:
+        return "load average %.2f on %d cores" % (os.getloadavg()[0], os.cpu_count() or 0)
+    except OSError:          # not on every platform
+        return "load average unknown"
+
+
 def main(args) -> int:
     from ..core.simulator import simulate
 
@@ -79,6 +87,9 @@ def main(args) -> int:
         from ..errors import CommandLineError
         raise CommandLineError("--updates must be >= 1, --duration > 0 and --tau >= 0")
     params = _example1_params(args.tau, duration)
+    # Wall-clock figures are what the targets are about; on a shared machine they include
+    # other processes' time, so the machine's load is printed with them.
+    print(f"bench core ({_load()})")
 
     times = time_controller_updates(params, updates)
     median, p99 = statistics.median(times), percentile(times, 99)
@@ -87,7 +98,9 @@ def main(args) -> int:
     print(f"  median {median:8.1f} us   (target <= {TARGET_MEDIAN_UPDATE_US:g} us: {met})")
     print(f"  p99    {p99:8.1f} us")
 
+    cpu_start = time.process_time()
     result = simulate(params)
+    cpu = time.process_time() - cpu_start
     simulated = result.steps * params["dt"]
     factor = simulated / result.wall_s if result.wall_s > 0 else float("inf")
     met = "met" if factor >= TARGET_REALTIME_FACTOR else "MISSED"
@@ -96,4 +109,6 @@ def main(args) -> int:
           f"{duration:g} s simulated ({state}):")
     print(f"  {factor:8.1f} x real time ({result.wall_s:.2f} s wall; "
           f"target >= {TARGET_REALTIME_FACTOR:g}x: {met})")
+    if cpu > 0:
+        print(f"  {simulated / cpu:8.1f} x real time in CPU time ({cpu:.2f} s CPU)")
     return 0

@@ -55,9 +55,10 @@ class RBFBasis:
         ndarray, shape (n, N)
             Row i-1 is ``Phi_i``; the squared distances accumulate over i.
         """
-        # Five ufunc calls in place: on a 3 x 11 array the call overhead is the cost.
+        # Five ufunc calls in place, positional arguments: on a 3 x 11 array the call
+        # overhead is the cost.
         d = np.subtract.outer(np.asarray(x, dtype=float), self.centres)
-        np.multiply(d, d, out=d)
-        np.add.accumulate(d, axis=0, out=d)
-        np.multiply(d, self._scale, out=d)
-        return np.exp(d, out=d if out is None else out)
+        d *= d
+        np.add.accumulate(d, 0, None, d)
+        d *= self._scale
+        return np.exp(d, d if out is None else out)
