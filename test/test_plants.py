@@ -130,3 +130,21 @@ def test_make_plant_by_name():
     assert make_plant("example1", (1.0, 2.0, 3.0)).x0 == [1.0, 2.0, 3.0]
     with pytest.raises(ValueError, match="unknown plant 'nope'"):
         make_plant("nope")
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_straight_line_step_equals_the_loop_form_exactly(n):
+    # step() runs code generated for order n; _step_reference is the loop statement of the
+    # same RK4. Identical floats, for user callables and for the built-in examples.
+    f = [lambda x, i=i: math.sin(x[i]) * x[0] - 0.3 * x[i] ** 2 for i in range(n)]
+    plant = StrictFeedbackPlant(f, lambda t: [math.cos(t * (i + 1)) for i in range(n)], 0.7,
+                                [0.1 * (i + 1) for i in range(n)])
+    x = list(plant.x0)
+    for k in range(50):
+        t, u = k * 0.01, math.sin(k)
+        fast = plant.step(t, x, u, 0.01)
+        assert fast == plant._step_reference(t, x, u, 0.01)
+        x = fast
+    for plant in (example1_plant(), example2_plant()):
+        x = [0.3, -0.7, 0.2]
+        assert plant.step(1.3, x, 2.0, 1e-3) == plant._step_reference(1.3, x, 2.0, 1e-3)

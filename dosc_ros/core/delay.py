@@ -157,19 +157,22 @@ class DelayLine:
 
     def record(self, t: float, value: float) -> None:
         """Append the sample ``value`` applied at time ``t`` (strictly after the last one)."""
-        if self._times and t <= self._times[-1]:
+        times = self._times
+        if times and t <= times[-1]:
             raise ValueError(f"delay line: sample time {t} is not after the last one "
-                             f"{self._times[-1]}")
-        self._times.append(float(t))
+                             f"{times[-1]}")
+        times.append(float(t))
         self._values.append(float(value))
         # Drop history no release can reach any more; compact in batches.
         cutoff = t - self._horizon
-        while self._start < len(self._times) - 2 and self._times[self._start + 1] < cutoff:
-            self._start += 1
-        if self._start > 4096 and self._start > len(self._times) // 2:
-            del self._times[:self._start]
-            del self._values[:self._start]
-            self._start = 0
+        start, stop = self._start, len(times) - 2
+        while start < stop and times[start + 1] < cutoff:
+            start += 1
+        if start > 4096 and start > len(times) // 2:
+            del times[:start]
+            del self._values[:start]
+            start = 0
+        self._start = start
 
     def value_at(self, s: float) -> float:
         """The recorded signal at time ``s``: interpolated, 0 before the first sample."""
@@ -192,11 +195,13 @@ class DelayLine:
             If ``t - tau(t)`` is earlier than a release time already served.
         """
         s = t - self.delay(t)
-        if s < self._last_release - 1e-12:
+        last = self._last_release
+        if s < last - 1e-12:
             raise ValueError(
                 f"delay line: release time t - tau(t) = {s:.9g} at t = {t:.9g} is earlier than "
-                f"the previous one {self._last_release:.9g} (dtau/dt >= 1 is not supported)")
-        self._last_release = max(s, self._last_release)
+                f"the previous one {last:.9g} (dtau/dt >= 1 is not supported)")
+        if s > last:
+            self._last_release = s
         return self.value_at(s)
 
     def reset(self) -> None:

@@ -52,6 +52,7 @@ class StrictFeedbackPlant:
         self.open_loop_stable = bool(open_loop_stable)
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
+        self._rk4 = _compile_plant_rk4(n)
 
     def f(self, x) -> list[float]:
         """The unknown nonlinearities ``f_1..f_n`` at state ``x``."""
@@ -76,8 +77,14 @@ class StrictFeedbackPlant:
         """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held.
 
         ``d`` is evaluated once per distinct time (t, t + dt/2, t + dt): the two
-        midpoint stages share ``d(t + dt/2)``.
+        midpoint stages share ``d(t + dt/2)``. The step runs as straight-line code made
+        for this n (:func:`_compile_plant_rk4`); :meth:`_step_reference` is the same step
+        written as loops.
         """
+        return self._rk4(self._f, self._d, self.b * u, t, x, dt)
+
+    def _step_reference(self, t: float, x, u: float, dt: float) -> list[float]:
+        """:meth:`step` over :meth:`_rates` in loop form (tests check they agree exactly)."""
         f, rates, bu = self._f, self._rates, self.b * u
         h2 = dt / 2
         d_mid = self._d(t + h2)
@@ -130,6 +137,46 @@ def _as_vector_function(spec, n: int, name: str) -> Callable:
     if len(funcs) != n or not all(callable(g) for g in funcs):
         raise ValueError(f"plant {name} must be a callable or {n} callables")
     return lambda arg: [float(g(arg)) for g in funcs]
+
+
+_PLANT_RK4_CACHE: dict = {}
+
+
+def _compile_plant_rk4(n: int) -> Callable:
+    """RK4 of ``x' = f(x) + (x_2..x_n, b u) + d(t)`` as straight-line Python for order n.
+
+    The same expressions as :meth:`StrictFeedbackPlant._step_reference`, in the same
+    order, with the stages in local variables: Python 3.11 pays a function call for every
+    list comprehension, and the loop form makes eight per step. Signature::
+
+        rk4(f, d, bu, t, x, dt) -> new x (list)
+    """
+    if n in _PLANT_RK4_CACHE:
+        return _PLANT_RK4_CACHE[n]
+    idx = range(n)
+
+    def names(stem):
+        return ", ".join(f"{stem}{i}" for i in idx) + ","
+
+    def rates(k, state):
+        nxt = [f"{state}{i + 1}" for i in range(n - 1)] + ["bu"]
+        return [f"{names('f')} = f([{', '.join(f'{state}{i}' for i in idx)}])",
+                *(f"k{k}_{i} = f{i} + {nxt[i]} + d{i}" for i in idx)]
+    body = ["h2 = dt / 2", "d_mid = d(t + h2)", f"{names('x')} = x",
+            f"{names('d')} = d(t)", *rates(1, "x"), f"{names('d')} = d_mid"]
+    for k, h in ((2, "h2"), (3, "h2"), (4, "dt")):
+        body += [f"s{i} = x{i} + {h} * k{k - 1}_{i}" for i in idx]
+        if k == 4:
+            body.append(f"{names('d')} = d(t + dt)")
+        body += rates(k, "s")
+    body.append("h6 = dt / 6")
+    body.append("return [" + ", ".join(
+        f"x{i} + h6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})" for i in idx) + "]")
+    source = "def rk4(f, d, bu, t, x, dt):\n" + "".join(f"    {line}\n" for line in body)
+    namespace: dict = {}
+    exec(compile(source, f"<plant rk4 n={n}>", "exec"), namespace)  # noqa: S102
+    _PLANT_RK4_CACHE[n] = namespace["rk4"]
+    return namespace["rk4"]
 
 
 # --- Example 1: third-order numerical system -------------------------------
