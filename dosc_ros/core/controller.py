@@ -206,6 +206,9 @@ class PaperController:
         # Two (W, Phi) stacks: a sample reads one and writes the next W into the other.
         self._stacks = np.empty((2, 2, n, self.N))
         self._products = np.empty((2, n, self.N))
+        self._product_rows = (self._products[0], self._products[1])
+        # Views made once: (stack, its W, its Phi) for each of the two stacks.
+        self._views = tuple((stack, stack[0], stack[1]) for stack in self._stacks)
         self._current = 0
         self.W = self._stacks[0, 0]
         self.W.fill(float(self.gains.W0))
@@ -328,10 +331,10 @@ class PaperController:
             raise ValueError(f"controller: state has {len(x)} entries, expected {self.n}")
         yd = self.reference(t)
         yd_dot = self.reference.derivative(t)
-        stack = self._stacks[self._current]      # stack[0] = W, stack[1] <- Phi
-        self.basis.cascade(x, out=stack[1])
+        stack, _, phi = self._views[self._current]
+        self.basis.cascade(x, out=phi)
         # c_i = W_i . Phi_i and q_i = |Phi_i|^2 in one call.
-        c, q = np.einsum("kij,ij->ki", stack, stack[1]).tolist()
+        c, q = np.einsum("kij,ij->ki", stack, phi).tolist()
         if not self._initialised:
             self._initialise(x, yd, yd_dot, c, q)
         z, mu, d_hat, alpha = self._fast_signals(self._y, x, yd, yd_dot, c, q)
@@ -372,12 +375,13 @@ class PaperController:
         n = self.n
         b = y[4 * n:]
         ab[1, :, 0] = b
-        stacks, current = self._stacks, self._current
+        current = self._current
+        new_w = self._views[1 - current][1]
         # W <- a W + b Phi (two ufunc calls), into the other stack.
-        products = np.multiply(stacks[current], ab, out=self._products)
-        np.add(products[0], products[1], out=stacks[1 - current, 0])
+        np.multiply(self._views[current][0], ab, self._products)
+        np.add(*self._product_rows, new_w)
         self._current = 1 - current
-        self.W = stacks[1 - current, 0]
+        self.W = new_w
         # |a W + b Phi|^2 from scalars, so the norms cost no pass over W. Rounding can take
         # the sum a hair below 0 when W passes near 0: clamp, so sqrt never sees it.
         q = self._sample[4]
