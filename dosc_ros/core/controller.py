@@ -146,9 +146,12 @@ class PaperController:
         self._leak_cache = {}
         # Straight-line forms of _signals and of the RK4 over _rates for this n and these
         # gains (rebuilt on set_gains): ~3x faster than the loops, the same numbers.
-        self._fast_signals, _ = _compile_sample_signals(self.n, self._step_gains, self._aux,
-                                                        self._obs)
-        self._rk4, _ = _compile_sample_rk4(self.n, self._step_gains, self._aux, self._obs)
+        # (Their source is kept in _generated_source for reading or debugging.)
+        self._fast_signals, signals_source = _compile_sample_signals(
+            self.n, self._step_gains, self._aux, self._obs)
+        self._rk4, rk4_source = _compile_sample_rk4(self.n, self._step_gains, self._aux,
+                                                    self._obs)
+        self._generated_source = signals_source + "\n" + rk4_source
 
     def set_gains(self, gains: PaperGains) -> None:
         """Replace gains between samples (live tuning); states are kept.
