@@ -62,9 +62,10 @@ def broken_parameter(draw):
                                      allow_nan=False))
         return {name: draw(st.one_of(*options))}, name
     if spec.kind == "integer":
-        bad = st.one_of(st.floats(), st.text(max_size=3), st.booleans(), st.none(),
-                        st.integers(max_value=int(spec.minimum) - 1))
-        return {name: draw(bad)}, name
+        options = [st.floats(), st.text(max_size=3), st.booleans(), st.none()]
+        if spec.minimum is not None:
+            options.append(st.integers(max_value=int(spec.minimum) - 1))
+        return {name: draw(st.one_of(*options))}, name
     if spec.kind == "string":
         options = [st.one_of(st.integers(), st.floats(), st.none(), st.booleans(),
                              st.lists(st.text(max_size=2), max_size=2))]
