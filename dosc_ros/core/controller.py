@@ -244,6 +244,8 @@ class PaperController:
                 final.append(1.0 + h6 * (k1 + 2 * (k2 + k3) + k4))
             ab = np.zeros((2, self.n, 1))
             ab[0, :, 0] = final
+            if len(self._leak_cache) >= 64:      # a caller whose dt keeps changing
+                self._leak_cache.clear()
             cached = self._leak_cache[dt] = ((s2, s3, s4), final, ab)
         return cached
 
