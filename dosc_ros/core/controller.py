@@ -282,8 +282,9 @@ class PaperController:
     def _rates(self, y, ac):
         """``dy/dt`` at ``y`` with the sample's inputs held; ``ac_i = a_i W_i(t_k) . Phi_i``.
 
-        One pass over the steps i = 1..n (alpha_{i-1} feeds omega_i'), written for speed:
-        this runs four times per sample.
+        One pass over the steps i = 1..n (alpha_{i-1} feeds omega_i'). This loop is the
+        readable statement of the state equations; :meth:`advance` runs the same
+        expressions as generated straight-line code (:func:`_compile_sample_rk4`).
         """
         x, x_next, yd, yd_dot, q, u_in = self._sample
         n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
