@@ -16,7 +16,7 @@ import signal
 import sys
 
 from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, CommandLineError
-from .common import Progress, add_run_arguments, make_out_dir, params_from_args
+from .common import add_run_arguments, make_out_dir, params_from_args
 
 
 def add_arguments(parser) -> None:
@@ -41,6 +41,27 @@ def _on_sigterm(signum, frame):
 
 
 def main(args) -> int:
+    from ..core.parameters import validate
+
+    overrides = {"mode": args.mode}
+    if args.silence_timeout is not None:
+        if not args.silence_timeout > 0:
+            raise CommandLineError("--silence-timeout: expected a number > 0")
+        overrides["silence_timeout"] = args.silence_timeout
+    params = validate({**params_from_args(args), **overrides})
+    out_dir = make_out_dir(args.out)
+    code, _summary_fields = run_suite(params, out_dir, namespace=args.namespace,
+                                      discovery_timeout=args.discovery_timeout,
+                                      figures=not args.no_figures, example=args.example)
+    return code
+
+
+def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout: float = 30.0,
+              figures: bool = True, example=None, quiet: bool = False):
+    """Run the three node processes on ``params``; write the outputs; return (status, summary).
+
+    The summary is None when the run was interrupted before anything was recorded.
+    """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -51,16 +72,11 @@ def main(args) -> int:
     from ..ros.supervisor import SuiteError, Supervisor
     from .simulate import report_line, write_outputs
 
-    overrides = {"mode": args.mode}
-    if args.silence_timeout is not None:
-        if not args.silence_timeout > 0:
-            raise CommandLineError("--silence-timeout: expected a number > 0")
-        overrides["silence_timeout"] = args.silence_timeout
-    params = params_from_args(args)
-    from ..core.parameters import validate
-    params = validate({**params, **overrides})
-    namespace = "/" + args.namespace.strip("/")
-    out_dir = make_out_dir(args.out)
+    def say(text, stream=sys.stderr):
+        if not quiet:
+            print(text, file=stream)
+
+    namespace = "/" + namespace.strip("/")
     params_file = write_params_file(out_dir / "ros_params.yaml", params)
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
@@ -78,20 +94,18 @@ def main(args) -> int:
                             namespace=namespace, node_name="run_recorder")
         executor.add_node(recorder)
         processes.start()
-        print(f"started plant, actuator, controller (pids {processes.pids}) in {namespace}, "
-              f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}", file=sys.stderr)
+        say(f"started plant, actuator, controller (pids {processes.pids}) in {namespace}, "
+            f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}")
         supervisor = Supervisor(recorder, executor, params, alive=processes.ended)
         try:
-            supervisor.wait_for_discovery(args.discovery_timeout)
+            supervisor.wait_for_discovery(discovery_timeout)
         except SuiteError as exc:
-            print(f"dosc-ros run: error: {exc}", file=sys.stderr)
-            return EXIT_FAILED
-        progress = Progress(f"run example {args.example} ({params['mode']})")
+            say(f"dosc-ros run: error: {exc}")
+            return EXIT_FAILED, None
         supervisor.start()
         outcome = supervisor.run()
-        progress.close()
     except KeyboardInterrupt:
-        print("dosc-ros run: interrupted; stopping the nodes", file=sys.stderr)
+        say("dosc-ros run: interrupted; stopping the nodes")
         if recorder is not None and outcome is None:
             outcome = Supervisor(recorder, executor, params)._outcome(
                 "interrupted", "interrupted", 0.0)
@@ -100,35 +114,33 @@ def main(args) -> int:
         signal.signal(signal.SIGTERM, previous_term)
     try:
         if outcome is None:
-            return EXIT_INTERRUPTED
-        summary = _summary(outcome, params, args, namespace, env, codes)
-        write_outputs(out_dir, outcome.result.trajectory, summary,
-                      figures=not args.no_figures)
+            return EXIT_INTERRUPTED, None
+        summary = _summary(outcome, params, example, namespace, env, codes)
+        write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures)
     finally:
         executor.shutdown(timeout_sec=1.0)
         if recorder is not None:
             recorder.destroy_node()
         rclpy.try_shutdown(context=context)
-    print(f"wrote {out_dir}/trajectory.csv, summary.json"
-          + ("" if args.no_figures else " and figures"), file=sys.stderr)
+    say(f"wrote {out_dir}/trajectory.csv, summary.json" + (" and figures" if figures else ""))
     if outcome.state == "finished":
-        print(report_line(summary))
-        return EXIT_OK
+        say(report_line(summary), sys.stdout)
+        return EXIT_OK, summary
     if outcome.state == "diverged":
-        print(report_line(summary), file=sys.stderr)
-        return EXIT_DIVERGED
+        say(report_line(summary))
+        return EXIT_DIVERGED, summary
     if outcome.state == "interrupted":
-        return EXIT_INTERRUPTED
-    print(f"dosc-ros run: error: {outcome.fault}", file=sys.stderr)
-    return EXIT_FAILED
+        return EXIT_INTERRUPTED, summary
+    say(f"dosc-ros run: error: {outcome.fault}")
+    return EXIT_FAILED, summary
 
 
-def _summary(outcome, params, args, namespace, env, codes) -> dict:
+def _summary(outcome, params, example, namespace, env, codes) -> dict:
     from ..core.simulator import summarise
 
     plant = outcome.plant_status or {}
     fields = {
-        "example": args.example,
+        "example": example,
         "mode": params["mode"],
         "namespace": namespace,
         "ros_domain_id": int(env.get("ROS_DOMAIN_ID", "0") or 0),

@@ -139,8 +139,7 @@ class PlantNode(SuiteNode):
         self.state_pub.publish(msg)
 
     def _x_array(self):
-        import array
-        return array.array("d", self.x)
+        return _doubles(self.x)
 
     def _parse_torque(self, msg):
         """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
@@ -175,24 +174,28 @@ class PlantNode(SuiteNode):
             self.reject("future", f"torque for sample {k} while waiting for {self.k}")
             return
         self._integrate(u, v)
-        if self.state == "running":
-            self._publish_state()
 
     def _integrate(self, u: float, v: float) -> None:
-        """Apply ``u`` over sample ``self.k`` (the simulator's order), then advance k."""
+        """Apply ``u`` over sample ``self.k`` (the simulator's order), advance k, publish.
+
+        The next state goes out first (it is on the loop's critical path); the
+        truth of sample k and the clock follow while the controller works.
+        """
         k = self.k
         t = sample_time(k, self.dt)
         truth = self.plant.observer_truth(t, self.x, v, u, self.deadzone)
-        msg = self._truth_msg
-        msg.data[0] = k
-        msg.data[1] = t
-        msg.data[2:] = _doubles(truth + [u, v])
-        self.truth_pub.publish(msg)
         self.x = self.plant.step(t, self.x, u, self.dt)
         self.k = k + 1
         self._last_progress = time.monotonic()
         t_next = sample_time(self.k, self.dt)
         reason = divergence_check(self.x, self.bound)
+        if reason is None and self.k < self.steps:
+            self._publish_state()
+        msg = self._truth_msg
+        msg.data[0] = k
+        msg.data[1] = t
+        msg.data[2:] = _doubles(truth + [u, v])
+        self.truth_pub.publish(msg)
         if reason is not None:
             self.diverged_at = t_next
             self.diagnosis = f"diverged at t = {t_next:g} s: {reason}"
@@ -239,9 +242,7 @@ class PlantNode(SuiteNode):
             else:
                 self.missed += 1
             self._pending = None
-            self._integrate(self.u_held, self.v_held)
-        if self.state == "running":
-            self._publish_state()
+            self._integrate(self.u_held, self.v_held)   # publishes each new state
 
     def realtime_figures(self) -> dict:
         """Latency median / p99 (s) and late / missed counts (real time only)."""

@@ -12,6 +12,7 @@ import json
 import sys
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -23,6 +24,9 @@ from .parameters import declare_node_parameters
 DEFAULT_NAMESPACE = "/dosc"
 #: Rejection reasons every node counts (issue 5 adds its own on top).
 REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate", "after_end")
+#: Seconds (steady clock) between checks whether the counters changed since the last status;
+#: a change is republished on ``<role>/status`` so monitors and ``summary.json`` see the counts.
+COUNTER_PERIOD = 0.25
 
 
 class SuiteNode(Node):
@@ -58,8 +62,13 @@ class SuiteNode(Node):
         self.counters = {reason: 0 for reason in REJECT_REASONS}
         self._last_log = {}
         self.state = "ready"
+        self._status_fields = {}
+        self._published_counters = None
         self.status_pub = self.create_publisher(String, TOPICS[f"{role}_status"],
                                                 self.profile("status"))
+        self.counter_timer = self.create_timer(
+            COUNTER_PERIOD, self._publish_changed_counters,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- helpers ---------------------------------------------------------------
     def profile(self, role: str, default=None):
@@ -85,8 +94,15 @@ class SuiteNode(Node):
     def publish_status(self, state: str, **fields) -> None:
         """Publish this node's status word as JSON on ``<role>/status`` (transient local)."""
         self.state = state
+        self._status_fields = fields
+        self._published_counters = dict(self.counters)
         body = {"node": self.role, "state": state, "counters": self.counters, **fields}
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
+
+    def _publish_changed_counters(self) -> None:
+        """Republish the last status with the current counters if any count changed."""
+        if self._published_counters is not None and self.counters != self._published_counters:
+            self.publish_status(self.state, **self._status_fields)
 
 
 def run_node(node_class, argv=None) -> int:

@@ -9,7 +9,8 @@ from .supervisor import Outcome, Supervisor
 
 
 def run_in_process(params: dict, context, namespace: str = "/dosc",
-                   discovery_timeout: float = 10.0, executor=None) -> Outcome:
+                   discovery_timeout: float = 10.0, executor=None,
+                   node_classes: dict | None = None) -> Outcome:
     """Run ``params`` lock-step (or real time) with the three nodes in this process.
 
     Parameters
@@ -18,6 +19,8 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
         Validated suite parameters.
     context : rclpy.Context
         An initialised context (the test's private one).
+    node_classes : dict, optional
+        ``{"plant" | "actuator" | "controller": class}`` replacing a node (fault tests).
     """
     from ..nodes.actuator_node import ActuatorNode
     from ..nodes.controller_node import ControllerNode
@@ -28,8 +31,10 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
     node_params = {**params, "autostart": False}
     nodes = []
     try:
-        for cls in (PlantNode, ActuatorNode, ControllerNode):
-            nodes.append(cls(node_params, context=context, namespace=namespace))
+        classes = {"plant": PlantNode, "actuator": ActuatorNode, "controller": ControllerNode,
+                   **(node_classes or {})}
+        for role in ("plant", "actuator", "controller"):
+            nodes.append(classes[role](node_params, context=context, namespace=namespace))
         recorder = Recorder(params["n"], sample_count(params["duration"], params["dt"]),
                             params["mode"], context=context, namespace=namespace)
         nodes.append(recorder)

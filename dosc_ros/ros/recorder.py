@@ -5,7 +5,8 @@ array copy), so a late or repeated message lands in its own row and
 nothing is double counted. Row k of the trajectory joins ``plant/state`` k
 (x), ``plant/disturbance_truth`` k (D_true and the torque u the plant
 applied) and ``controller/internals`` k (v, y_d, z, mu, D_hat, ||W||).
-``actuator/torque`` is subscribed only to tell which node fell silent.
+The recorder stays off the loop's torque link (one reader fewer on the
+critical path); a silent node is told from the plant's own watchdog status.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ class Recorder(Node):
         self.truth = np.full((steps, n + 2), np.nan)
         self.internals = None        # allocated from the first message's layout
         self.internal_labels = None
-        self.last_k = {"state": -1, "truth": -1, "internals": -1, "torque": -1}
-        self.received = {"state": 0, "truth": 0, "internals": 0, "torque": 0}
+        self.last_k = {"state": -1, "truth": -1, "internals": -1}
+        self.received = {"state": 0, "truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
         self._state_size = len(state_fields(n))
         self._truth_size = len(truth_fields(n))
@@ -60,8 +61,6 @@ class Recorder(Node):
                                               self.on_truth, record_qos()),
             "internals": self.create_subscription(Float64MultiArray, TOPICS["internals"],
                                                   self.on_internals, record_qos()),
-            "torque": self.create_subscription(Float64MultiArray, TOPICS["torque"],
-                                               self.on_torque, state_qos),
         }
         for role in ROLES:
             self.subs[f"{role}_status"] = self.create_subscription(
@@ -99,12 +98,6 @@ class Recorder(Node):
         if k is not None:
             self.internals[k] = msg.data
 
-    def on_torque(self, msg) -> None:
-        data = msg.data
-        if len(data) >= 1 and data[0] > self.last_k["torque"]:
-            self.last_k["torque"] = int(data[0])
-            self.received["torque"] += 1
-
     def on_status(self, role: str, msg) -> None:
         try:
             self.status[role] = json.loads(msg.data)
@@ -136,19 +129,31 @@ class Recorder(Node):
             raise RuntimeError("recorder: no controller internals were received")
         col = {name: i for i, name in enumerate(self.internal_labels)}
         internals = self.internals[:rows].copy()
+        x = self.x[:rows].copy()
+        truth = self.truth[:rows].copy()
         gaps = 0
         if fill_gaps:
+            # Real time: a sample some topic lost (best effort) or the controller skipped
+            # takes the previous sample's values (what the loop held); counted.
             for k in range(rows):
-                if np.isnan(internals[k, 0]):
-                    gaps += 1
-                    if k > 0:
-                        internals[k] = internals[k - 1]
+                missing = False
+                for table in (x, truth, internals):
+                    if np.isnan(table[k]).any():
+                        missing = True
+                        if k > 0:
+                            table[k] = table[k - 1]
+                gaps += missing
+            first = [np.flatnonzero(~np.isnan(t).any(axis=1)) for t in (x, truth, internals)]
+            if any(f.size == 0 for f in first):
+                return traj, gaps
+            start = max(int(f[0]) for f in first)
+            for table in (x, truth, internals):   # leading gaps: the first complete sample
+                table[:start] = table[start]
         def block(stem):
             return internals[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
         z, mu, d_hat, w_norm = block("z"), block("mu"), block("Dhat"), block("Wnorm")
         v, yd = internals[:, col["v"]], internals[:, col["yd"]]
-        truth = self.truth[:rows]
         for k in range(rows):
-            traj.append(k * dt, self.x[k], yd[k], v[k], truth[k, n], mu[k], z[k], d_hat[k],
+            traj.append(k * dt, x[k], yd[k], v[k], truth[k, n], mu[k], z[k], d_hat[k],
                         truth[k, :n], w_norm[k])
         return traj, gaps

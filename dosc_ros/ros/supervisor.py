@@ -67,7 +67,7 @@ class Supervisor:
             (TOPICS["command"], "publishers", 1, "controller"),
             (TOPICS["command"], "subscribers", 1, "actuator"),
             (TOPICS["torque"], "publishers", 1, "actuator"),
-            (TOPICS["torque"], "subscribers", 2, "plant"),
+            (TOPICS["torque"], "subscribers", 1, "plant"),
         ]
         missing = []
         for topic, kind, count, node in need:
@@ -76,8 +76,7 @@ class Supervisor:
                     else rec.count_publishers(name))
             if have < count:
                 missing.append(f"{name} has {have} {kind} (waiting for the {node} node)")
-        for key, node in (("state", "plant"), ("truth", "plant"), ("internals", "controller"),
-                          ("torque", "actuator")):
+        for key, node in (("state", "plant"), ("truth", "plant"), ("internals", "controller")):
             if rec.subs[key].get_publisher_count() < 1:
                 missing.append(f"recorder not yet matched to the {node} node's "
                                f"{rec.subs[key].topic_name}")
@@ -103,14 +102,17 @@ class Supervisor:
     def start(self) -> None:
         self.recorder.start_pub.publish(Empty())
 
-    def silent_node(self) -> str:
-        """Which node holds up the loop, from the newest sample each topic reached."""
+    def silent_node(self, plant_alive: bool = True) -> str:
+        """Which node holds up the loop, from the newest sample each topic reached.
+
+        The controller when the newest state has no internals; otherwise the
+        actuator if the plant itself reported the stall (it is alive and waits
+        for a torque), else the plant.
+        """
         last = self.recorder.last_k
         if last["internals"] < last["state"]:
             return "controller"
-        if last["torque"] < last["internals"]:
-            return "actuator"
-        return "plant"
+        return "actuator" if plant_alive else "plant"
 
     def run(self, start_timeout: float = 10.0) -> Outcome:
         """Spin until the run ends; return what was recorded and how it ended."""
@@ -154,7 +156,8 @@ class Supervisor:
                     progress_at = time.monotonic()
                 elif plant_started and time.monotonic() - progress_at > self.silence + 2.0:
                     state = "stalled"
-                    fault = (f"{self.silent_node()} node silent: no new plant state for "
+                    fault = (f"{self.silent_node(plant_alive=False)} node silent: no new "
+                             f"plant state for "
                              f"{self.silence + 2.0:g} s after sample {seen}; last samples "
                              f"seen: {rec.last_k}")
                     break

@@ -1,0 +1,187 @@
+"""Benchmark the ROS 2 node suite: lock-step rate vs a bare ring, real-time latency.
+
+In one run: (1) a bare three-process ring passing a Float64MultiArray around
+(the same executor, QoS and spin loop as the nodes) gives the round-trip
+rate the transport allows; (2) a lock-step `dosc-ros run` of Example 1 gives
+the steps per second the suite reaches, and their ratio (target >= 60 %);
+(3) optionally (--long) the full 30 s Example 1 run at dt = 1 ms (target
+< 30 s of wall time); (4) real-time runs at 1 kHz and 500 Hz report the
+state-to-torque latency (median, p99) and the late / missed counts.
+Figures are printed, never asserted: the machine is shared and noisy.
+"""
+
+from __future__ import annotations
+
+import array
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RING_QOS_DEPTH = 100
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--tau", type=float, default=0.1, help="delay of the runs (s)")
+    parser.add_argument("--duration", type=float, default=5.0,
+                        help="simulated seconds of the lock-step rate run")
+    parser.add_argument("--rounds", type=int, default=5000, help="bare ring round trips")
+    parser.add_argument("--realtime-duration", type=float, default=5.0,
+                        help="seconds of each real-time run")
+    parser.add_argument("--long", action="store_true",
+                        help="also time the full 30 s Example 1 lock-step run")
+    parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--out", default=None, help="keep the runs' outputs here")
+
+
+# -- the bare ring ---------------------------------------------------------------
+def ring_node(role: str, rounds: int) -> int:
+    """One process of the ring: ``a`` starts it and times ``rounds`` round trips."""
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from ..ros.executors import make_executor
+    from ..ros.qos import loop_qos
+
+    after = {"a": "b", "b": "c", "c": "a"}[role]
+    before = {"a": "c", "b": "a", "c": "b"}[role]
+    rclpy.init()
+    node = rclpy.create_node(f"ring_{role}", namespace="/dosc_bench")
+    pub = node.create_publisher(Float64MultiArray, f"ring_{role}{after}", loop_qos())
+    msg = Float64MultiArray()
+    msg.data = array.array("d", [0.0] * 5)
+    count = [0]
+    started = [None]
+
+    def on_message(received):
+        count[0] += 1
+        msg.data[0] = received.data[0] + 1.0
+        if role == "a":
+            if count[0] == 1:
+                started[0] = time.perf_counter()
+            elif count[0] > rounds:
+                elapsed = time.perf_counter() - started[0]
+                print(f"ring_rate {rounds / elapsed}", flush=True)
+                rclpy.shutdown()
+                return
+        pub.publish(msg)
+
+    node.create_subscription(Float64MultiArray, f"ring_{before}{role}", on_message,
+                             loop_qos())
+
+    def kick():
+        # Start (and, until the ring is closed, restart) the ring from a.
+        if role == "a" and count[0] == 0 and pub.get_subscription_count() >= 1:
+            pub.publish(msg)
+
+    node.create_timer(0.5, kick)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except Exception:  # noqa: BLE001 - shutdown from inside a callback ends the spin
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+def bare_ring_rate(rounds: int, timeout: float = 120.0) -> float | None:
+    """Round trips per second of the three-process ring (None if it did not finish)."""
+    cmd = [sys.executable, "-m", "dosc_ros.benchmarks.ros_bench", "ring-node"]
+    helpers = [subprocess.Popen(cmd + [role, "0"], stdout=subprocess.DEVNULL,
+                                start_new_session=True) for role in ("b", "c")]
+    try:
+        done = subprocess.run(cmd + ["a", str(rounds)], capture_output=True, text=True,
+                              timeout=timeout)
+        for line in done.stdout.splitlines():
+            if line.startswith("ring_rate "):
+                return float(line.split()[1])
+        return None
+    except subprocess.TimeoutExpired:
+        return None
+    finally:
+        for proc in helpers:
+            proc.terminate()
+        for proc in helpers:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+# -- suite runs --------------------------------------------------------------------
+def suite_run(overrides: dict, out_dir: Path) -> tuple[int, dict | None, float]:
+    """A `dosc-ros run` of Example 1 with ``overrides``; (status, summary, total wall s)."""
+    from ..commands.run import run_suite
+    from ..core.config import example_config_path, load_suite_params
+
+    params = load_suite_params(example_config_path(1), overrides)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    code, summary = run_suite(params, out_dir, figures=False, example=1, quiet=True)
+    return code, summary, time.perf_counter() - start
+
+
+def main(args) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dosc_ros_bench_"))
+    print(f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, outputs in {base}")
+    try:
+        load = os.getloadavg()[0]
+        print(f"load average (1 min) at start: {load:.2f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
+
+    ring = bare_ring_rate(args.rounds)
+    print(f"bare three-process ring: {ring:.0f} round trips/s ({1e3 / ring:.3f} ms a round)"
+          if ring else "bare three-process ring: did not finish")
+
+    code, summary, total = suite_run({"tau.offset": args.tau, "duration": args.duration},
+                                     base / "lockstep")
+    if summary and summary.get("finished"):
+        rate = summary["steps"] / summary["wall_s"]
+        print(f"lock-step Example 1, tau = {args.tau:g} s, {summary['steps']} samples: "
+              f"{rate:.0f} steps/s ({1e3 / rate:.3f} ms a step), run {summary['wall_s']:.2f} s, "
+              f"with start-up and shutdown {total:.2f} s")
+        if ring:
+            print(f"lock-step / bare ring: {100 * rate / ring:.0f} % (target >= 60 %)")
+    else:
+        print(f"lock-step run did not finish (status {code}): "
+              f"{(summary or {}).get('diagnosis')}")
+
+    if args.long:
+        code, summary, total = suite_run({"tau.offset": args.tau, "duration": 30.0,
+                                          "dt": 0.001}, base / "lockstep30")
+        if summary and summary.get("finished"):
+            print(f"30 s Example 1 lock-step at dt = 1 ms: loop {summary['wall_s']:.1f} s, "
+                  f"total {total:.1f} s wall (target < 30 s)")
+        else:
+            print(f"30 s lock-step run did not finish (status {code})")
+
+    if not args.skip_realtime:
+        for dt, label in ((0.001, "1 kHz"), (0.002, "500 Hz")):
+            code, summary, total = suite_run(
+                {"tau.offset": args.tau, "duration": args.realtime_duration, "dt": dt,
+                 "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}")
+            if summary is None:
+                print(f"real time {label}: no result (status {code})")
+                continue
+            med, p99 = summary.get("latency_median_s"), summary.get("latency_p99_s")
+            print(f"real time {label}, {summary['steps']} samples: state-to-torque latency "
+                  f"median {1e3 * med:.3f} ms, p99 {1e3 * p99:.3f} ms; late "
+                  f"{summary.get('late')}, missed {summary.get('missed')} "
+                  f"(controller skipped {summary.get('controller_gaps')}); outcome "
+                  f"{summary.get('outcome')}" if med is not None else
+                  f"real time {label}: no latency figures (outcome {summary.get('outcome')})")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "ring-node":
+        sys.exit(ring_node(sys.argv[2], int(sys.argv[3])))
+    sys.exit("usage: python -m dosc_ros.benchmarks.ros_bench ring-node ROLE ROUNDS")

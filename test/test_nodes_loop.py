@@ -1,0 +1,60 @@
+"""The three nodes in one process under one executor, against the offline simulator.
+
+The lock-step loop runs the same core objects in the same call order as
+``dosc_ros.core.simulator.Loop.run`` and passes float64 values through the
+messages unchanged, so the records agree to far better than the issue's
+1e-9 (they are bit-identical); 1e-9 is the criterion asserted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
+from dosc_ros.core.simulator import simulate  # noqa: E402
+from dosc_ros.ros.inprocess import run_in_process  # noqa: E402
+
+pytestmark = pytest.mark.ros
+TOLERANCE = 1e-9
+
+
+def example1(**overrides):
+    return load_suite_params(example_config_path(1), overrides)
+
+
+def test_lockstep_in_one_process_equals_simulate(ros_context, ros_executor):
+    params = example1(**{"tau.offset": 0.1, "duration": 0.3})
+    outcome = run_in_process(params, ros_context, executor=ros_executor)
+    reference = simulate(params)
+    assert outcome.state == "finished", outcome.fault
+    got, want = outcome.result.trajectory, reference.trajectory
+    assert got.columns == want.columns
+    assert got.data.shape == want.data.shape == (300, len(want.columns))
+    assert np.max(np.abs(got.data - want.data)) <= TOLERANCE
+    assert outcome.plant_status["repeats"] == 0, "no state should have needed a repeat"
+    counters = {role: status["counters"] for role, status in outcome.recorder_status.items()}
+    assert all(v == 0 for c in counters.values() for v in c.values()), counters
+
+
+def test_a_silent_controller_is_named_and_the_data_so_far_kept(ros_context, ros_executor):
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    class GoesSilent(ControllerNode):
+        def on_state(self, msg):
+            if msg.data[0] < 100:
+                super().on_state(msg)
+
+    params = example1(**{"tau.offset": 0.1, "duration": 0.3, "silence_timeout": 1.0,
+                         "retry_period": 0.2})
+    outcome = run_in_process(params, ros_context, executor=ros_executor,
+                             node_classes={"controller": GoesSilent})
+    assert outcome.state == "stalled"
+    assert outcome.fault.startswith("controller node silent"), outcome.fault
+    assert outcome.plant_status["repeats"] >= 1, "the plant re-sent state 100 before giving up"
+    reference = simulate(params).trajectory.data[:100]
+    got = outcome.result.trajectory.data
+    assert got.shape == reference.shape
+    assert np.max(np.abs(got - reference)) <= TOLERANCE
