@@ -167,8 +167,12 @@ class PlantNode(SuiteNode):
         if self.mode == "realtime":
             self._realtime_torque(k, u, v)
             return
-        if k < self.k:
+        if k == self.k - 1:
             self.reject("duplicate", f"torque for sample {k} already applied (now at {self.k})")
+            return
+        if k < self.k:
+            self.reject("stale", f"torque for sample {k} is older than the last applied one "
+                                 f"({self.k - 1})")
             return
         if k > self.k:
             self.reject("future", f"torque for sample {k} while waiting for {self.k}")
