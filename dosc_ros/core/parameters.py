@@ -139,6 +139,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "message on plant/start)", ("plant",)),
     ParamSpec("publish_clock", "bool", True,
               "publish the simulated time on /clock (rosgraph_msgs/Clock)", ("plant",)),
+    ParamSpec("watchdog_timeout", "double", 0.5,
+              "real time: seconds without a controller command (once the plant runs) after "
+              "which the actuator releases zero torque for each new plant state, a safe stop, "
+              "until commands resume (lock-step needs none: the plant waits for its torque)",
+              ("actuator",), positive=True),
     # --- the predictor method (shared/docs/predictor.md; dosc_ros/core/predictor.py) ---
     ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
               "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),
@@ -348,7 +353,8 @@ def validate(params: dict, extra_rules=()) -> dict:
         spec = SPEC_BY_NAME.get(name)
         if spec is None:
             known = ", ".join(sorted(SPEC_BY_NAME))
-            raise ConfigError(name, f"unknown parameter (known: {known})")
+            label = name if str(name).strip(". ") else f"parameter {name!r}"
+            raise ConfigError(label, f"unknown parameter (known: {known})")
         if spec.kind == "double" and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if spec.kind == "double_array" and isinstance(value, (list, tuple)):
