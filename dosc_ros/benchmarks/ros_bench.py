@@ -131,11 +131,7 @@ def main(args) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dosc_ros_bench_"))
     print(f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, outputs in {base}")
-    try:
-        load = os.getloadavg()[0]
-        print(f"load average (1 min) at start: {load:.2f} on {os.cpu_count()} cores")
-    except OSError:
-        pass
+    _print_load("at start")
 
     ring = bare_ring_rate(args.rounds)
     print(f"bare three-process ring: {ring:.0f} round trips/s ({1e3 / ring:.3f} ms a round)"
@@ -143,13 +139,21 @@ def main(args) -> int:
 
     code, summary, total = suite_run({"tau.offset": args.tau, "duration": args.duration},
                                      base / "lockstep")
+    # The ring again: on a shared machine the load moves, so the ratio uses both rings.
+    ring_after = bare_ring_rate(args.rounds)
+    print(f"bare three-process ring again: {ring_after:.0f} round trips/s" if ring_after
+          else "bare three-process ring again: did not finish")
+    rings = [r for r in (ring, ring_after) if r]
     if summary and summary.get("finished"):
         rate = summary["steps"] / summary["wall_s"]
         print(f"lock-step Example 1, tau = {args.tau:g} s, {summary['steps']} samples: "
               f"{rate:.0f} steps/s ({1e3 / rate:.3f} ms a step), run {summary['wall_s']:.2f} s, "
               f"with start-up and shutdown {total:.2f} s")
-        if ring:
-            print(f"lock-step / bare ring: {100 * rate / ring:.0f} % (target >= 60 %)")
+        if rings:
+            mean = sum(rings) / len(rings)
+            print(f"lock-step / bare ring (mean of {len(rings)}): {100 * rate / mean:.0f} % "
+                  f"(range {100 * rate / max(rings):.0f}-{100 * rate / min(rings):.0f} %; "
+                  "target >= 60 %)")
     else:
         print(f"lock-step run did not finish (status {code}): "
               f"{(summary or {}).get('diagnosis')}")
@@ -178,7 +182,17 @@ def main(args) -> int:
                   f"(controller skipped {summary.get('controller_gaps')}); outcome "
                   f"{summary.get('outcome')}" if med is not None else
                   f"real time {label}: no latency figures (outcome {summary.get('outcome')})")
+    _print_load("at the end")
     return 0
+
+
+def _print_load(when: str) -> None:
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return
+    print(f"load average (1 min) {when}: {load:.2f} on {os.cpu_count()} cores "
+          "(other work on the machine slows every figure)")
 
 
 if __name__ == "__main__":

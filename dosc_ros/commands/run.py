@@ -74,7 +74,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
     def say(text, stream=sys.stderr):
         if not quiet:
-            print(text, file=stream)
+            print(text() if callable(text) else text, file=stream)
 
     namespace = "/" + namespace.strip("/")
     params_file = write_params_file(out_dir / "ros_params.yaml", params)
@@ -124,10 +124,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         rclpy.try_shutdown(context=context)
     say(f"wrote {out_dir}/trajectory.csv, summary.json" + (" and figures" if figures else ""))
     if outcome.state == "finished":
-        say(report_line(summary), sys.stdout)
+        say(lambda: report_line(summary), sys.stdout)
         return EXIT_OK, summary
     if outcome.state == "diverged":
-        say(report_line(summary))
+        say(lambda: report_line(summary))
         return EXIT_DIVERGED, summary
     if outcome.state == "interrupted":
         return EXIT_INTERRUPTED, summary

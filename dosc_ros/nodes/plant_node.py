@@ -57,8 +57,9 @@ class PlantNode(SuiteNode):
         self._state_msg = make_array_message(state_fields(self.n))
         self._truth_msg = make_array_message(truth_fields(self.n))
         self._torque_size = len(TORQUE_FIELDS)
-        self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"],
-                                               self.profile("loop"))
+        # The state's writer keeps a recorder's depth: the recorder must not lose a sample.
+        state_qos = self.profile("loop") if self.mode == "realtime" else self.profile("record")
+        self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"], state_qos)
         self.truth_pub = self.create_publisher(Float64MultiArray, TOPICS["disturbance_truth"],
                                                self.profile("record"))
         self.clock_pub = None

@@ -8,9 +8,12 @@
   the state (the controller acts on the newest state; a stale one is
   worthless); the command keeps RELIABLE depth 10 since the actuator releases
   every command by its time stamp.
-- **record** (estimates, internals, disturbance truth): RELIABLE, VOLATILE,
-  KEEP_LAST ``RECORD_DEPTH``: a recorder that falls behind for a while still
-  gets every sample; ``ros2 topic echo`` (RELIABLE by default) matches.
+- **record** (estimates, internals, disturbance truth, and the plant's state
+  *publisher*): RELIABLE, VOLATILE, KEEP_LAST ``RECORD_DEPTH`` (20 s at 1 kHz):
+  a recorder that falls behind on a loaded machine still gets every sample
+  (a reliable writer drops samples a slow reader has not acknowledged once
+  its own history is full, so the writer's depth is what counts);
+  ``ros2 topic echo`` (RELIABLE by default) matches.
 - **status** (``*/status``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, so a
   monitor that joins late still reads the last word of each node.
 - **start** (``plant/start``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1.
@@ -21,7 +24,7 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 LOOP_DEPTH = 100
-RECORD_DEPTH = 5000
+RECORD_DEPTH = 20000
 
 
 def loop_qos(mode: str = "lockstep") -> QoSProfile:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from std_msgs.msg import Empty
 
 from ..core.simulator import RunResult
-from .executors import spin_until
+from .executors import spin_for, spin_until
 from .messages import TOPICS
 
 
@@ -29,7 +29,7 @@ class Outcome:
     """How a supervised run ended."""
 
     result: RunResult
-    state: str                 # finished | diverged | stalled | died | interrupted
+    state: str    # finished | diverged | stalled | died | interrupted | incomplete
     fault: str | None = None   # one line naming the node, for stalled / died
     plant_status: dict | None = None
     recorder_status: dict | None = None   # role -> last status of each node
@@ -124,7 +124,7 @@ class Supervisor:
         plant_started = False
         try:
             while True:
-                self.executor.spin_once(timeout_sec=0.1)
+                spin_for(self.executor, 0.05)   # checks every 50 ms, not per message
                 plant = rec.status["plant"] or {}
                 pstate = plant.get("state")
                 if pstate == "waiting" and not plant_started \
@@ -166,6 +166,19 @@ class Supervisor:
         wall = time.perf_counter() - wall_start
         return self._outcome(state, fault, wall)
 
+    def _drain(self, rows: int, idle: float) -> None:
+        """Spin until the recorder holds ``rows`` complete rows or receives nothing for ``idle`` s.
+
+        A recorder that fell behind keeps receiving, so the wait is bounded by
+        silence, not by a fixed time that a loaded machine could overrun.
+        """
+        rec = self.recorder
+        while not rec.complete_rows(rows):
+            before = sum(rec.received.values())
+            spin_until(self.executor, lambda: rec.complete_rows(rows), idle, check_every=0.2)
+            if sum(rec.received.values()) == before:
+                return
+
     def _outcome(self, state: str, fault: str | None, wall: float) -> Outcome:
         rec = self.recorder
         dt = self.params["dt"]
@@ -183,12 +196,19 @@ class Supervisor:
         else:
             rows = rec.last_k["truth"] + 1
         realtime = self.params["mode"] == "realtime"
-        # Let the recording topics catch up with the loop (bounded).
-        spin_until(self.executor, lambda: rec.complete_rows(rows), 5.0 if not realtime else 1.0)
+        self._drain(rows, idle=1.0 if realtime else 3.0)
+        wanted = rows
         if not realtime:
             while rows > 0 and not rec.complete_rows(rows):
                 rows -= 1     # keep every complete row of a run that stopped on a fault
+            if rows < wanted and state in ("finished", "diverged"):
+                # The loop ran further than the recorder received: say so, never hide it.
+                fault = (f"recorder received only samples 0..{rows - 1} of {wanted} "
+                         f"(newest per topic: {rec.last_k}); trajectory truncated")
+                diagnosis = fault if state != "diverged" else f"{diagnosis}; {fault}"
+                state = "incomplete"
         traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
         result = RunResult(traj, state == "finished", diverged_at, diagnosis, rows, wall)
+        fault = fault if state != "finished" else None
         result.extras = {"controller_gaps": gaps}
         return Outcome(result, state, fault, plant, dict(rec.status))
