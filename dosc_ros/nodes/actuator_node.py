@@ -7,6 +7,21 @@ it answers, so the plant's observer ground truth needs no second topic. In
 lock-step a repeated command is answered from the cache and a command for
 any sample but the next is refused; in real time any newer command is
 taken (release by time stamp).
+
+Watchdog (real time): the actuator also listens to ``plant/state``. When no
+command has come for ``watchdog_timeout`` seconds (wall clock, counted from
+the later of the last command and the first state), it enters a safe stop:
+it logs it, publishes the status ``safe_stop`` and answers each new state k
+with a zero torque for k (the plant would otherwise hold the last torque
+for ever). The first command newer than the last accepted one ends the
+safe stop (status ``running``), even for a sample already answered with zero
+(the plant takes the newer torque for its current sample): a restarted
+controller picks up without restarting the actuator. The delay line is
+re-initialised then, so nothing commanded before the stop is ever released
+after it (the restarted controller's own delay record starts empty too).
+Lock-step
+needs no watchdog: the plant does not advance without its torque, and its
+own silence watchdog reports the stall.
 """
 
 from __future__ import annotations
@@ -35,12 +50,22 @@ class ActuatorNode(SuiteNode):
         self.dt = p["dt"]
         self.last_k = -1
         self.last_command_at = None   # monotonic time of the last accepted command (watchdog)
+        self.watchdog_timeout = p["watchdog_timeout"]
+        self.first_state_at = None    # monotonic time of the first plant state (watchdog)
+        self.safe_stopped = False
+        self.safe_stops = 0           # how many times the watchdog tripped
+        self.zero_torques = 0         # zero torques released in safe stops
+        self.zero_k = -1              # the newest sample answered with a zero torque
         self._torque_msg = make_array_message(TORQUE_FIELDS)
         self._command_size = len(COMMAND_FIELDS)
         self.torque_pub = self.create_publisher(Float64MultiArray, TOPICS["torque"],
                                                 self.profile("loop"))
         self.command_sub = self.create_subscription(Float64MultiArray, TOPICS["command"],
                                                     self.on_command, self.profile("command"))
+        self.state_sub = None
+        if self.mode == "realtime":
+            self.state_sub = self.create_subscription(Float64MultiArray, TOPICS["state"],
+                                                      self.on_state, self.profile("loop"))
         self.publish_status("running", k=-1)
 
     def on_command(self, msg) -> None:
@@ -66,6 +91,11 @@ class ActuatorNode(SuiteNode):
             self.reject("future", f"command for sample {k} while expecting {self.last_k + 1}")
             return
         v = data[2]
+        if self.safe_stopped:
+            self.safe_stopped = False
+            self.get_logger().warning(f"commands resumed at sample {k}: safe stop ended")
+            self.actuator.reset()
+            self.publish_status("running", k=k, safe_stops=self.safe_stops)
         u = self.actuator.apply(t, v)
         self.last_k = k
         self.last_command_at = time.monotonic()
@@ -75,6 +105,42 @@ class ActuatorNode(SuiteNode):
         out[2] = u
         out[3] = v
         out[4] = self.deadzone(v)
+        self.torque_pub.publish(self._torque_msg)
+
+    # -- the watchdog (real time) ---------------------------------------------------
+    def on_state(self, msg) -> None:
+        """Check the command watchdog; in a safe stop answer a new state with zero torque."""
+        data = msg.data
+        if len(data) < 2:
+            return   # the controller counts malformed states; the watchdog only needs k
+        try:
+            k = sample_index(data[0], TOPICS["state"])
+        except MessageError:
+            return
+        now = time.monotonic()
+        if self.first_state_at is None:
+            self.first_state_at = now
+        if not self.safe_stopped:
+            since = max(self.first_state_at, self.last_command_at or self.first_state_at)
+            if now - since <= self.watchdog_timeout:
+                return
+            self.safe_stopped = True
+            self.safe_stops += 1
+            self.get_logger().error(
+                f"no command for {now - since:.3g} s (watchdog_timeout "
+                f"{self.watchdog_timeout:g} s) at sample {k}: safe stop, releasing zero torque")
+            self.publish_status("safe_stop", k=k, safe_stops=self.safe_stops)
+        if k <= max(self.last_k, self.zero_k):
+            return   # answered already (or older than a released torque)
+        t = sample_time(k, self.dt)
+        self.zero_k = k
+        self.zero_torques += 1
+        out = self._torque_msg.data
+        out[0] = k
+        out[1] = t
+        out[2] = 0.0
+        out[3] = 0.0
+        out[4] = 0.0
         self.torque_pub.publish(self._torque_msg)
 
 

@@ -1,0 +1,231 @@
+"""The actuator's watchdog (a safe stop) and a restarted controller, in real time.
+
+The plant and the actuator run in this process on the test's private context
+and the controller as its own process (SIGKILLed, then started again), in real
+time at dt = 10 ms (100 Hz keeps the loop on time on a loaded two-core
+machine), on Example 2 with tau = 0: Example 2 is open-loop stable, so a
+zero torque is a safe stop for it, and tau = 0 keeps the loop from diverging
+at this sample period. What the
+plant applied is read from ``plant/disturbance_truth``, which carries the
+(u, v) the plant integrated at each sample.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from std_msgs.msg import Empty, Float64MultiArray, String  # noqa: E402
+
+from conftest import spin_until  # noqa: E402
+from dosc_ros.core.builders import make_controller_from_params  # noqa: E402
+from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
+from dosc_ros.ros.messages import TOPICS  # noqa: E402
+from dosc_ros.ros.qos import record_qos, start_qos, status_qos  # noqa: E402
+
+pytestmark = pytest.mark.ros
+WATCHDOG = 0.2
+
+
+@pytest.fixture
+def params():
+    return load_suite_params(example_config_path(2), {
+        "tau.offset": 0.0, "tau.amplitude": 0.0, "dt": 0.01, "duration": 60.0,
+        "mode": "realtime", "watchdog_timeout": WATCHDOG, "autostart": False,
+        # The restart transient meets this loaded machine's scheduling jitter (a torque
+        # held over several 10 ms samples): max |x| over the first 20 samples after the
+        # restart measured 66 to 2.9e4 in runs here, against 146 offline (the same
+        # restart without jitter); the run's stop bound is raised so that the test
+        # checks the pick-up, and the peak is printed (docs/faults.md).
+        "divergence_bound": 1e5})
+
+
+def start_controller(params_file, log_path, *extra):
+    """The controller node as its own process (as ``dosc-ros run`` starts it)."""
+    from dosc_ros.ros.processes import node_command
+
+    log = open(log_path, "ab")
+    try:
+        return subprocess.Popen(node_command("controller", params_file, "/dosc", extra),
+                                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    finally:
+        log.close()
+
+
+def kill(proc) -> None:
+    if proc is not None and proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+
+
+def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
+        ros_context, ros_executor, params, tmp_path):
+    """The plant and actuator here, the controller a real process: SIGKILL it, restart it."""
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+    from dosc_ros.nodes.plant_node import PlantNode
+    from dosc_ros.ros.processes import write_params_file
+
+    params_file = write_params_file(tmp_path / "params.yaml", params)
+    log_path = tmp_path / "controller.log"
+    nodes, procs = [], []
+
+    def add(node):
+        nodes.append(node)
+        ros_executor.add_node(node)
+        return node
+
+    try:
+        plant = add(PlantNode(params, context=ros_context))
+        actuator = add(ActuatorNode(params, context=ros_context))
+        probe = add(rclpy.create_node("watchdog_probe", namespace="/dosc",
+                                      context=ros_context))
+        applied = []      # (k, u, v) the plant integrated
+        internals = []
+        actuator_status = []
+        probe.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
+                                  lambda m: applied.append((int(m.data[0]), m.data[-2],
+                                                            m.data[-1])), record_qos())
+        probe.create_subscription(Float64MultiArray, TOPICS["internals"],
+                                  lambda m: internals.append(list(m.data)), record_qos())
+        probe.create_subscription(String, TOPICS["actuator_status"],
+                                  lambda m: actuator_status.append(json.loads(m.data)),
+                                  status_qos())
+        start = probe.create_publisher(Empty, TOPICS["start"], start_qos())
+        procs.append(start_controller(params_file, log_path))
+        assert spin_until(ros_executor, lambda: plant.links_ready()
+                          and start.get_subscription_count() >= 1, 30.0), \
+            log_path.read_text(errors="replace")
+        start.publish(Empty())
+
+        # 1. The loop runs: the plant applies the controller's commands.
+        assert spin_until(ros_executor, lambda: len(internals) >= 30, 20.0)
+        assert any(v != 0.0 for _, _, v in applied)
+        w_before = internals[-1]
+        kill(procs[0])
+        killed_at = time.monotonic()
+        k_killed = int(internals[-1][0])
+
+        # 2. No command: after the timeout the actuator stops safely, and the plant
+        #    integrates zero torque (not the last command, which it would hold otherwise).
+        assert spin_until(ros_executor, lambda: actuator.safe_stopped, 5.0)
+        tripped_after = time.monotonic() - killed_at
+        assert tripped_after >= WATCHDOG - 0.02, "tripped before its timeout"
+        assert spin_until(ros_executor, lambda: actuator_status[-1]["state"] == "safe_stop")
+        k_safe = plant.k
+        assert spin_until(ros_executor, lambda: plant.k >= k_safe + 20, 5.0)
+        zero_run = [(k, u, v) for k, u, v in applied if k >= k_safe]
+        assert zero_run and all(u == 0.0 and v == 0.0 for _, u, v in zero_run)
+        assert plant.state == "running", "the plant keeps running through a safe stop"
+
+        # 3. A new controller process (fresh state) picks up; plant and actuator go on.
+        n_before = len(internals)
+        peak = [0.0]
+
+        def picked_up():
+            peak[0] = max(peak[0], *(abs(value) for value in plant.x))
+            return not actuator.safe_stopped and len(internals) >= n_before + 20
+
+        procs.append(start_controller(params_file, log_path, "-p", "omega_init:=alpha"))
+        assert spin_until(ros_executor, picked_up, 30.0), \
+            (plant.state, log_path.read_text(errors="replace"))
+        assert spin_until(ros_executor, lambda: actuator_status[-1]["state"] == "running")
+        assert actuator.safe_stops == 1
+        first = internals[n_before]
+        assert first[0] > k_killed, "the restarted controller acts on the newest state"
+        # Re-initialised: its first sample's weight norms are those of a fresh controller,
+        # not those the old one had adapted to.
+        n = params["n"]
+        wnorm = slice(5 + 3 * n, 5 + 4 * n)
+        restart = {**params, "omega_init": "alpha"}
+        fresh = make_controller_from_params(restart).command(first[1], [0.0] * n).w_norm
+        assert first[wnorm] == list(fresh)
+        assert w_before[wnorm] != list(fresh)
+        k_resumed = int(first[0])
+        assert spin_until(ros_executor, lambda: any(k > k_resumed and v != 0.0
+                                                    for k, _, v in applied), 5.0)
+        assert spin_until(ros_executor, lambda: plant.k >= k_resumed + 100 or
+                          plant.state != "running", 10.0)
+        print(f"restart: max |x| {peak[0]:.4g} over the first 20 samples")
+        assert plant.state == "running", plant.diagnosis
+    finally:
+        for proc in procs:
+            kill(proc)
+        for node in list(nodes):
+            ros_executor.remove_node(node)
+            node.destroy_node()
+
+
+def test_lockstep_actuator_has_no_watchdog_subscription(ros_context, params):
+    """Lock-step: the plant waits for its torque, so the actuator must never invent one."""
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+
+    actuator = ActuatorNode({**params, "mode": "lockstep"}, context=ros_context)
+    try:
+        assert actuator.state_sub is None
+    finally:
+        actuator.destroy_node()
+
+
+def restart_run(omega_init: str, killed: float = 0.3, stopped: float = 0.5,
+                restarted: float = 0.89, horizon: float = 3.0) -> tuple:
+    """The real-time case above offline: (first |v| of the new controller, max |x| after).
+
+    The controller runs from t = 0, dies at ``killed`` (the plant holds its last
+    torque), the watchdog stops at ``stopped`` (zero torque), a fresh controller
+    with ``omega_init`` starts at ``restarted``.
+    """
+    import numpy as np
+
+    from dosc_ros.core.builders import make_deadzone_from_params, make_plant_from_params
+
+    base = load_suite_params(example_config_path(2), {
+        "tau.offset": 0.0, "tau.amplitude": 0.0, "dt": 0.01, "duration": horizon})
+    dt = base["dt"]
+    deadzone = make_deadzone_from_params(base)
+    plant = make_plant_from_params(base)
+    controller = make_controller_from_params(base)
+    x, held, first_v, peak = list(plant.x0), 0.0, None, 0.0
+    for k in range(round(horizon / dt)):
+        t = k * dt
+        if killed <= t < stopped:
+            u = held
+        elif stopped <= t < restarted - dt / 2:
+            u = 0.0
+        else:
+            if first_v is None and t >= restarted - dt / 2:
+                controller = make_controller_from_params({**base, "omega_init": omega_init})
+            out = controller.command(t, x)
+            controller.advance(dt)
+            if t >= restarted - dt / 2 and first_v is None:
+                first_v = abs(out.v)
+            u = held = deadzone(out.v)
+        x = plant.step(t, x, u, dt)
+        if first_v is not None:
+            peak = max(peak, float(np.max(np.abs(x))))
+        if peak > base["divergence_bound"]:
+            break
+    return first_v, peak
+
+
+def test_restart_needs_the_filters_started_at_the_virtual_controls():
+    """Why the restart recipe sets ``omega_init:=alpha`` (see docs/faults.md).
+
+    A fresh controller with the DSC filters at zero (the paper's simulation
+    start) meets a state far from its own initial one: the surface errors
+    z_i = x_i - omega_i are large, so its first command peaks (8.1e4 here) and
+    the plant passes the divergence bound (1000) on the next sample. With
+    omega_i(0) = alpha_{i-1}(0) (eq. 11) the first command is ~3e3 and the
+    state stays below 150. Bounds: an order of magnitude either side.
+    """
+    v_zero, peak_zero = restart_run("zero")
+    v_alpha, peak_alpha = restart_run("alpha")
+    assert v_zero > 1e4 and peak_zero > 1000.0
+    assert v_alpha < 1e4 and peak_alpha < 1000.0
