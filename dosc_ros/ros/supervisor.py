@@ -148,8 +148,9 @@ class Supervisor:
                     break
                 dead = self.alive()
                 if dead is not None:
-                    state, fault = "died", f"{dead[0]} node died at sample " \
-                                           f"{rec.last_k['state']}: {dead[1]}"
+                    k = rec.last_k["state"]
+                    state, fault = "died", (f"{dead[0]} node died at sample {k} "
+                                            f"(t = {k * self.params['dt']:g} s): {dead[1]}")
                     break
                 if rec.last_k["state"] != seen:
                     seen = rec.last_k["state"]
