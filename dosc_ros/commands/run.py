@@ -150,6 +150,8 @@ def _summary(outcome, params, example, namespace, env, codes) -> dict:
         "rejected": {role: (status or {}).get("counters")
                      for role, status in outcome.recorder_status.items()},
     }
+    controller = (outcome.recorder_status or {}).get("controller") or {}
+    fields["live_changes"] = controller.get("live_changes", [])
     if params["mode"] == "realtime":
         for key in ("latency_median_s", "latency_p99_s", "latency_samples", "late", "missed"):
             fields[key] = plant.get(key)

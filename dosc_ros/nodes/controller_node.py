@@ -103,6 +103,8 @@ class ControllerNode(SuiteNode):
         self.controller.set_parameters(self.params)
         self.applied_changes.append((k, changes))
         self.get_logger().info(f"applied {sorted(changes)} from sample {k}")
+        self.publish_status("running", k=k, live_changes=[
+            {"k": at, "changes": change} for at, change in self.applied_changes])
 
     # -- the loop -----------------------------------------------------------------
     def on_state(self, msg) -> None:
