@@ -79,6 +79,7 @@ class PlantNode(SuiteNode):
         self.latency = np.full(self.steps + 1, math.nan)
         self.late = 0
         self.missed = 0
+        self.first_missed = None   # the first sample integrated with a held torque
         self._pending = None  # real time: the torque that answered the current state
         self._t0 = None
         self._tick_timer = None
@@ -246,6 +247,8 @@ class PlantNode(SuiteNode):
                 self.u_held, self.v_held = self._pending
             else:
                 self.missed += 1
+                if self.first_missed is None:
+                    self.first_missed = self.k
             self._pending = None
             self._integrate(self.u_held, self.v_held)   # publishes each new state
 
@@ -260,6 +263,7 @@ class PlantNode(SuiteNode):
             "latency_samples": int(got.size),
             "late": self.late,
             "missed": self.missed,
+            "first_missed": self.first_missed,
         }
 
 
