@@ -144,3 +144,26 @@ def test_closed_loop_example2_tau_1_tracks_under_the_sweep_criterion():
     assert result.finished, result.diagnosis
     assert summary["rms_error_last10s"] <= 0.05
     assert summary["max_abs_v"] < 50.0
+
+
+def test_oracle_uses_the_plants_true_f():
+    # The oracle's residual is delta_hat = F_hat - (f(x) through the observer's filter).
+    # At the first sample xi = x, so F_hat = 0, and the filtered f starts at f(x0):
+    # delta_hat = -f(x0) exactly, with f the registered plant's own.
+    from dosc_ros.core.builders import make_plant_from_params
+    params = _params(2, **{"tau.offset": 0.2, "tau.amplitude": 0.0})
+    params["method"] = "predictor-true-f"
+    oracle = make_controller_from_params(params)
+    assert oracle.oracle
+    x0 = [0.3, -0.2, 0.1]
+    out = oracle.command(0.0, x0)
+    f0 = make_plant_from_params(params).f(x0)
+    assert out.extras["F_hat"] == [0.0, 0.0, 0.0]
+    assert out.extras["delta_hat"] == pytest.approx([-v for v in f0], abs=1e-15)
+    assert out.extras["oracle"] == 1.0 and out.w_norm == [0.0] * 3
+
+
+def test_oracle_needs_the_plant_name():
+    params = {k: v for k, v in _params(2).items() if k != "plant"}
+    with pytest.raises(ConfigError, match="plant"):
+        METHODS["predictor-true-f"].build(params)

@@ -67,6 +67,25 @@ def test_committed_input_releases_what_the_actuator_releases():
         assert record.released(t) == pytest.approx(line.release(t), abs=1e-12)
 
 
+def test_cached_sample_torques_equal_a_fresh_computation():
+    # The cache keeps only torques whose release time is not after the newest record;
+    # interleaving records and queries (as the controller does) must give exactly the
+    # numbers computed from scratch, for a time-varying delay and varying horizons (to
+    # round-off: the cache's sample times are m dt, the fresh ones t + j dt, which differ
+    # by ~1e-16 s and move an interpolation by ~1e-13 of a unit-size torque step).
+    delay = SinusoidalDelay(0.8, 0.5, 1.0)
+    dt = 0.001
+    record = CommittedInput(delay, dt)
+    rng = np.random.default_rng(8)
+    for k in range(3000):
+        t = k * dt
+        count = int(math.ceil((arrival_time(delay, t) - t) / dt))
+        cached = record.sample_torques(t, count)
+        fresh = record._compute_torques(t + dt * np.arange(count))
+        assert np.allclose(cached, fresh, rtol=0, atol=1e-11)
+        record.record(t, float(rng.normal()))
+
+
 def test_step_averages_are_exact_integrals_of_the_held_torque():
     # tau = 0.35 s, dt = 0.01: the torque over [t_m, t_m + dt) is the record at t_m - tau.
     dt, tau = 0.01, 0.35

@@ -90,6 +90,7 @@ class CommittedInput:
         self._times = np.empty(4096)
         self._values = np.empty(4096)
         self._size = 0
+        self._cache_first, self._cache = 0, np.zeros(0)   # final torques by sample index
 
     def record(self, t: float, value: float) -> None:
         """Append ``D(v)`` commanded at ``t`` (strictly after the last recorded time)."""
@@ -124,12 +125,38 @@ class CommittedInput:
         return float(self.values_at(t - self.delay(t)))
 
     def sample_torques(self, t: float, count: int) -> np.ndarray:
-        """The torques ``U_j`` held over ``[t + j dt, t + (j + 1) dt)``, ``j < count``."""
-        offsets = self._offsets(count)[:count]
-        grid = t + offsets
+        """The torques ``U_j`` held over ``[t + j dt, t + (j + 1) dt)``, ``j < count``.
+
+        A torque whose release time is not after the newest record cannot change
+        any more; those are cached by sample index, so on the sample grid each
+        call computes only the few torques that are new or still open.
+        """
+        first = int(round(t / self.dt))
+        if abs(t - first * self.dt) > 1e-9 * self.dt + 1e-12:
+            return self._compute_torques(t + self._offsets(count)[:count])
+        lo, cache = self._cache_first, self._cache
+        if first < lo or first > lo + cache.size:
+            lo, cache = first, np.zeros(0)
+        cache = cache[first - lo:]
+        known = min(cache.size, count)
+        if known == count:
+            self._cache_first, self._cache = first, cache
+            return cache[:count]
+        grid = (first + known + np.arange(count - known)) * self.dt
+        fresh, release = self._compute_torques(grid, with_release=True)
+        last = self._times[self._size - 1] if self._size else -math.inf
+        final = int(np.searchsorted(release, last, side="right"))
+        out = np.concatenate([cache[:known], fresh])
+        self._cache_first, self._cache = first, out[:known + final]
+        return out
+
+    def _compute_torques(self, grid: np.ndarray, with_release: bool = False):
         if isinstance(self.delay, ConstantDelay):
-            return self.values_at(grid - self.delay.value)
-        return self.values_at(grid - delay_values(self.delay, grid))
+            release = grid - self.delay.value
+        else:
+            release = grid - delay_values(self.delay, grid)
+        values = self.values_at(release)
+        return (values, release) if with_release else values
 
     def _offsets(self, count: int) -> np.ndarray:
         """``dt * arange(count + 1)`` (cached: the horizon rarely changes length)."""

@@ -189,11 +189,11 @@ def predict_affine_fast(A, c, b: float, x0, h: float, u_steps) -> np.ndarray:
         np.matmul(krylov[:3 * filled], power.T, out=krylov[3 * filled:6 * filled])
         power = power @ power
         filled *= 2
-    blocks = krylov[:3 * steps].reshape(steps, 3, n)
     weights = np.zeros((steps, 3))
     weights[:, 1] = 1.0
     weights[:, 2] = u_steps[::-1]
-    return R @ blocks[-1, 0] + np.einsum("jc,jcn->n", weights, blocks)
+    # Row-major weights (j, c) match the rows 3j + c: one matrix-vector product.
+    return R @ krylov[3 * steps - 3] + weights.ravel() @ krylov[:3 * steps]
 
 
 def predict_rk4(model, b: float, x0, h: float, u_steps) -> np.ndarray:
@@ -487,10 +487,13 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
     from .builders import (make_deadzone_from_params, make_delay_from_params,
                            make_plant_from_params, make_reference_from_params)
     check_identification_allowed(params)
+    from .parameters import ConfigError
     true_f = None
     if oracle:
-        plant = make_plant_from_params(params)
-        true_f = plant.f
+        if "plant" not in params:
+            raise ConfigError("plant", "predictor-true-f is given the true f of the plant this "
+                                       "parameter names, and it is not set for the controller")
+        true_f = make_plant_from_params(params).f
     return PredictorController(predictor_settings_from_params(params),
                                make_deadzone_from_params(params), make_delay_from_params(params),
                                make_reference_from_params(params), params["dt"], true_f=true_f)

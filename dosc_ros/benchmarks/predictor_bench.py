@@ -1,0 +1,163 @@
+"""Predictor benchmarks: `cost` (µs per controller update) and `cases` (the issue-6 table).
+
+`cost` times every ``update`` of the predictor controller in a closed loop of
+Example 2 (default tau = 2 s) and prints p50 / p99 / max and the largest
+sample rate at which the p99 update takes under half the period. `cases`
+runs the offline simulator over the issue's cases (Example 1 and 2 at
+tau = 1, 1.5, 2 and the paper's tau(t), with and without the identification
+phase; Example 2 with its disturbances moved; the true-f bound) on at most
+--jobs processes and writes a JSON file with one summary per case. Nothing
+here fails on a missed target: it prints what it measures.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+PAPER_TAU = "paper"
+IDENTIFY = {"predictor.identification": True, "predictor.plant_open_loop_stable": True}
+
+
+def case_params(example: int, tau, method: str, identification: bool, plant=None,
+                duration: float = 30.0) -> dict:
+    """The validated parameters of one case (``tau = "paper"``: the example's own delay)."""
+    from ..core.config import example_config_path, load_suite_params
+    overrides = {"method": method, "duration": duration}
+    if tau != PAPER_TAU:
+        overrides.update({"tau.offset": float(tau), "tau.amplitude": 0.0})
+    if identification:
+        overrides.update(IDENTIFY)
+    if plant is not None:
+        overrides["plant"] = plant
+    return load_suite_params(example_config_path(example), overrides)
+
+
+def run_case(case: dict) -> dict:
+    """One offline run; returns the case with its summary (or the refusal's message)."""
+    from ..core.parameters import ConfigError
+    from ..core.simulator import simulate, summarise
+    try:
+        params = case_params(case["example"], case["tau"], case["method"],
+                             case["identification"], case.get("plant"), case["duration"])
+        result = simulate(params)
+    except ConfigError as exc:
+        return {**case, "refused": str(exc)}
+    summary = summarise(result, params)
+    keep = ("finished", "diverged_at", "diagnosis", "rms_error", "rms_error_last10s",
+            "max_abs_error_last10s", "max_abs_v", "wall_s", "tau", "plant")
+    return {**case, **{k: summary.get(k) for k in keep}}
+
+
+def issue_cases(duration: float = 30.0, oracle: bool = True) -> list[dict]:
+    """The cases issue 6 asks for: the admissible method first, then the (slow) bound.
+
+    The bound runs on Example 2 and its shifted-disturbance variant (with the
+    identification phase, as the admissible method's best case) and on
+    Example 1 at tau = 1 s only: it costs ~10 ms per sample at tau = 2 s.
+    """
+    taus = [1.0, 1.5, 2.0, PAPER_TAU]
+    plants = ((2, None), (2, "example2-shifted-disturbance"), (1, None))
+    cases = [{"example": example, "plant": plant, "tau": tau, "method": "predictor",
+              "identification": ident, "duration": duration}
+             for example, plant in plants for tau in taus for ident in (True, False)]
+    if oracle:
+        cases += [{"example": 2, "plant": plant, "tau": tau, "method": "predictor-true-f",
+                   "identification": True, "duration": duration}
+                  for plant in (None, "example2-shifted-disturbance")
+                  for tau in (2.0, 1.5, 1.0, PAPER_TAU)]
+        cases.append({"example": 1, "plant": None, "tau": 1.0, "method": "predictor-true-f",
+                      "identification": False, "duration": duration})
+    return cases
+
+
+def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool = True,
+                 method: str = "predictor") -> dict:
+    """Per-update wall time (µs) of the controller in a closed loop of Example 2."""
+    from ..core.actuator import Actuator
+    from ..core.builders import (make_controller_from_params, make_deadzone_from_params,
+                                 make_delay_from_params, make_plant_from_params)
+    from ..core.simulator import sample_count, sample_time
+    params = case_params(2, tau, method, identification, duration=duration)
+    plant = make_plant_from_params(params)
+    deadzone = make_deadzone_from_params(params)
+    actuator = Actuator(deadzone, make_delay_from_params(params))
+    controller = make_controller_from_params(params)
+    dt = params["dt"]
+    steps = sample_count(duration, dt)
+    times = np.empty(steps)
+    cpu = np.empty(steps)
+    x = list(plant.x0)
+    clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
+    for k in range(steps):
+        t = sample_time(k, dt)
+        start, cpu_start = clock(), cpu_clock()
+        out = controller.update(t, x, dt)
+        times[k] = (clock() - start) / 1000.0
+        cpu[k] = (cpu_clock() - cpu_start) / 1000.0
+        x = plant.step(t, x, actuator.apply(t, out.v), dt)
+    p50, p99 = np.percentile(times, [50, 99])
+    cpu50, cpu99 = np.percentile(cpu, [50, 99])
+    # Largest rate with the p99 update under half the period: 0.5 / p99. Wall time
+    # includes preemption by other processes; CPU time is what the update itself costs.
+    return {"tau": tau, "method": method, "samples": steps, "mean_us": float(times.mean()),
+            "p50_us": float(p50), "p99_us": float(p99), "max_us": float(times.max()),
+            "cpu_p50_us": float(cpu50), "cpu_p99_us": float(cpu99),
+            "max_rate_hz_p99_half_period": float(0.5e6 / p99),
+            "max_rate_hz_cpu_p99_half_period": float(0.5e6 / cpu99),
+            "load_average_1min": _load_average()}
+
+
+def _load_average() -> float | None:
+    try:
+        import os
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return None
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("what", choices=("cost", "cases"), help="which benchmark")
+    parser.add_argument("--tau", type=float, default=2.0, help="cost: the constant delay (s)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds (cost: 10, cases: 30)")
+    parser.add_argument("--jobs", type=int, default=2, help="cases: processes (at most 2)")
+    parser.add_argument("--no-oracle", action="store_true", help="cases: skip the true-f bound")
+    parser.add_argument("--only", type=str, default=None,
+                        help="cases: comma-separated methods to keep")
+    parser.add_argument("--out", type=str, default="results/predictor_cases.json",
+                        help="cases: JSON output file")
+
+
+def main(args) -> int:
+    if args.what == "cost":
+        for method in ("predictor",):
+            figures = measure_cost(args.tau, args.duration or 10.0, method=method)
+            print(json.dumps(figures))
+        return 0
+    jobs = max(1, min(2, args.jobs))
+    cases = issue_cases(args.duration or 30.0, oracle=not args.no_oracle)
+    if args.only:
+        keep = set(args.only.split(","))
+        cases = [c for c in cases if c["method"] in keep]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for row in pool.map(run_case, cases):
+            results.append(row)
+            print(json.dumps(row), flush=True)
+            out.write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    import argparse
+    parser = argparse.ArgumentParser(description=__doc__)
+    add_arguments(parser)
+    sys.exit(main(parser.parse_args()))
