@@ -167,3 +167,19 @@ def test_oracle_needs_the_plant_name():
     params = {k: v for k, v in _params(2).items() if k != "plant"}
     with pytest.raises(ConfigError, match="plant"):
         METHODS["predictor-true-f"].build(params)
+
+
+def test_a_long_advance_is_split_into_stable_sub_steps():
+    # A real-time gap of 0.5 s: one Euler step would multiply the observer error by
+    # 1 - l dt = -9. Split into 1 ms sub-steps with x and u_a held, xi follows the
+    # continuous solution, whose F_hat tends to (-x_2, -x_3, -b u_a) with e^{-l t} = e^{-10}
+    # of the initial gap left: agreement to 1e-3.
+    params = _params(2, **{"tau.offset": 0.0, "tau.amplitude": 0.0})
+    controller = make_controller_from_params(params)
+    x = [0.2, 0.4, -0.3]
+    out = controller.command(0.0, x)
+    controller.advance(0.5)
+    assert controller.state_is_finite()
+    f_hat = controller.observer.estimate(np.array(x))
+    u_a = out.u_delayed
+    assert f_hat == pytest.approx([-0.4, 0.3, -u_a], abs=1e-3)

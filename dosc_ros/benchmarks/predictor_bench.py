@@ -77,13 +77,16 @@ def issue_cases(duration: float = 30.0, oracle: bool = True) -> list[dict]:
 
 
 def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool = True,
-                 method: str = "predictor") -> dict:
+                 method: str = "predictor", dt: float | None = None) -> dict:
     """Per-update wall time (µs) of the controller in a closed loop of Example 2."""
     from ..core.actuator import Actuator
     from ..core.builders import (make_controller_from_params, make_deadzone_from_params,
                                  make_delay_from_params, make_plant_from_params)
     from ..core.simulator import sample_count, sample_time
     params = case_params(2, tau, method, identification, duration=duration)
+    if dt is not None:
+        from ..core.parameters import validate
+        params = validate({**params, "dt": dt})
     plant = make_plant_from_params(params)
     deadzone = make_deadzone_from_params(params)
     actuator = Actuator(deadzone, make_delay_from_params(params))
@@ -105,7 +108,8 @@ def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool 
     cpu50, cpu99 = np.percentile(cpu, [50, 99])
     # Largest rate with the p99 update under half the period: 0.5 / p99. Wall time
     # includes preemption by other processes; CPU time is what the update itself costs.
-    return {"tau": tau, "method": method, "samples": steps, "mean_us": float(times.mean()),
+    return {"tau": tau, "dt": params["dt"], "method": method, "samples": steps,
+            "mean_us": float(times.mean()),
             "p50_us": float(p50), "p99_us": float(p99), "max_us": float(times.max()),
             "cpu_p50_us": float(cpu50), "cpu_p99_us": float(cpu99),
             "max_rate_hz_p99_half_period": float(0.5e6 / p99),
@@ -124,6 +128,7 @@ def _load_average() -> float | None:
 def add_arguments(parser) -> None:
     parser.add_argument("what", choices=("cost", "cases"), help="which benchmark")
     parser.add_argument("--tau", type=float, default=2.0, help="cost: the constant delay (s)")
+    parser.add_argument("--dt", type=float, default=None, help="cost: sample period (s)")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds (cost: 10, cases: 30)")
     parser.add_argument("--jobs", type=int, default=2, help="cases: processes (at most 2)")
@@ -137,7 +142,7 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     if args.what == "cost":
         for method in ("predictor",):
-            figures = measure_cost(args.tau, args.duration or 10.0, method=method)
+            figures = measure_cost(args.tau, args.duration or 10.0, method=method, dt=args.dt)
             print(json.dumps(figures))
         return 0
     jobs = max(1, min(2, args.jobs))

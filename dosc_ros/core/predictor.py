@@ -411,24 +411,34 @@ class PredictorController:
         return z, alpha, u_c
 
     def advance(self, dt: float) -> None:
-        """Integrate the controller's states over ``dt`` (forward Euler, inputs held)."""
+        """Integrate the controller's states over ``dt`` (forward Euler, inputs held).
+
+        A ``dt`` longer than the sample period (a real-time gap) is split into
+        equal sub-steps no longer than it, so that the Euler steps stay stable.
+        """
         if self._held is None:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
         x, f_hat, phi, f_now, u_applied, alpha, rate, identifying = self._held
-        self.observer.advance(x, f_hat, u_applied, dt)
-        if self.oracle:
-            gain = self.settings.observer_gain
-            self.f_filtered = self.f_filtered + dt * gain * (f_now - self.f_filtered)
-        else:
-            self.rls.advance(phi, f_hat, dt)
-        eps = self.settings.eps
-        if identifying:
-            self.omega = list(alpha)  # held equal to alpha: no filter transient at the switch
-        else:
-            self.omega = [w + dt * rate * (a - w) / e
-                          for w, a, e in zip(self.omega, alpha, eps)]
+        steps = max(1, int(math.ceil(dt / self.dt - 1e-9)))
+        h = dt / steps
+        gain = self.settings.observer_gain
+        for step in range(steps):
+            if step:
+                f_hat = self.observer.estimate(x)
+                if not self.oracle:
+                    phi = self.rls.regressors(self.observer.x_filtered)
+            self.observer.advance(x, f_hat, u_applied, h)
+            if self.oracle:
+                self.f_filtered = self.f_filtered + h * gain * (f_now - self.f_filtered)
+            else:
+                self.rls.advance(phi, f_hat, h)
+            if identifying:
+                self.omega = list(alpha)  # held equal to alpha: no filter transient at the switch
+            else:
+                self.omega = [w + h * rate * (a - w) / e
+                              for w, a, e in zip(self.omega, alpha, self.settings.eps)]
         self._held = None
 
     def update(self, t: float, x, dt: float) -> ControlOutput:
