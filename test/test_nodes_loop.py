@@ -75,3 +75,17 @@ def test_realtime_mode_runs_on_the_wall_clock_and_reports_latency(ros_context, r
     reference = simulate({**params, "mode": "lockstep"}).trajectory.data[:exact]
     got = outcome.result.trajectory.data[:exact]
     assert np.max(np.abs(got - reference), initial=0.0) <= TOLERANCE
+
+
+def test_overflow_inside_a_plant_step_is_a_divergence_like_simulate(ros_context, ros_executor):
+    # Without compensation at tau = 0.05, exp(-x3) overflows within an RK4 step while |x| is
+    # still below the bound (see test_cli): the plant node must stop as diverged, not crash.
+    params = example1(**{"tau.offset": 0.05, "method": "no-compensation", "duration": 1.0})
+    reference = simulate(params)
+    assert "could not be integrated" in reference.diagnosis
+    outcome = run_in_process(params, ros_context, executor=ros_executor)
+    assert outcome.state == "diverged"
+    assert outcome.result.diagnosis == reference.diagnosis
+    assert outcome.result.steps == reference.steps
+    got, want = outcome.result.trajectory.data, reference.trajectory.data
+    assert got.shape == want.shape and np.max(np.abs(got - want)) <= TOLERANCE

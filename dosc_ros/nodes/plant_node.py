@@ -190,11 +190,20 @@ class PlantNode(SuiteNode):
         k = self.k
         t = sample_time(k, self.dt)
         truth = self.plant.observer_truth(t, self.x, v, u, self.deadzone)
-        self.x = self.plant.step(t, self.x, u, self.dt)
+        failure = None
+        try:
+            self.x = self.plant.step(t, self.x, u, self.dt)
+        except (ArithmeticError, ValueError) as exc:
+            # As the simulator: a plant function overflowing inside the step (Example 1's
+            # exp(-x3)) is a divergence, reported like one; other ValueErrors are bugs.
+            if not (isinstance(exc, ArithmeticError) or str(exc) == "math domain error"):
+                raise
+            failure = (f"the plant could not be integrated from x = "
+                       f"{[float(f'{v:.6g}') for v in self.x]} ({exc})")
         self.k = k + 1
         self._last_progress = time.monotonic()
         t_next = sample_time(self.k, self.dt)
-        reason = divergence_check(self.x, self.bound)
+        reason = failure or divergence_check(self.x, self.bound)
         if reason is None and self.k < self.steps:
             self._publish_state()
         msg = self._truth_msg
