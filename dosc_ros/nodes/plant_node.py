@@ -12,7 +12,11 @@ state whose torque does not come within ``retry_period`` is published again
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
 the last torque, counted as missed) and publishes the new state; it reports
-the state-to-torque latency and the late/missed counts in its status.
+the state-to-torque latency and the late/missed counts in its status. When
+no torque at all has come for ``silence_timeout`` (a dead actuator), it logs
+an error, reports ``torque_lost_at`` in its status and applies zero torque
+(what a dead actuator delivers) instead of holding the last one, until
+torques come again.
 """
 
 from __future__ import annotations
@@ -80,6 +84,8 @@ class PlantNode(SuiteNode):
         self.late = 0
         self.missed = 0
         self.first_missed = None   # the first sample integrated with a held torque
+        self._last_torque_at = None   # real time: monotonic time of the newest torque
+        self.torque_lost = False      # real time: no torque for silence_timeout
         self._pending = None  # real time: the torque that answered the current state
         self._t0 = None
         self._tick_timer = None
@@ -236,6 +242,10 @@ class PlantNode(SuiteNode):
     # -- real time ----------------------------------------------------------------
     def _realtime_torque(self, k: int, u: float, v: float) -> None:
         now = time.monotonic()
+        self._last_torque_at = now
+        if self.torque_lost:
+            self.torque_lost = False
+            self.get_logger().warning(f"torques resumed at sample {self.k}")
         if k <= self.steps and not math.isnan(self._published_at[k]) \
                 and math.isnan(self.latency[k]):
             self.latency[k] = now - self._published_at[k]
@@ -248,9 +258,20 @@ class PlantNode(SuiteNode):
         """Integrate every sample whose deadline has passed, then publish the newest state."""
         if self.state != "running":
             return
-        due = int((time.monotonic() - self._t0) / self.dt)
+        now = time.monotonic()
+        due = int((now - self._t0) / self.dt)
         if due <= self.k:
             return
+        since = self._t0 if self._last_torque_at is None else self._last_torque_at
+        if not self.torque_lost and now - since > self.params["silence_timeout"]:
+            # A dead actuator delivers nothing: stop holding its last torque.
+            self.torque_lost = True
+            self.u_held, self.v_held = 0.0, 0.0
+            self.get_logger().error(
+                f"no torque for {now - since:.3g} s (silence_timeout "
+                f"{self.params['silence_timeout']:g} s) at sample {self.k}: actuator silent, "
+                "applying zero torque")
+            self.publish_status("running", k=self.k, steps=self.steps, torque_lost_at=self.k)
         while self.k < due and self.state == "running":
             if self._pending is not None:
                 self.u_held, self.v_held = self._pending
