@@ -109,6 +109,9 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         assert spin_until(ros_executor, lambda: len(internals) >= 30, 20.0)
         assert any(v != 0.0 for _, _, v in applied)
         w_before = internals[-1]
+        # On a loaded machine a live controller can itself be late by more than the
+        # timeout (a trip that the next command ends): count the trips before the kill.
+        trips_before = actuator.safe_stops
         kill(procs[0])
         killed_at = time.monotonic()
         k_killed = int(internals[-1][0])
@@ -117,6 +120,7 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         #    integrates zero torque (not the last command, which it would hold otherwise).
         assert spin_until(ros_executor, lambda: actuator.safe_stopped, 5.0)
         tripped_after = time.monotonic() - killed_at
+        assert actuator.safe_stops == trips_before + 1
         assert tripped_after >= WATCHDOG - 0.02, "tripped before its timeout"
         assert spin_until(ros_executor, lambda: actuator_status[-1]["state"] == "safe_stop")
         k_safe = plant.k
@@ -137,7 +141,6 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         assert spin_until(ros_executor, picked_up, 30.0), \
             (plant.state, log_path.read_text(errors="replace"))
         assert spin_until(ros_executor, lambda: actuator_status[-1]["state"] == "running")
-        assert actuator.safe_stops == 1
         first = internals[n_before]
         assert first[0] > k_killed, "the restarted controller acts on the newest state"
         # Re-initialised: its first sample's weight norms are those of a fresh controller,
@@ -153,7 +156,8 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
                                                     for k, _, v in applied), 5.0)
         assert spin_until(ros_executor, lambda: plant.k >= k_resumed + 100 or
                           plant.state != "running", 10.0)
-        print(f"restart: max |x| {peak[0]:.4g} over the first 20 samples")
+        print(f"restart: max |x| {peak[0]:.4g} over the first 20 samples; watchdog trips "
+              f"{trips_before} before the kill, {actuator.safe_stops} in all")
         assert plant.state == "running", plant.diagnosis
     finally:
         for proc in procs:
@@ -229,3 +233,62 @@ def test_restart_needs_the_filters_started_at_the_virtual_controls():
     v_alpha, peak_alpha = restart_run("alpha")
     assert v_zero > 1e4 and peak_zero > 1000.0
     assert v_alpha < 1e4 and peak_alpha < 1000.0
+
+
+def test_real_time_plant_applies_zero_torque_once_the_actuator_is_silent(
+        ros_context, ros_executor, params):
+    """A probe plays the actuator for 30 samples (u = 1.5), then falls silent."""
+    import array
+
+    from dosc_ros.nodes.plant_node import PlantNode
+    from dosc_ros.ros.qos import loop_qos
+
+    silence = 0.3
+    plant = PlantNode({**params, "silence_timeout": silence}, context=ros_context)
+    probe = rclpy.create_node("actuator_stand_in", namespace="/dosc", context=ros_context)
+    nodes = [plant, probe]
+    for node in nodes:
+        ros_executor.add_node(node)
+    try:
+        applied, statuses = [], []
+        answering = [True]
+        torque = probe.create_publisher(Float64MultiArray, TOPICS["torque"],
+                                        loop_qos("realtime"))
+
+        def answer(msg):
+            if answering[0]:
+                k, t = msg.data[0], msg.data[1]
+                torque.publish(Float64MultiArray(data=array.array("d", [k, t, 1.5, 3.5, 1.5])))
+
+        probe.create_subscription(Float64MultiArray, TOPICS["state"], answer,
+                                  loop_qos("realtime"))
+        probe.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
+                                  lambda m: applied.append((int(m.data[0]), m.data[-2])),
+                                  record_qos())
+        probe.create_subscription(String, TOPICS["plant_status"],
+                                  lambda m: statuses.append(json.loads(m.data)), status_qos())
+        start = probe.create_publisher(Empty, TOPICS["start"], start_qos())
+        assert spin_until(ros_executor, lambda: start.get_subscription_count() >= 1
+                          and torque.get_subscription_count() >= 1
+                          and plant.state_pub.get_subscription_count() >= 1, 10.0)
+        start.publish(Empty())
+        assert spin_until(ros_executor, lambda: sum(u == 1.5 for _, u in applied) >= 30, 10.0)
+        answering[0] = False
+        silent_from = plant.k
+        assert spin_until(ros_executor, lambda: plant.torque_lost, 5.0)
+        assert spin_until(ros_executor, lambda: statuses
+                          and statuses[-1].get("torque_lost_at") is not None)
+        lost_at = statuses[-1]["torque_lost_at"]   # the first sample integrated with zero
+        # Until the timeout the plant holds the last torque (real time's documented hold);
+        # its timeout is wall time, so at least silence / dt - 2 samples went by held.
+        assert lost_at - silent_from >= silence / params["dt"] - 2
+        assert spin_until(ros_executor, lambda: any(k > lost_at + 10 for k, _ in applied))
+        held = [u for k, u in applied if silent_from <= k < lost_at]
+        after = [u for k, u in applied if k >= lost_at]
+        assert held and all(u == 1.5 for u in held)
+        assert after and all(u == 0.0 for u in after)
+        assert plant.state == "running"
+    finally:
+        for node in nodes:
+            ros_executor.remove_node(node)
+            node.destroy_node()
