@@ -2,6 +2,7 @@
 # ROS 2 parameter file: `--ros-args --params-file config/example2.yaml`.
 /**:
   ros__parameters:
+    plant: example2          # the plant model (the controller reads it only for the oracle bound)
     n: 3
     dt: 0.001
     duration: 30.0
@@ -16,7 +17,6 @@
       phases: [0.0]
 /**/plant:
   ros__parameters:
-    plant: example2
     x0: [0.0, 0.0, 0.0]
     divergence_bound: 1000.0
 /**/controller:

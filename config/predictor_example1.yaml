@@ -6,6 +6,7 @@
 # The same file drives the offline simulator (`dosc-ros simulate --config ...`).
 /**:
   ros__parameters:
+    plant: example1          # the plant model (the controller reads it only for the oracle bound)
     n: 3
     dt: 0.001            # sample period (s)
     duration: 30.0       # simulated seconds of a run
@@ -20,7 +21,6 @@
       phases: [0.0, 1.5707963267948966]
 /**/plant:
   ros__parameters:
-    plant: example1
     x0: [0.5, 0.0, 0.0]
     divergence_bound: 1000.0
 /**/controller:

@@ -4,6 +4,7 @@
 # ROS 2 parameter file: `--ros-args --params-file config/predictor_example2.yaml`.
 /**:
   ros__parameters:
+    plant: example2          # the plant model (the controller reads it only for the oracle bound)
     n: 3
     dt: 0.001
     duration: 30.0
@@ -18,7 +19,6 @@
       phases: [0.0]
 /**/plant:
   ros__parameters:
-    plant: example2
     x0: [0.0, 0.0, 0.0]
     divergence_bound: 1000.0
 /**/controller:

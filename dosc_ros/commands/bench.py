@@ -11,6 +11,7 @@ import importlib
 SUITES = {
     "core": "dosc_ros.benchmarks.core_bench",
     "ros": "dosc_ros.benchmarks.ros_bench",
+    "predictor": "dosc_ros.benchmarks.predictor_bench",
 }
 
 

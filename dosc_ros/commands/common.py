@@ -21,8 +21,9 @@ def positive_float(text: str) -> float:
 
 def add_run_arguments(parser, default_out: str) -> None:
     """``--example --tau --duration --dt --config --method --out`` (simulate and run)."""
-    parser.add_argument("--example", type=int, choices=(1, 2), required=True,
-                        help="the paper's example (its config/exampleN.yaml)")
+    parser.add_argument("--example", type=int, choices=(1, 2), default=None,
+                        help="the paper's example (its config/exampleN.yaml); "
+                             "optional with --config")
     parser.add_argument("--tau", type=str, default=None,
                         help="constant input delay (s) replacing the example's own")
     parser.add_argument("--duration", type=str, default=None, help="simulated seconds")
@@ -55,6 +56,8 @@ def params_from_args(args) -> dict:
                 raise CommandLineError(f"--{flag}: {exc}") from None
     if args.method is not None:
         overrides["method"] = args.method
+    if args.example is None and args.config is None:
+        raise CommandLineError("give --example 1|2 or --config FILE")
     path = args.config if args.config is not None else example_config_path(args.example)
     if args.config is not None and not Path(args.config).is_file():
         raise CommandLineError(f"--config: cannot read {args.config!r}: no such file")

@@ -43,7 +43,7 @@ def main(args) -> int:
 
     params = params_from_args(args)
     out_dir = make_out_dir(args.out)
-    progress = Progress(f"simulate example {args.example}")
+    progress = Progress(f"simulate {args.config or f'example {args.example}'}")
     result = simulate(params, progress=progress)
     progress.close()
     summary = summarise(result, params, example=args.example, mode="offline")

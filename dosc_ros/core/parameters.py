@@ -96,7 +96,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "y_d(t) = sum a_k sin(w_k t + phi_k): amplitudes a_k", _C),
     ParamSpec("reference.frequencies", "double_array", [1.0, 0.5], "frequencies w_k (rad/s)", _C),
     ParamSpec("reference.phases", "double_array", [0.0, math.pi / 2], "phases phi_k (rad)", _C),
-    ParamSpec("plant", "string", "example1", "plant model name", ("plant",),
+    # The controller declares the plant's name only for the oracle bound
+    # (predictor-true-f), which is given the true f; admissible methods ignore it.
+    ParamSpec("plant", "string", "example1", "plant model name", ("plant", "controller"),
               choices=None),
     ParamSpec("x0", "double_array", [0.5, 0.0, 0.0], "initial plant state", ("plant",),
               length="n"),
