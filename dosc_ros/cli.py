@@ -1,4 +1,4 @@
-"""The ``dosc-ros`` command line: simulate, run, sweep, margin, bench."""
+"""The ``dosc-ros`` command line: simulate, run, sweep, margin, bench, echo, param."""
 
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ SUBCOMMANDS = {
     "sweep": "dosc_ros.commands.sweep",
     "margin": "dosc_ros.commands.margin",
     "bench": "dosc_ros.commands.bench",
+    "echo": "dosc_ros.commands.echo",
+    "param": "dosc_ros.commands.param",
 }
 
 class _Parser(argparse.ArgumentParser):

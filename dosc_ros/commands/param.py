@@ -1,0 +1,20 @@
+"""Get or set a node's parameter live (a stand-in for `ros2 param get/set`).
+
+`dosc-ros param set /dosc/controller k "[25.0, 30.0, 40.0]"` goes through the node's
+standard set_parameters service; a refusal is printed with the node's reason.
+"""
+
+from __future__ import annotations
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("action", choices=("get", "set"))
+    parser.add_argument("node", help="fully qualified node name, e.g. /dosc/controller")
+    parser.add_argument("name", help="parameter name, e.g. k")
+    parser.add_argument("value", nargs="?", help="YAML value for set, e.g. \"[25, 30, 40]\"")
+    parser.add_argument("--timeout", type=float, default=10.0, help="seconds to wait")
+
+
+def main(args) -> int:
+    from ..ros.tools import param
+    return param(args.action, args.node, args.name, args.value, args.timeout)
