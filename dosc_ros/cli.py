@@ -24,10 +24,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="dosc-ros", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name, module_name in SUBCOMMANDS.items():
+def add_module_subcommands(sub, modules: dict, handler: str) -> None:
+    """Add one sub-parser per module of ``modules`` (name -> module path).
+
+    Each module gives its help (docstring), ``add_arguments(parser)`` and
+    ``main(args)``, stored on the parsed arguments as ``handler``. A module
+    that does not exist is not offered.
+    """
+    for name, module_name in modules.items():
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -37,7 +41,13 @@ def build_parser() -> argparse.ArgumentParser:
         command = sub.add_parser(name, help=module.__doc__.splitlines()[0],
                                  description=module.__doc__)
         module.add_arguments(command)
-        command.set_defaults(handler=module.main)
+        command.set_defaults(**{handler: module.main})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="dosc-ros", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    add_module_subcommands(sub, SUBCOMMANDS, "handler")
     return parser
 
 
