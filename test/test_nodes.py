@@ -22,7 +22,7 @@ from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
                                     make_plant_from_params)
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
-from dosc_ros.ros.messages import TOPICS, labels, state_fields  # noqa: E402
+from dosc_ros.ros.messages import TOPICS, labels, state_fields, truth_fields  # noqa: E402
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, start_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -92,8 +92,9 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     assert list(probe.got["state"][1].data) == [1.0, 0.001, *expected_x]
     assert len(probe.got["state"]) == 2, "a rejected or repeated torque must not advance"
     truth = probe.got["disturbance_truth"][0]
-    assert list(truth.data) == [0.0, 0.0, *core.observer_truth(0.0, core.x0, 2.5, 0.7, deadzone),
-                                0.7, 2.5]
+    assert labels(truth) == truth_fields(3)
+    assert list(truth.data) == [0.0, 0.0, *core.x0,
+                                *core.observer_truth(0.0, core.x0, 2.5, 0.7, deadzone), 0.7, 2.5]
     assert plant.counters["future"] == 1
     assert plant.counters["length"] == 1
     assert plant.counters["non_finite"] == 1

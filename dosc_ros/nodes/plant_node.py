@@ -2,8 +2,9 @@
 
 Lock-step (default): the plant owns time (``t_k = k dt``). It publishes
 ``plant/state`` for sample k and waits for ``actuator/torque`` for the same k;
-with exactly that torque it publishes ``plant/disturbance_truth`` for k,
-integrates one RK4 step, publishes ``/clock`` and the state k+1. A torque for
+with exactly that torque it integrates one RK4 step, publishes the state k+1,
+then ``plant/disturbance_truth`` for k (with x_k, so a recorder needs no
+reader on the state topic) and ``/clock``. A torque for
 another sample is refused (counted), so no step is lost or applied twice; a
 state whose torque does not come within ``retry_period`` is published again
 (the other nodes answer a repeat from their cache), and after
@@ -195,7 +196,8 @@ class PlantNode(SuiteNode):
         """
         k = self.k
         t = sample_time(k, self.dt)
-        truth = self.plant.observer_truth(t, self.x, v, u, self.deadzone)
+        x_k = self.x
+        truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
         failure = None
         try:
             self.x = self.plant.step(t, self.x, u, self.dt)
@@ -215,7 +217,7 @@ class PlantNode(SuiteNode):
         msg = self._truth_msg
         msg.data[0] = k
         msg.data[1] = t
-        msg.data[2:] = _doubles(truth + [u, v])
+        msg.data[2:] = _doubles([*x_k, *truth, u, v])
         self.truth_pub.publish(msg)
         if reason is not None:
             self.diverged_at = t_next

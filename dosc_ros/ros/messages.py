@@ -46,8 +46,11 @@ TORQUE_FIELDS = ["k", "t", "u", "v", "Dv"]
 
 
 def truth_fields(n: int) -> list[str]:
-    """``k, t, Dtrue1..Dtruen, u, v``: what D_hat should follow, and the inputs it used."""
-    return ["k", "t"] + numbered("Dtrue", n) + ["u", "v"]
+    """``k, t, x1..xn, Dtrue1..Dtruen, u, v``: what D_hat should follow at x_k, and the inputs.
+
+    It carries x_k so the recorder needs no reader on the loop's state topic.
+    """
+    return ["k", "t"] + numbered("x", n) + numbered("Dtrue", n) + ["u", "v"]
 
 
 def estimate_fields(n: int) -> list[str]:

@@ -2,24 +2,25 @@
 
 Rows are stored by sample index in preallocated arrays (a callback does one
 array copy), so a late or repeated message lands in its own row and
-nothing is double counted. Row k of the trajectory joins ``plant/state`` k
-(x), ``plant/disturbance_truth`` k (D_true and the torque u the plant
+nothing is double counted. Row k of the trajectory joins
+``plant/disturbance_truth`` k (x_k, D_true and the torque u the plant
 applied) and ``controller/internals`` k (v, y_d, z, mu, D_hat, ||W||).
-The recorder stays off the loop's torque link (one reader fewer on the
-critical path); a silent node is told from the plant's own watchdog status.
+The recorder stays off the loop's links (state, command, torque): every
+reader on them is work on the critical path; a silent node is told from the
+plant's own watchdog status and the newest sample each recorded topic reached.
 """
 
 from __future__ import annotations
 
+import array
 import json
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty, Float64MultiArray, String
 
 from ..core.recording import Trajectory
-from .messages import TOPICS, internals_fields, labels, state_fields, truth_fields
+from .messages import TOPICS, internals_fields, labels, truth_fields
 from .qos import record_qos, start_qos, status_qos
 
 ROLES = ("plant", "actuator", "controller")
@@ -32,7 +33,7 @@ class Recorder(Node):
     ----------
     n, steps : int
     mode : str
-        ``lockstep`` or ``realtime`` (the state link is best effort in real time).
+        ``lockstep`` or ``realtime`` (kept for the caller; the recorded topics are the same).
     context, namespace, node_name :
         As for ``rclpy.node.Node``.
     """
@@ -45,18 +46,11 @@ class Recorder(Node):
         self.truth = np.full((steps, n + 2), np.nan)
         self.internals = None        # allocated from the first message's layout
         self.internal_labels = None
-        self.last_k = {"state": -1, "truth": -1, "internals": -1}
-        self.received = {"state": 0, "truth": 0, "internals": 0}
+        self.last_k = {"truth": -1, "internals": -1}
+        self.received = {"truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
-        self._state_size = len(state_fields(n))
         self._truth_size = len(truth_fields(n))
-        state_qos = record_qos()
-        if mode == "realtime":
-            state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=state_qos.depth,
-                                   reliability=ReliabilityPolicy.BEST_EFFORT)
         self.subs = {
-            "state": self.create_subscription(Float64MultiArray, TOPICS["state"],
-                                              self.on_state, state_qos),
             "truth": self.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
                                               self.on_truth, record_qos()),
             "internals": self.create_subscription(Float64MultiArray, TOPICS["internals"],
@@ -80,15 +74,15 @@ class Recorder(Node):
             self.last_k[topic] = k
         return k
 
-    def on_state(self, msg) -> None:
-        k = self._index(msg.data, self._state_size, "state")
-        if k is not None:
-            self.x[k] = msg.data[2:]
-
     def on_truth(self, msg) -> None:
-        k = self._index(msg.data, self._truth_size, "truth")
+        data = msg.data
+        k = self._index(data, self._truth_size, "truth")
         if k is not None:
-            self.truth[k] = msg.data[2:]
+            row = np.frombuffer(data, dtype=np.float64) if isinstance(data, array.array) \
+                else np.asarray(data, dtype=np.float64)
+            n = self.n
+            self.x[k] = row[2:2 + n]
+            self.truth[k] = row[2 + n:]
 
     def on_internals(self, msg) -> None:
         if self.internals is None:

@@ -63,7 +63,8 @@ class Supervisor:
         """What the graph still lacks, in words (empty when the loop is ready)."""
         rec = self.recorder
         need = [
-            (TOPICS["state"], "subscribers", 2, "controller"),
+            (TOPICS["state"], "subscribers", 2 if self.params["mode"] == "realtime" else 1,
+             "controller" if self.params["mode"] != "realtime" else "controller and actuator"),
             (TOPICS["command"], "publishers", 1, "controller"),
             (TOPICS["command"], "subscribers", 1, "actuator"),
             (TOPICS["torque"], "publishers", 1, "actuator"),
@@ -76,7 +77,7 @@ class Supervisor:
                     else rec.count_publishers(name))
             if have < count:
                 missing.append(f"{name} has {have} {kind} (waiting for the {node} node)")
-        for key, node in (("state", "plant"), ("truth", "plant"), ("internals", "controller")):
+        for key, node in (("truth", "plant"), ("internals", "controller")):
             if rec.subs[key].get_publisher_count() < 1:
                 missing.append(f"recorder not yet matched to the {node} node's "
                                f"{rec.subs[key].topic_name}")
@@ -105,12 +106,14 @@ class Supervisor:
     def silent_node(self, plant_alive: bool = True) -> str:
         """Which node holds up the loop, from the newest sample each topic reached.
 
-        The controller when the newest state has no internals; otherwise the
-        actuator if the plant itself reported the stall (it is alive and waits
-        for a torque), else the plant.
+        The plant publishes state k+1 before the truth of sample k, so with
+        internals no newer than the truth the controller has not answered the
+        newest state: the controller. Otherwise (the controller answered a state
+        the plant has not integrated) the actuator if the plant itself reported
+        the stall (it is alive and waits for a torque), else the plant.
         """
         last = self.recorder.last_k
-        if last["internals"] < last["state"]:
+        if last["internals"] <= last["truth"]:
             return "controller"
         return "actuator" if plant_alive else "plant"
 
@@ -148,17 +151,17 @@ class Supervisor:
                     break
                 dead = self.alive()
                 if dead is not None:
-                    k = rec.last_k["state"]
+                    k = rec.last_k["truth"] + 1   # the plant's newest state
                     state, fault = "died", (f"{dead[0]} node died at sample {k} "
                                             f"(t = {k * self.params['dt']:g} s): {dead[1]}")
                     break
-                if rec.last_k["state"] != seen:
-                    seen = rec.last_k["state"]
+                if rec.last_k["truth"] != seen:
+                    seen = rec.last_k["truth"]
                     progress_at = time.monotonic()
                 elif plant_started and time.monotonic() - progress_at > self.silence + 2.0:
                     state = "stalled"
                     fault = (f"{self.silent_node(plant_alive=False)} node silent: no new "
-                             f"plant state for "
+                             f"plant sample (disturbance truth) for "
                              f"{self.silence + 2.0:g} s after sample {seen}; last samples "
                              f"seen: {rec.last_k}")
                     break
