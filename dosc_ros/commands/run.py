@@ -33,11 +33,26 @@ def add_arguments(parser) -> None:
 
 
 class _Terminated(KeyboardInterrupt):
-    """SIGTERM to the entry script, handled as Ctrl-C is."""
+    """SIGINT or SIGTERM to the entry script."""
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminated()
+class _StopRequest:
+    """SIGINT / SIGTERM handler that only notes the signal.
+
+    Raising from the handler itself could land inside an executor callback (C++
+    calling Python), which leaves the executor unusable for the final drain; the
+    supervisor's loops poll :meth:`check` between spins instead, where raising is safe.
+    """
+
+    def __init__(self):
+        self.signum = None
+
+    def __call__(self, signum, frame):
+        self.signum = signum
+
+    def check(self):
+        if self.signum is not None:
+            raise _Terminated()
 
 
 def main(args) -> int:
@@ -66,7 +81,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     from rclpy.signals import SignalHandlerOptions
 
     from ..core.simulator import sample_count
-    from ..ros.executors import make_executor
+    from ..ros.base import COUNTER_PERIOD
+    from ..ros.executors import make_executor, spin_for
     from ..ros.processes import NodeProcesses, write_params_file
     from ..ros.recorder import Recorder
     from ..ros.supervisor import SuiteError, Supervisor
@@ -82,7 +98,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-    previous_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    stop_request = _StopRequest()
+    previous_handlers = {signum: signal.signal(signum, stop_request)
+                         for signum in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
@@ -96,7 +114,11 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         processes.start()
         say(f"started plant, actuator, controller (pids {processes.pids}) in {namespace}, "
             f"ROS_DOMAIN_ID={env.get('ROS_DOMAIN_ID', '0')}")
-        supervisor = Supervisor(recorder, executor, params, alive=processes.ended)
+        def ended():
+            stop_request.check()
+            return processes.ended()
+
+        supervisor = Supervisor(recorder, executor, params, alive=ended)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except SuiteError as exc:
@@ -107,11 +129,15 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     except KeyboardInterrupt:
         say("dosc-ros run: interrupted; stopping the nodes")
         if recorder is not None and outcome is None:
+            # A node re-publishes its status within COUNTER_PERIOD of a count change: take
+            # what is already on the way, so summary.json has the counts up to the signal.
+            spin_for(executor, 2 * COUNTER_PERIOD)
             outcome = Supervisor(recorder, executor, params)._outcome(
                 "interrupted", "interrupted", 0.0)
     finally:
         codes = processes.stop()
-        signal.signal(signal.SIGTERM, previous_term)
+        for signum, handler in previous_handlers.items():
+            signal.signal(signum, handler)
     try:
         if outcome is None:
             return EXIT_INTERRUPTED, None
