@@ -1,0 +1,122 @@
+"""The predictor is selectable everywhere a method is: simulate, run (the nodes), sweep, margin.
+
+Short runs of Example 2 at tau = 1 s: the point is that each entry point takes the
+method unchanged and gives the core's numbers, not the tracking quality (that is
+``test_predictor_controller.py``'s closed-loop test).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dosc_ros.cli import main as cli_main
+from dosc_ros.core.builders import make_controller_from_params
+from dosc_ros.core.config import example_config_path, load_suite_params
+from dosc_ros.core.simulator import simulate
+
+TOLERANCE = 1e-9
+
+
+def predictor_params(**overrides):
+    return load_suite_params(example_config_path(2), {
+        "method": "predictor", "tau.offset": 1.0, "tau.amplitude": 0.0, "duration": 0.2,
+        **overrides})
+
+
+def test_simulate_command_runs_the_predictor(tmp_path):
+    out = tmp_path / "sim"
+    code = cli_main(["simulate", "--example", "2", "--method", "predictor", "--tau", "1",
+                     "--duration", "0.2", "--no-figures", "--out", str(out)])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == "predictor" and summary["finished"] is True
+    assert summary["steps"] == 200
+
+
+def test_sweep_and_margin_take_the_predictor(tmp_path):
+    out = tmp_path / "sweep"
+    code = cli_main(["sweep", "--example", "2", "--taus", "1.0", "--methods", "predictor",
+                     "--duration", "0.3", "--jobs", "1", "--out", str(out)])
+    assert code == 0
+    assert "predictor" in (out / "table.md").read_text()
+    # A 0.3 s run has no last-10 s window worth the name, so the verdicts mean little here;
+    # what is checked is that the margin search runs the method and reports a bracket.
+    out = tmp_path / "margin"
+    code = cli_main(["margin", "--example", "2", "--methods", "predictor", "--start", "0.5",
+                     "--max-tau", "1.0", "--resolution", "0.25", "--duration", "0.3",
+                     "--jobs", "1", "--out", str(out)])
+    assert code == 0
+    report = json.loads((out / "margin.json").read_text())
+    assert "predictor" in json.dumps(report)
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executor):
+    pytest.importorskip("rclpy")
+    from dosc_ros.ros.inprocess import run_in_process
+
+    params = predictor_params()
+    outcome = run_in_process(params, ros_context, executor=ros_executor)
+    assert outcome.state == "finished", outcome.fault
+    got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
+    assert got.shape == want.shape == (200, len(outcome.result.trajectory.columns))
+    assert np.max(np.abs(got - want)) <= TOLERANCE
+
+
+@pytest.mark.ros
+def test_predictor_internals_and_estimates_on_the_topics(ros_context, ros_executor):
+    pytest.importorskip("rclpy")
+    from conftest import spin_until
+    from dosc_ros.nodes.controller_node import ControllerNode
+    from dosc_ros.ros.messages import labels
+    from dosc_ros.ros.qos import loop_qos, record_qos
+    from test_nodes import Probe
+
+    params = predictor_params()
+    controller = ControllerNode(params, context=ros_context)
+    ros_executor.add_node(controller)
+    probe = Probe(ros_context, ros_executor)
+    for key in ("estimates", "internals"):
+        probe.listen(key, record_qos())
+    state = probe.publisher("state", loop_qos())
+    assert probe.matched(state)
+    assert spin_until(ros_executor,
+                      lambda: controller.internals_pub.get_subscription_count() >= 1, 10)
+    core = make_controller_from_params(params)
+    x = [[0.0, 0.0, 0.0], [0.001, 0.01, 0.02]]
+    for k, xk in enumerate(x):
+        probe.send(state, [k, k * 0.001, *xk])
+    assert spin_until(ros_executor, lambda: len(probe.got["internals"]) == 2
+                      and len(probe.got["estimates"]) == 2)
+    expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]
+    # The estimates topic carries the predictor's F_hat.
+    assert list(probe.got["estimates"][1].data) == [1, 0.001, *expected[1].d_hat]
+    assert expected[1].d_hat == expected[1].extras["F_hat"]
+    row = dict(zip(labels(probe.got["internals"][1]), probe.got["internals"][1].data))
+    assert row["sigma"] == expected[1].extras["sigma"] == pytest.approx(1.001)
+    assert [row[f"P{i}"] for i in (1, 2, 3)] == expected[1].extras["P"]
+    assert [row[f"F_hat{i}"] for i in (1, 2, 3)] == expected[1].extras["F_hat"]
+    thetas = [name for name in row if name.startswith("theta")]
+    assert [row[name] for name in thetas] == expected[1].extras["theta"]
+
+
+@pytest.mark.ros
+def test_realtime_nodes_run_the_predictor(ros_context, ros_executor):
+    """Real time on a shared machine misses deadlines by load: asserted is what holds under
+    any load (the run ends cleanly with latency figures, and every sample before the first
+    missed deadline is simulate's sample at the same dt)."""
+    pytest.importorskip("rclpy")
+    from dosc_ros.ros.inprocess import run_in_process
+
+    params = predictor_params(**{"dt": 0.005, "duration": 0.2, "mode": "realtime"})
+    outcome = run_in_process(params, ros_context, executor=ros_executor)
+    assert outcome.state in ("finished", "diverged"), outcome.fault
+    plant = outcome.plant_status
+    assert plant["latency_samples"] >= 1 and plant["latency_median_s"] > 0
+    exact = plant["first_missed"] if plant["first_missed"] is not None else outcome.result.steps
+    reference = simulate({**params, "mode": "lockstep"}).trajectory.data[:exact]
+    got = outcome.result.trajectory.data[:exact]
+    assert np.max(np.abs(got - reference), initial=0.0) <= TOLERANCE
