@@ -1,7 +1,7 @@
 """The controller node: the DSC, the observers and the auxiliary system over ROS 2.
 
 Takes ``plant/state`` (k, t, x), answers with ``controller/command`` (k, t,
-v), then publishes ``controller/estimates`` (D_hat) and
+v), then publishes ``controller/estimates`` (D_hat; only while it has a reader) and
 ``controller/internals`` (z, mu, ||W||, the virtual controls and the
 method's extras). In lock-step the controller integrates its own states
 right after publishing the command (the same ``command`` / ``advance`` order
@@ -157,11 +157,14 @@ class ControllerNode(SuiteNode):
         self._publish_signals(k, t, out)
 
     def _publish_signals(self, k: int, t: float, out) -> None:
-        est = self._estimates_msg
-        est.data[0] = k
-        est.data[1] = t
-        est.data[2:] = _doubles(out.d_hat)
-        self.estimates_pub.publish(est)
+        # Nobody reads the estimates during most runs (the recorder takes the internals):
+        # a publish to no reader still costs ~30 us of CPU, a reader count ~7 us.
+        if self.estimates_pub.get_subscription_count():
+            est = self._estimates_msg
+            est.data[0] = k
+            est.data[1] = t
+            est.data[2:] = _doubles(out.d_hat)
+            self.estimates_pub.publish(est)
         extras = out.extras or {}
         if self._internals_keys != tuple(extras):
             self._internals_keys = tuple(extras)

@@ -225,7 +225,9 @@ class PlantNode(SuiteNode):
             self.get_logger().error(self.diagnosis)
             self._stop("diverged")
             return
-        if self.clock_pub is not None:
+        # A publish to no reader still costs CPU the loop needs; VOLATILE, so a reader
+        # that joins later misses nothing it would have received.
+        if self.clock_pub is not None and self.clock_pub.get_subscription_count():
             seconds = math.floor(t_next)
             self._clock_msg.clock.sec = int(seconds)
             self._clock_msg.clock.nanosec = min(int(round((t_next - seconds) * 1e9)),
