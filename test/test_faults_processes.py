@@ -36,7 +36,7 @@ from dosc_ros.core.config import example_config_path, load_suite_params  # noqa:
 from dosc_ros.core.recording import read_csv  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
 from dosc_ros.ros.messages import TOPICS  # noqa: E402
-from dosc_ros.ros.qos import loop_qos, record_qos, status_qos  # noqa: E402
+from dosc_ros.ros.qos import loop_qos, status_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TOLERANCE = 1e-9
@@ -102,8 +102,10 @@ class Probe:
         self.executor = executor
         self.k = -1
         self.status = {}
+        # A volatile reader, like any monitor: it must also match the test's own
+        # (volatile) publishers of bad states, which a TRANSIENT_LOCAL reader would not.
         self.node.create_subscription(Float64MultiArray, TOPICS["state"], self._on_state,
-                                      record_qos())
+                                      loop_qos())
         for role in ROLES:
             self.node.create_subscription(
                 String, TOPICS[f"{role}_status"],

@@ -9,11 +9,16 @@
   worthless); the command keeps RELIABLE depth 10 since the actuator releases
   every command by its time stamp.
 - **record** (estimates, internals, disturbance truth, and the plant's state
-  *publisher*): RELIABLE, VOLATILE, KEEP_LAST ``RECORD_DEPTH`` (20 s at 1 kHz):
-  a recorder that falls behind on a loaded machine still gets every sample
-  (a reliable writer drops samples a slow reader has not acknowledged once
-  its own history is full, so the writer's depth is what counts);
-  ``ros2 topic echo`` (RELIABLE by default) matches.
+  *publisher*): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST ``RECORD_DEPTH`` (20 s at
+  1 kHz): a recorder that falls behind on a loaded machine still gets every
+  sample (a reliable writer drops samples a slow reader has not acknowledged
+  once its own history is full, so the writer's depth is what counts), and
+  TRANSIENT_LOCAL because discovery is not symmetric: the recorder can see a
+  writer before that writer has matched the recorder, and samples published in
+  between would be lost to a volatile reader (seen on a loaded machine as a run
+  whose first internals never reached the recorder). Volatile readers
+  (``ros2 topic echo``, ``dosc-ros echo``, the loop's own subscriptions) get no
+  replay of old samples; TRANSIENT_LOCAL ones get at most the writer's history.
 - **status** (``*/status``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, so a
   monitor that joins late still reads the last word of each node.
 - **start** (``plant/start``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1.
@@ -50,7 +55,7 @@ def record_qos() -> QoSProfile:
     """Estimates, internals, disturbance truth (and the recorder's loop subscriptions)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def status_qos() -> QoSProfile:
