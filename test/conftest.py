@@ -22,10 +22,20 @@ DOMAIN_IDS = range(1, 101)
 LOCK_DIR = "/tmp"
 
 
+_claims = [0]
+
+
 def claim_domain_id():
-    """``(domain_id, lock_file)``: the first free id, starting at a random one."""
+    """``(domain_id, lock_file)``: the first free id, starting at a random one.
+
+    The starting point moves on with every claim, so consecutive tests in one process
+    get different domains: DDS state a finished test leaves behind (a participant still
+    being torn down, a TRANSIENT_LOCAL sample such as a ``plant/start``) cannot reach
+    the next test.
+    """
     ids = list(DOMAIN_IDS)
-    start = random.Random(os.getpid()).randrange(len(ids))
+    start = (random.Random(os.getpid()).randrange(len(ids)) + 7 * _claims[0]) % len(ids)
+    _claims[0] += 1
     for domain_id in ids[start:] + ids[:start]:
         path = os.path.join(LOCK_DIR, f"dosc_ros_domain_{domain_id}.lock")
         handle = open(path, "a+")
