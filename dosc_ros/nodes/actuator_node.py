@@ -35,7 +35,7 @@ from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, MessageError, check_array,
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, MessageError,
                             make_array_message, sample_index)
 
 
@@ -70,26 +70,12 @@ class ActuatorNode(SuiteNode):
 
     def on_command(self, msg) -> None:
         data = msg.data
-        try:
-            check_array(data, self._command_size, TOPICS["command"])
-            k = sample_index(data[0], TOPICS["command"])
-        except MessageError as exc:
-            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+        k = self.read_sample(data, self._command_size, TOPICS["command"])
+        if k is None or not self.stamped_at_sample(k, data[1], "command") \
+                or not self.next_in_sequence(
+                    k, "command", lambda: self.torque_pub.publish(self._torque_msg)):
             return
         t = sample_time(k, self.dt)
-        if data[1] != t:
-            self.reject("time", f"command k = {k} carries t = {data[1]!r}, expected {t!r}")
-            return
-        if k == self.last_k:
-            self.counters["duplicate"] += 1  # a repeat: answer it from the cache
-            self.torque_pub.publish(self._torque_msg)
-            return
-        if k < self.last_k:
-            self.reject("stale", f"command for sample {k} after sample {self.last_k}")
-            return
-        if self.mode != "realtime" and k != self.last_k + 1:
-            self.reject("future", f"command for sample {k} while expecting {self.last_k + 1}")
-            return
         v = data[2]
         if self.safe_stopped:
             self.safe_stopped = False

@@ -29,9 +29,8 @@ from ..core.builders import make_controller_from_params
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, check_array,
-                            estimate_fields, flatten_extras, internals_fields,
-                            make_array_message, sample_index, state_fields)
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, estimate_fields, flatten_extras,
+                            internals_fields, make_array_message, state_fields)
 from ..ros.parameters import changed_values
 
 
@@ -109,29 +108,16 @@ class ControllerNode(SuiteNode):
     # -- the loop -----------------------------------------------------------------
     def on_state(self, msg) -> None:
         data = msg.data
-        try:
-            check_array(data, self._state_size, TOPICS["state"])
-            k = sample_index(data[0], TOPICS["state"])
-        except MessageError as exc:
-            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+        k = self.read_sample(data, self._state_size, TOPICS["state"])
+        if k is None:
             return
         if self.state != "running":
             self.reject("after_end", f"state for sample {k} while {self.state}")
             return
+        if not self.stamped_at_sample(k, data[1], "state") or not self.next_in_sequence(
+                k, "state", lambda: self.command_pub.publish(self._command_msg)):
+            return
         t = sample_time(k, self.dt)
-        if data[1] != t:
-            self.reject("time", f"state k = {k} carries t = {data[1]!r}, expected {t!r}")
-            return
-        if k == self.last_k:
-            self.counters["duplicate"] += 1  # a repeat: answer it from the cache
-            self.command_pub.publish(self._command_msg)
-            return
-        if k < self.last_k:
-            self.reject("stale", f"state for sample {k} after sample {self.last_k}")
-            return
-        if self.mode != "realtime" and k != self.last_k + 1:
-            self.reject("future", f"state for sample {k} while expecting {self.last_k + 1}")
-            return
         controller = self.controller
         if self._deferred_advance:
             controller.advance((k - self.last_k) * self.dt)

@@ -33,8 +33,7 @@ from std_msgs.msg import Empty, Float64MultiArray
 from ..core.builders import make_deadzone_from_params, make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, MessageError, check_array,
-                            make_array_message, sample_index, state_fields, truth_fields)
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, make_array_message, state_fields, truth_fields)
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -153,15 +152,8 @@ class PlantNode(SuiteNode):
     def _parse_torque(self, msg):
         """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
         data = msg.data
-        try:
-            check_array(data, self._torque_size, TOPICS["torque"])
-            k = sample_index(data[0], TOPICS["torque"])
-        except MessageError as exc:
-            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
-            return None
-        if data[1] != sample_time(k, self.dt):
-            self.reject("time", f"torque k = {k} carries t = {data[1]!r}, expected "
-                                f"{sample_time(k, self.dt)!r}")
+        k = self.read_sample(data, self._torque_size, TOPICS["torque"])
+        if k is None or not self.stamped_at_sample(k, data[1], "torque"):
             return None
         return k, data[2], data[3]
 

@@ -18,7 +18,8 @@ from std_msgs.msg import String
 
 from ..core.parameters import ConfigError
 from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from .messages import TOPICS, MessageError
+from ..core.simulator import sample_time
+from .messages import TOPICS, MessageError, check_array, sample_index
 from .parameters import declare_node_parameters
 
 DEFAULT_NAMESPACE = "/dosc"
@@ -90,6 +91,46 @@ class SuiteNode(Node):
             self._last_log[reason] = now
             self.get_logger().warning(f"rejected ({reason}, {self.counters[reason]} so far): "
                                       f"{error}")
+
+    def read_sample(self, data, size: int, topic: str) -> int | None:
+        """The sample index of a message of ``size`` finite values, else None.
+
+        A message of the wrong length, with a non-finite value or a bad index is
+        rejected and counted (``length`` or ``non_finite``).
+        """
+        try:
+            check_array(data, size, topic)
+            return sample_index(data[0], topic)
+        except MessageError as exc:
+            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+            return None
+
+    def stamped_at_sample(self, k: int, t: float, what: str) -> bool:
+        """Whether ``t`` is sample ``k``'s time ``k dt``; else rejected as ``time``."""
+        expected = sample_time(k, self.dt)
+        if t != expected:
+            self.reject("time", f"{what} k = {k} carries t = {t!r}, expected {expected!r}")
+            return False
+        return True
+
+    def next_in_sequence(self, k: int, what: str, answer_repeat) -> bool:
+        """Whether sample ``k`` is the one to handle after ``self.last_k``.
+
+        A repeat of the last sample is counted as ``duplicate`` and answered with
+        ``answer_repeat()`` (from the cache); an older one is ``stale``; in lock-step a
+        gap is ``future``. In real time any newer sample is taken.
+        """
+        if k == self.last_k:
+            self.counters["duplicate"] += 1
+            answer_repeat()
+            return False
+        if k < self.last_k:
+            self.reject("stale", f"{what} for sample {k} after sample {self.last_k}")
+            return False
+        if self.mode != "realtime" and k != self.last_k + 1:
+            self.reject("future", f"{what} for sample {k} while expecting {self.last_k + 1}")
+            return False
+        return True
 
     def publish_status(self, state: str, **fields) -> None:
         """Publish this node's status word as JSON on ``<role>/status`` (transient local)."""
