@@ -89,3 +89,56 @@ def spin_until(executor, predicate, timeout: float = 5.0) -> bool:
     """Spin ``executor`` until ``predicate()`` or ``timeout`` s; True if it came true."""
     from dosc_ros.ros.executors import spin_until as _spin_until
     return _spin_until(executor, predicate, timeout)
+
+
+class TopicProbe:
+    """A helper node on ``/dosc`` for node-level tests: publishers and collecting subscriptions.
+
+    With ``wait_for_match`` every publisher is returned only once a subscriber has
+    matched it (asserted, bounded); otherwise call :meth:`matched` when it matters.
+    """
+
+    def __init__(self, context, executor, name: str = "probe", wait_for_match: bool = False):
+        import rclpy
+
+        self.node = rclpy.create_node(name, namespace="/dosc", context=context)
+        executor.add_node(self.node)
+        self.executor = executor
+        self.wait_for_match = wait_for_match
+        self.got = {}
+
+    @staticmethod
+    def _topic(key):
+        from dosc_ros.ros.messages import TOPICS
+        return TOPICS[key]
+
+    def listen(self, key, qos, kind=None):
+        from std_msgs.msg import Float64MultiArray
+        self.got[key] = []
+        self.node.create_subscription(kind or Float64MultiArray, self._topic(key),
+                                      lambda m: self.got[key].append(m), qos)
+
+    def publisher(self, key, qos, kind=None):
+        from std_msgs.msg import Float64MultiArray
+        pub = self.node.create_publisher(kind or Float64MultiArray, self._topic(key), qos)
+        if self.wait_for_match:
+            assert self.matched(pub), key
+        return pub
+
+    def send(self, pub, values):
+        import array
+
+        from std_msgs.msg import Float64MultiArray
+        msg = Float64MultiArray()
+        msg.data = array.array("d", values)
+        pub.publish(msg)
+
+    def matched(self, pub, count=1):
+        return spin_until(self.executor, lambda: pub.get_subscription_count() >= count, 10.0)
+
+    def wait(self, key, count, timeout=5.0):
+        return spin_until(self.executor, lambda: len(self.got[key]) >= count, timeout)
+
+    def last_status(self, key):
+        import json
+        return json.loads(self.got[key][-1].data) if self.got[key] else {}

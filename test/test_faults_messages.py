@@ -13,7 +13,6 @@ core's arithmetic, so any trace of a rejected input shows as a difference.
 from __future__ import annotations
 
 import array
-import json
 import math
 import warnings
 
@@ -23,13 +22,12 @@ rclpy = pytest.importorskip("rclpy")
 
 from std_msgs.msg import Empty, Float64MultiArray, String  # noqa: E402
 
-from conftest import spin_until  # noqa: E402
+from conftest import TopicProbe, spin_until  # noqa: E402
 from dosc_ros.core.actuator import Actuator  # noqa: E402
 from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
                                     make_plant_from_params)
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
-from dosc_ros.ros.messages import TOPICS  # noqa: E402
 from dosc_ros.ros.qos import (command_qos, loop_qos, record_qos, start_qos,  # noqa: E402
                               status_qos)
 
@@ -43,36 +41,6 @@ def params():
     # tau = 0: the actuator releases D(v(t)) at once, so a command that slipped
     # through would show in the very next torque.
     return load_suite_params(example_config_path(1), {"tau.offset": 0.0, "duration": 0.05})
-
-
-class Probe:
-    """A helper node on ``/dosc``: publishers and collecting subscriptions."""
-
-    def __init__(self, context, executor):
-        self.node = rclpy.create_node("fault_probe", namespace="/dosc", context=context)
-        executor.add_node(self.node)
-        self.executor = executor
-        self.got = {}
-
-    def listen(self, key, qos, kind=Float64MultiArray):
-        self.got[key] = []
-        self.node.create_subscription(kind, TOPICS[key], lambda m: self.got[key].append(m), qos)
-
-    def publisher(self, key, qos, kind=Float64MultiArray):
-        pub = self.node.create_publisher(kind, TOPICS[key], qos)
-        assert spin_until(self.executor, lambda: pub.get_subscription_count() >= 1, 10.0), key
-        return pub
-
-    def send(self, pub, values):
-        msg = Float64MultiArray()
-        msg.data = array.array("d", values)
-        pub.publish(msg)
-
-    def wait(self, key, count, timeout=5.0):
-        return spin_until(self.executor, lambda: len(self.got[key]) >= count, timeout)
-
-    def last_status(self, key):
-        return json.loads(self.got[key][-1].data) if self.got[key] else {}
 
 
 class FakeLogger:
@@ -104,7 +72,7 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
     plant = PlantNode({**params, "autostart": False, "retry_period": 30.0,
                        "silence_timeout": 30.0}, context=ros_context)
     ros_executor.add_node(plant)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("state", loop_qos())
     probe.listen("disturbance_truth", record_qos())
     probe.listen("plant_status", status_qos(), String)
@@ -154,7 +122,7 @@ def test_actuator_never_applies_a_rejected_command(ros_context, ros_executor, pa
 
     actuator = ActuatorNode(params, context=ros_context)
     ros_executor.add_node(actuator)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("torque", loop_qos())
     probe.listen("actuator_status", status_qos(), String)
     command = probe.publisher("command", command_qos())
@@ -195,7 +163,7 @@ def test_controller_never_uses_a_rejected_state(ros_context, ros_executor, param
 
     controller = ControllerNode(params, context=ros_context)
     ros_executor.add_node(controller)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("command", command_qos())
     probe.listen("internals", record_qos())
     probe.listen("controller_status", status_qos(), String)
@@ -235,7 +203,7 @@ def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, 
 
     controller = ControllerNode(params, context=ros_context)
     ros_executor.add_node(controller)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("command", command_qos())
     probe.listen("controller_status", status_qos(), String)
     state = probe.publisher("state", loop_qos())

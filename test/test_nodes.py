@@ -7,22 +7,21 @@ receives (the lock-step suite's bit-identity with ``simulate`` rests on it).
 
 from __future__ import annotations
 
-import array
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
 from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import Empty, Float64MultiArray  # noqa: E402
+from std_msgs.msg import Empty  # noqa: E402
 
-from conftest import spin_until  # noqa: E402
+from conftest import TopicProbe, spin_until  # noqa: E402
 from dosc_ros.core.actuator import Actuator  # noqa: E402
 from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
                                     make_plant_from_params)
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
-from dosc_ros.ros.messages import TOPICS, labels, state_fields, truth_fields  # noqa: E402
+from dosc_ros.ros.messages import labels, state_fields, truth_fields  # noqa: E402
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, start_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -33,39 +32,13 @@ def params():
     return load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 0.05})
 
 
-class Probe:
-    """A helper node: publishers and collecting subscriptions on the suite's topics."""
-
-    def __init__(self, context, executor):
-        self.node = rclpy.create_node("probe", namespace="/dosc", context=context)
-        executor.add_node(self.node)
-        self.executor = executor
-        self.got = {}
-
-    def listen(self, key, qos):
-        self.got[key] = []
-        self.node.create_subscription(Float64MultiArray, TOPICS[key],
-                                      lambda m: self.got[key].append(m), qos)
-
-    def publisher(self, key, qos, kind=Float64MultiArray):
-        return self.node.create_publisher(kind, TOPICS[key], qos)
-
-    def send(self, pub, values):
-        msg = Float64MultiArray()
-        msg.data = array.array("d", values)
-        pub.publish(msg)
-
-    def matched(self, pub, count=1):
-        return spin_until(self.executor, lambda: pub.get_subscription_count() >= count, 10.0)
-
-
 def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_executor, params):
     from dosc_ros.nodes.plant_node import PlantNode
 
     plant = PlantNode({**params, "autostart": False, "retry_period": 30.0},
                       context=ros_context)
     ros_executor.add_node(plant)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor)
     probe.listen("state", loop_qos())
     probe.listen("disturbance_truth", record_qos())
     torque = probe.publisher("torque", loop_qos())
@@ -105,7 +78,7 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
 
     actuator = ActuatorNode(params, context=ros_context)
     ros_executor.add_node(actuator)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor)
     probe.listen("torque", loop_qos())
     command = probe.publisher("command", command_qos())
     assert probe.matched(command)
@@ -134,7 +107,7 @@ def test_controller_answers_each_state_and_repeats_from_cache(ros_context, ros_e
 
     controller = ControllerNode(params, context=ros_context)
     ros_executor.add_node(controller)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor)
     for key in ("command",):
         probe.listen(key, command_qos())
     for key in ("estimates", "internals"):
@@ -212,7 +185,7 @@ def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
 
     controller = ControllerNode(params, context=ros_context)
     ros_executor.add_node(controller)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor)
     client = AsyncParameterClient(probe.node, "/dosc/controller")
     assert spin_until(ros_executor, lambda: client.services_are_ready(), 10.0)
 

@@ -69,16 +69,15 @@ def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executo
 @pytest.mark.ros
 def test_predictor_internals_and_estimates_on_the_topics(ros_context, ros_executor):
     pytest.importorskip("rclpy")
-    from conftest import spin_until
+    from conftest import TopicProbe, spin_until
     from dosc_ros.nodes.controller_node import ControllerNode
     from dosc_ros.ros.messages import labels
     from dosc_ros.ros.qos import loop_qos, record_qos
-    from test_nodes import Probe
 
     params = predictor_params()
     controller = ControllerNode(params, context=ros_context)
     ros_executor.add_node(controller)
-    probe = Probe(ros_context, ros_executor)
+    probe = TopicProbe(ros_context, ros_executor)
     for key in ("estimates", "internals"):
         probe.listen(key, record_qos())
     state = probe.publisher("state", loop_qos())
