@@ -98,11 +98,23 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         probe.create_subscription(String, TOPICS["actuator_status"],
                                   lambda m: actuator_status.append(json.loads(m.data)),
                                   status_qos())
+        controller_status = []
+        probe.create_subscription(String, TOPICS["controller_status"],
+                                  lambda m: controller_status.append(json.loads(m.data)),
+                                  status_qos())
         start = probe.create_publisher(Empty, TOPICS["start"], start_qos())
         procs.append(start_controller(params_file, log_path))
-        assert spin_until(ros_executor, lambda: plant.links_ready()
-                          and start.get_subscription_count() >= 1, 30.0), \
-            log_path.read_text(errors="replace")
+
+        def loop_matched():
+            # Every node's own side (the controller reports its own in its status): a
+            # graph-level match can precede the data path, and a controller that misses
+            # the first states starts late, far from its initial state.
+            return (plant.links_ready() and not actuator.unmatched_links()
+                    and controller_status and controller_status[-1]["unmatched"] == []
+                    and start.get_subscription_count() >= 1)
+
+        assert spin_until(ros_executor, loop_matched, 30.0), \
+            (controller_status[-1:], log_path.read_text(errors="replace"))
         start.publish(Empty())
 
         # 1. The loop runs: the plant applies the controller's commands.

@@ -223,3 +223,33 @@ def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
     core.update(0.0, [0.5, 0.0, 0.0], 0.001)
     core.set_parameters({**params, "k": [25.0, 30.0, 40.0]})
     assert probe.got["command"][1].data[2] == core.command(0.001, [0.49, 0.01, 0.0]).v
+
+
+def test_each_node_reports_its_own_unmatched_links_until_its_peers_match(
+        ros_context, ros_executor, params):
+    """The status names the node's own links still unmatched, and is republished when
+    they match: the supervisor starts the loop only when every node's list is empty."""
+    from std_msgs.msg import String
+
+    from dosc_ros.nodes.controller_node import ControllerNode
+    from dosc_ros.ros.qos import status_qos
+
+    controller = ControllerNode(params, context=ros_context)
+    ros_executor.add_node(controller)
+    probe = TopicProbe(ros_context, ros_executor)
+    try:
+        probe.listen("controller_status", status_qos(), kind=String)
+        assert probe.wait("controller_status", 1)
+        first = probe.last_status("controller_status")
+        assert first["unmatched"] == ["/dosc/plant/state matched to 0 of 1 publishers",
+                                      "/dosc/controller/command matched to 0 of 1 subscribers"]
+        state = probe.publisher("state", loop_qos())
+        assert spin_until(ros_executor, lambda: controller.unmatched_links()
+                          == ["/dosc/controller/command matched to 0 of 1 subscribers"], 10)
+        probe.listen("command", command_qos())
+        assert spin_until(ros_executor, lambda: probe.last_status("controller_status")
+                          .get("unmatched") == [], 10)
+        assert state.get_subscription_count() == 1
+    finally:
+        ros_executor.remove_node(controller)
+        controller.destroy_node()

@@ -68,6 +68,10 @@ class ActuatorNode(SuiteNode):
                                                       self.on_state, self.profile("loop"))
         self.publish_status("running", k=-1)
 
+    def own_links(self) -> list:
+        links = [(self.command_sub, 1), (self.torque_pub, 1)]
+        return links + ([(self.state_sub, 1)] if self.state_sub is not None else [])
+
     def on_command(self, msg) -> None:
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"])

@@ -75,6 +75,9 @@ class ControllerNode(SuiteNode):
         self.add_post_set_parameters_callback(self.accept_parameters)
         self.publish_status("running", k=-1)
 
+    def own_links(self) -> list:
+        return [(self.state_sub, 1), (self.command_pub, 1)]
+
     # -- live parameters ----------------------------------------------------------
     def check_parameters(self, parameters) -> SetParametersResult:
         """On-set: refuse a change that breaks a rule or that the controller cannot apply."""

@@ -93,10 +93,18 @@ class PlantNode(SuiteNode):
         self.publish_status("waiting", k=0, steps=self.steps)
 
     # -- start ------------------------------------------------------------------
+    def own_links(self) -> list:
+        # In real time the actuator reads the state too (its watchdog).
+        readers = 2 if self.mode == "realtime" else 1
+        return [(self.state_pub, readers), (self.torque_sub, 1)]
+
     def links_ready(self) -> bool:
-        """Whether every link of the loop has a publisher and a subscriber (graph view)."""
-        return (self.state_pub.get_subscription_count() >= 1
-                and self.torque_sub.get_publisher_count() >= 1
+        """Whether the plant's own links are matched and the command link exists.
+
+        (The controller's and the actuator's own sides are in their status
+        ``unmatched``; :class:`~dosc_ros.ros.supervisor.Supervisor` waits for all.)
+        """
+        return (not self.unmatched_links()
                 and self.count_publishers(self._resolve(TOPICS["command"])) >= 1
                 and self.count_subscribers(self._resolve(TOPICS["command"])) >= 1)
 

@@ -65,6 +65,7 @@ class SuiteNode(Node):
         self.state = "ready"
         self._status_fields = {}
         self._published_counters = None
+        self._published_linked = None
         self.status_pub = self.create_publisher(String, TOPICS[f"{role}_status"],
                                                 self.profile("status"))
         self.counter_timer = self.create_timer(
@@ -132,17 +133,51 @@ class SuiteNode(Node):
             return False
         return True
 
+    def own_links(self) -> list:
+        """``(endpoint, needed)`` of this node's loop links, seen from its own side.
+
+        ``endpoint`` is a publisher or a subscription of this node; the link is
+        matched when the middleware has matched ``needed`` peers to it (a
+        subscription's matched writers, a publisher's matched readers). The
+        graph view (``count_subscribers``) can list a peer before data flows
+        between the two, and one side can match before the other, so a loop is
+        ready only when every node reports its own links matched.
+        """
+        return []
+
+    def unmatched_links(self) -> list[str]:
+        """This node's own loop links that are not matched yet, in words (empty when ready)."""
+        missing = []
+        for endpoint, needed in self.own_links():
+            if hasattr(endpoint, "get_publisher_count"):
+                have, peers = endpoint.get_publisher_count(), "publishers"
+            else:
+                have, peers = endpoint.get_subscription_count(), "subscribers"
+            if have < needed:
+                missing.append(f"{endpoint.topic_name} matched to {have} of {needed} {peers}")
+        return missing
+
     def publish_status(self, state: str, **fields) -> None:
-        """Publish this node's status word as JSON on ``<role>/status`` (transient local)."""
+        """Publish this node's status word as JSON on ``<role>/status`` (transient local).
+
+        Besides ``fields`` it carries the rejection ``counters`` and ``unmatched``:
+        this node's own loop links not matched yet (empty once the loop can run).
+        """
         self.state = state
         self._status_fields = fields
         self._published_counters = dict(self.counters)
-        body = {"node": self.role, "state": state, "counters": self.counters, **fields}
+        unmatched = self.unmatched_links()
+        self._published_linked = not unmatched
+        body = {"node": self.role, "state": state, "counters": self.counters,
+                "unmatched": unmatched, **fields}
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
 
     def _publish_changed_counters(self) -> None:
-        """Republish the last status with the current counters if any count changed."""
-        if self._published_counters is not None and self.counters != self._published_counters:
+        """Republish the last status if a count or whether the links are matched changed."""
+        if self._published_counters is None:
+            return
+        if self.counters != self._published_counters \
+                or (not self.unmatched_links()) != self._published_linked:
             self.publish_status(self.state, **self._status_fields)
 
 

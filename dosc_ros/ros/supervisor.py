@@ -84,8 +84,12 @@ class Supervisor:
         if rec.start_pub.get_subscription_count() < 1:
             missing.append(f"{rec.start_pub.topic_name} has no subscriber (plant node)")
         for role in ("plant", "actuator", "controller"):
-            if rec.status[role] is None:
+            status = rec.status[role]
+            if status is None:
                 missing.append(f"no status from the {role} node yet")
+            elif status.get("unmatched"):
+                # Its own side: the graph can list a peer before data flows to it.
+                missing.append(f"the {role} node reports " + ", ".join(status["unmatched"]))
         return missing
 
     def wait_for_discovery(self, timeout: float) -> None:
