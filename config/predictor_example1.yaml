@@ -50,5 +50,6 @@
       rls_forgetting: 0.2          # beta (1/s)
       rls_initial_covariance: 100.0
       max_step: 0.005              # prediction RK4 step <= 5 ms
+      applied_input: measured      # observer input: the torque on plant/state (or committed)
       identification: false        # refused: example1 is not open-loop stable
       plant_open_loop_stable: false

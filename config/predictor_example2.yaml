@@ -48,6 +48,7 @@
       rls_forgetting: 0.2          # beta (1/s)
       rls_initial_covariance: 100.0
       max_step: 0.005              # prediction RK4 step <= 5 ms
+      applied_input: measured      # observer input: the torque on plant/state (or committed)
       identification: true         # 6 s open-loop multisine before the feedback starts
       identification_time: 6.0
       identification_amplitude: 2.0

@@ -160,3 +160,23 @@ def test_make_delay_and_describe():
         ConstantDelay(-0.1)
     with pytest.raises(ValueError):
         ConstantDelay(math.nan)
+
+
+def test_actuator_releases_a_torque_only_once_no_command_to_come_can_change_it():
+    """``release_if_known``: covered by a recorded command, or before every future one."""
+    from dosc_ros.core.actuator import Actuator
+
+    actuator = Actuator(lambda v: v, SinusoidalDelay(0.3, 0.2, 1.0))
+    # Nothing recorded: 0 is final for a release time before the next command's time.
+    assert actuator.release_if_known(0.2, next_command_time=0.0) == 0.0   # s = -0.14
+    assert actuator.release_if_known(0.6, next_command_time=0.0) is None  # s = 0.19
+    for k in range(5):
+        actuator.record(0.1 * k, 1.0 + k)      # commands up to t = 0.4
+    t = 0.6
+    s = t - (0.3 + 0.2 * math.sin(t))          # 0.187: between 0.1 and 0.2
+    assert actuator.release_if_known(t, next_command_time=0.5) == pytest.approx(
+        2.0 + (s - 0.1) / 0.1, abs=1e-12)
+    t_late = 0.8                                # s = 0.357: covered by the command at 0.4
+    assert actuator.release_if_known(t_late, 0.5) == pytest.approx(
+        4.0 + (t_late - 0.3 - 0.2 * math.sin(t_late) - 0.3) / 0.1, abs=1e-12)
+    assert actuator.release_if_known(1.0, 0.5) is None   # s = 0.53 > 0.4: command 0.5 decides

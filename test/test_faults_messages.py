@@ -104,10 +104,10 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
 
     core = make_plant_from_params(params)
     x = list(core.x0)
-    expected = [[0.0, 0.0, *x]]
+    expected = [[0.0, 0.0, *x, 0.0]]
     for k, u in enumerate(accepted):
         x = core.step(k * DT, x, u, DT)
-        expected.append([k + 1.0, (k + 1) * DT, *x])
+        expected.append([k + 1.0, (k + 1) * DT, *x, u])   # u: what it applied over k
     assert [list(m.data) for m in probe.got["state"]] == expected
     assert [m.data[-2] for m in probe.got["disturbance_truth"]] == accepted
     assert plant.k == 3
@@ -172,17 +172,18 @@ def test_controller_never_uses_a_rejected_state(ros_context, ros_executor, param
                       and controller.internals_pub.get_subscription_count() >= 1, 10)
 
     x = [[0.5, 0.0, 0.0], [0.49, 0.02, -0.1], [0.48, 0.03, -0.3]]
-    probe.send(state, [0, 0.0, *x[0]])
+    probe.send(state, [0, 0.0, *x[0], 0.0])
     assert probe.wait("command", 1)
-    for values in ([1, DT, 0.4, 0.0], [1, DT, 0.4, 0.0, 0.0, 0.0], [1, DT, NAN, 0.0, 0.0],
-                   [1, DT, 0.4, INF, 0.0], [1, 0.0, *x[1]]):
+    for values in ([1, DT, 0.4, 0.0, 0.0], [1, DT, 0.4, 0.0, 0.0, 0.0, 0.0],
+                   [1, DT, NAN, 0.0, 0.0, 0.0], [1, DT, 0.4, INF, 0.0, 0.0],
+                   [1, 0.0, *x[1], 0.0]):
         probe.send(state, values)
-    probe.send(state, [1, DT, *x[1]])
+    probe.send(state, [1, DT, *x[1], 0.0])
     assert probe.wait("command", 2)
-    probe.send(state, [1, DT, 9.0, 9.0, 9.0])   # duplicate: answered from the cache
+    probe.send(state, [1, DT, 9.0, 9.0, 9.0, 0.0])   # duplicate: answered from the cache
     assert probe.wait("command", 3)
-    probe.send(state, [0, 0.0, 9.0, 9.0, 9.0])  # older than the last accepted state
-    probe.send(state, [2, 2 * DT, *x[2]])
+    probe.send(state, [0, 0.0, 9.0, 9.0, 9.0, 0.0])  # older than the last accepted state
+    probe.send(state, [2, 2 * DT, *x[2], 0.0])
     assert probe.wait("command", 4) and probe.wait("internals", 3)
     spin_until(ros_executor, lambda: False, 0.3)
 
@@ -209,15 +210,15 @@ def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, 
     state = probe.publisher("state", loop_qos())
     assert spin_until(ros_executor,
                       lambda: controller.command_pub.get_subscription_count() >= 1, 10)
-    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0])
+    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
     assert probe.wait("command", 1)
     with warnings.catch_warnings():      # numpy warns of the overflow it makes
         warnings.simplefilter("ignore", RuntimeWarning)
-        probe.send(state, [1, DT, 1e308, 1e308, 1e308])
+        probe.send(state, [1, DT, 1e308, 1e308, 1e308, 0.0])
         assert spin_until(ros_executor,
                           lambda: probe.last_status("controller_status").get("state")
                           == "diverged", 5.0)
-    probe.send(state, [2, 2 * DT, 0.5, 0.0, 0.0])   # after the end: refused
+    probe.send(state, [2, 2 * DT, 0.5, 0.0, 0.0, 0.0])   # after the end: refused
     spin_until(ros_executor, lambda: False, 0.3)
     assert len(probe.got["command"]) == 1
     assert all(math.isfinite(value) for m in probe.got["command"] for value in m.data)
@@ -247,7 +248,7 @@ def test_rejections_are_logged_throttled(ros_context, params, role):
         assert node.counters["length"] == 50
         assert len(logger.warnings) == 1 and "length, 1 so far" in logger.warnings[0]
         assert "expected" in logger.warnings[0], "the log says what is wrong"
-        size = {"plant": 5, "actuator": 3, "controller": 5}[role]
+        size = {"plant": 5, "actuator": 3, "controller": 6}[role]
         msg.data = array.array("d", [NAN] * size)   # another reason: its own throttle
         getattr(node, callback)(msg)
         assert len(logger.warnings) == 2

@@ -49,7 +49,7 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     assert spin_until(ros_executor, lambda: len(probe.got["state"]) == 1)
     first = probe.got["state"][0]
     assert labels(first) == state_fields(3)
-    assert list(first.data) == [0.0, 0.0, 0.5, 0.0, 0.0]
+    assert list(first.data) == [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]   # x0 and u = 0 (no sample yet)
 
     probe.send(torque, [1, 0.001, 0.7, 2.0, 0.0])          # a torque for a future sample
     probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5, 9.0])        # wrong length
@@ -62,7 +62,7 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     core = make_plant_from_params(params)
     deadzone = make_deadzone_from_params(params)
     expected_x = core.step(0.0, core.x0, 0.7, 0.001)
-    assert list(probe.got["state"][1].data) == [1.0, 0.001, *expected_x]
+    assert list(probe.got["state"][1].data) == [1.0, 0.001, *expected_x, 0.7]
     assert len(probe.got["state"]) == 2, "a rejected or repeated torque must not advance"
     truth = probe.got["disturbance_truth"][0]
     assert labels(truth) == truth_fields(3)
@@ -101,6 +101,56 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
     assert actuator.counters["stale"] == 1 and actuator.counters["time"] == 1
 
 
+def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_command(
+        ros_context, ros_executor, params):
+    """Release ahead: with tau = 0.05 s at dt = 0.01 s the torque of sample k needs only
+    the commands up to t_k - tau, so it goes out on state k; command k then resends it
+    with v_k (the same u); an uncovered sample waits; a late command is only recorded."""
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+
+    rt = {**params, "mode": "realtime", "dt": 0.01, "duration": 1.0, "tau.offset": 0.05,
+          "watchdog_timeout": 30.0}
+    actuator = ActuatorNode(rt, context=ros_context)
+    ros_executor.add_node(actuator)
+    probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
+    try:
+        probe.listen("torque", loop_qos("realtime"))
+        command = probe.publisher("command", command_qos("realtime"))
+        state = probe.publisher("state", loop_qos("realtime"))
+        assert spin_until(ros_executor, lambda: not actuator.unmatched_links(), 10)
+        reference = Actuator(make_deadzone_from_params(rt), make_delay_from_params(rt))
+        deadzone = make_deadzone_from_params(rt)
+
+        def v_of(k):
+            return 3.0 + 0.1 * k
+
+        for k in range(10):   # commands up to t = 0.09 s
+            probe.send(command, [k, k * 0.01, v_of(k)])
+            assert probe.wait("torque", k + 1)
+            reference.apply(k * 0.01, v_of(k))
+        probe.send(state, [12, 0.12, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.07: covered
+        assert probe.wait("torque", 11)
+        ahead = list(probe.got["torque"][10].data)
+        u12 = reference.line.value_at(0.12 - 0.05)
+        assert ahead == [12, 0.12, u12, v_of(9), deadzone(v_of(9))]
+        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.10: not yet covered
+        probe.send(command, [10, 0.10, v_of(10)])      # late for 12: recorded, not released
+        assert spin_until(ros_executor, lambda: actuator.late_commands == 1, 5)
+        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # now covered by command 10
+        assert probe.wait("torque", 12)
+        reference.line.record(0.10, deadzone(v_of(10)))
+        assert list(probe.got["torque"][11].data) == [
+            15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(10), deadzone(v_of(10))]
+        probe.send(command, [15, 0.15, v_of(15)])      # in time: the same u, with v_15
+        assert probe.wait("torque", 13)
+        assert list(probe.got["torque"][12].data) == [
+            15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(15), deadzone(v_of(15))]
+        assert actuator.released_ahead == 2 and len(probe.got["torque"]) == 13
+    finally:
+        ros_executor.remove_node(actuator)
+        actuator.destroy_node()
+
+
 def test_controller_answers_each_state_and_repeats_from_cache(ros_context, ros_executor,
                                                               params):
     from dosc_ros.nodes.controller_node import ControllerNode
@@ -119,11 +169,11 @@ def test_controller_answers_each_state_and_repeats_from_cache(ros_context, ros_e
     core = make_controller_from_params(params)
     x = [[0.5, 0.0, 0.0], [0.49, 0.02, -0.1], [0.48, 0.03, -0.3]]
     for k, xk in enumerate(x):
-        probe.send(state, [k, k * 0.001, *xk])
+        probe.send(state, [k, k * 0.001, *xk, 0.0])
         if k == 1:
-            probe.send(state, [1, 0.001, *xk])               # a repeat: answered from cache
-            probe.send(state, [5, 0.005, *xk])               # a gap in lock-step: refused
-            probe.send(state, [2, 0.002, float("inf"), 0.0, 0.0])   # non-finite: refused
+            probe.send(state, [1, 0.001, *xk, 0.0])               # a repeat: answered from cache
+            probe.send(state, [5, 0.005, *xk, 0.0])               # a gap in lock-step: refused
+            probe.send(state, [2, 0.002, float("inf"), 0.0, 0.0, 0.0])   # non-finite: refused
     assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 4
                       and len(probe.got["internals"]) == 3)
     expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]
@@ -197,7 +247,7 @@ def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
     state = probe.publisher("state", loop_qos())
     probe.listen("command", command_qos())
     assert probe.matched(state)
-    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0])
+    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
     assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 1)
 
     good = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0, 40.0])])
@@ -214,7 +264,7 @@ def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
     assert controller.get_parameter("k").value.tolist() == [25.0, 30.0, 40.0]
     assert controller.get_parameter("dt").value == 0.001
 
-    probe.send(state, [1, 0.001, 0.49, 0.01, 0.0])
+    probe.send(state, [1, 0.001, 0.49, 0.01, 0.0, 0.0])
     assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 2)
     assert controller.applied_changes == [(1, {"k": [25.0, 30.0, 40.0]})]
     assert controller.controller.gains.k == (25.0, 30.0, 40.0)

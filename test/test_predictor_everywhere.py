@@ -87,7 +87,7 @@ def test_predictor_internals_and_estimates_on_the_topics(ros_context, ros_execut
     core = make_controller_from_params(params)
     x = [[0.0, 0.0, 0.0], [0.001, 0.01, 0.02]]
     for k, xk in enumerate(x):
-        probe.send(state, [k, k * 0.001, *xk])
+        probe.send(state, [k, k * 0.001, *xk, 0.0])
     assert spin_until(ros_executor, lambda: len(probe.got["internals"]) == 2
                       and len(probe.got["estimates"]) == 2)
     expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]

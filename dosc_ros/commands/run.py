@@ -182,6 +182,9 @@ def _summary(outcome, params, example, namespace, env, codes) -> dict:
         for key in ("latency_median_s", "latency_p99_s", "latency_samples", "late", "missed"):
             fields[key] = plant.get(key)
         fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")
+        actuator = (outcome.recorder_status or {}).get("actuator") or {}
+        for key in ("released_ahead", "late_commands"):   # as of its last status
+            fields[key] = actuator.get(key)
     else:
         fields["repeats"] = plant.get("repeats")
     return summarise(outcome.result, params, **fields)

@@ -26,9 +26,35 @@ class Actuator:
         self.line.record(t, self.deadzone(v))
         return self.line.release(t)
 
+    def record(self, t: float, v: float) -> None:
+        """Record ``D(v)`` commanded at ``t`` without releasing anything."""
+        self.line.record(t, self.deadzone(v))
+
     def release(self, t: float) -> float:
         """The torque due at ``t`` without a new command (real-time mode)."""
         return self.line.release(t)
+
+    def release_if_known(self, t: float, next_command_time: float) -> float | None:
+        """The torque due at ``t`` if no command still to come can change it, else None.
+
+        Parameters
+        ----------
+        t : float
+            The sample time to release at.
+        next_command_time : float
+            The earliest time stamp a command still to come can carry (commands
+            arrive in time order).
+
+        The release time ``s = t - tau(t)`` is covered when a command at or after
+        ``s`` is recorded (the interpolation rule then fixes the value), or when
+        nothing is recorded and every command to come is later than ``s`` (the
+        value is 0 before the first record).
+        """
+        s = t - self.delay(t)
+        last = self.line.last_time
+        if (s <= last) if last is not None else (s < next_command_time):
+            return self.line.release(t)
+        return None
 
     def reset(self) -> None:
         self.line.reset()

@@ -178,6 +178,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "predictor: identification input u_c = A sum_j sin(w_j t): A", _C, minimum=0.0),
     ParamSpec("predictor.identification_frequencies", "double_array", [1.1, 2.3, 3.7],
               "predictor: identification input frequencies w_j (rad/s)", _C),
+    ParamSpec("predictor.applied_input", "string", "measured",
+              "predictor: the torque that drives its lumped-term observer: measured (what the "
+              "plant reports it applied over the last sample, on plant/state) or committed "
+              "(its own record of what the actuator releases; a late or missed torque in real "
+              "time makes the two differ)", _C, choices=("measured", "committed")),
     ParamSpec("predictor.plant_open_loop_stable", "bool", False,
               "predictor: the configuration declares the plant stable with u = 0 (required "
               "by the identification phase)", _C),

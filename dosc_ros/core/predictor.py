@@ -71,6 +71,11 @@ class PredictorSettings:
     plant_open_loop_stable : bool
         The configuration's declaration that the plant is stable with ``u = 0``;
         the identification phase is refused without it.
+    applied_input : str
+        ``measured``: the lumped-term observer is driven by the torque the plant
+        reports it applied (``advance(dt, applied_input=u)``); ``committed``: by
+        the controller's own record of what the actuator releases. The two are
+        the same value when every torque arrives in time.
     fast_prediction : bool
         Use the closed-form composition of the affine RK4 steps (same numbers as
         the step loop to round-off) instead of the loop.
@@ -89,6 +94,7 @@ class PredictorSettings:
     identification_amplitude: float = 2.0
     identification_frequencies: tuple = (1.1, 2.3, 3.7)
     plant_open_loop_stable: bool = False
+    applied_input: str = "measured"
     fast_prediction: bool = True
 
     @property
@@ -115,6 +121,9 @@ class PredictorSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"predictor: {name} must be >= 0, got {value!r}")
+        if self.applied_input not in ("measured", "committed"):
+            raise ValueError(f"predictor: applied_input must be 'measured' or 'committed', "
+                             f"got {self.applied_input!r}")
         if not (math.isfinite(self.b) and self.b != 0):
             raise ValueError(f"predictor: b must be finite and nonzero, got {self.b!r}")
         if self.identification and not self.plant_open_loop_stable:
@@ -292,6 +301,11 @@ class PredictorController:
         new = predictor_settings_from_params(params)
         self.set_settings(replace(new, fast_prediction=self.settings.fast_prediction))
 
+    @property
+    def wants_applied_input(self) -> bool:
+        """Whether :meth:`advance` should be given the torque the plant applied."""
+        return self.settings.applied_input == "measured"
+
     # -- state ----------------------------------------------------------------
     def reset(self) -> None:
         """Back to the initial values; the first sample re-initialises ``xi``, ``omega``."""
@@ -410,17 +424,22 @@ class PredictorController:
                 u_c = value / self.settings.b
         return z, alpha, u_c
 
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, applied_input: float | None = None) -> None:
         """Integrate the controller's states over ``dt`` (forward Euler, inputs held).
 
         A ``dt`` longer than the sample period (a real-time gap) is split into
         equal sub-steps no longer than it, so that the Euler steps stay stable.
+        ``applied_input`` is the torque the plant applied since the last
+        command; with ``applied_input: measured`` it drives the observer in place
+        of the committed record's value (ignored with ``committed`` or None).
         """
         if self._held is None:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
         x, f_hat, phi, f_now, u_applied, alpha, rate, identifying = self._held
+        if applied_input is not None and self.wants_applied_input:
+            u_applied = float(applied_input)
         steps = max(1, int(math.ceil(dt / self.dt - 1e-9)))
         h = dt / steps
         gain = self.settings.observer_gain
@@ -462,7 +481,8 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         identification_time=params[p + "identification_time"],
         identification_amplitude=params[p + "identification_amplitude"],
         identification_frequencies=tuple(params[p + "identification_frequencies"]),
-        plant_open_loop_stable=params[p + "plant_open_loop_stable"])
+        plant_open_loop_stable=params[p + "plant_open_loop_stable"],
+        applied_input=params[p + "applied_input"])
 
 
 def check_identification_allowed(params: dict) -> None:

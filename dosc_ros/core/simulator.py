@@ -95,6 +95,9 @@ class Loop:
                                              traj.append)
         step, reference, deadzone, bound = plant.step, self.reference, self.deadzone, self.bound
         isfinite = math.isfinite
+        # A controller that takes the applied torque (the predictor's "measured") is given
+        # what the plant integrates, as the ROS controller node reads it off plant/state.
+        measured = getattr(controller, "wants_applied_input", False)
         for k in range(steps):
             t = sample_time(k, dt)
             out = command(t, x)
@@ -104,7 +107,10 @@ class Loop:
             u = apply(t, out.v)
             truth = truth_of(t, x, out.v, u, deadzone)
             append(t, x, reference(t), out.v, u, out.mu, out.z, out.d_hat, truth, out.w_norm)
-            advance(dt)
+            if measured:
+                advance(dt, applied_input=u)
+            else:
+                advance(dt)
             try:
                 x = step(t, x, u, dt)
             except (ArithmeticError, ValueError) as exc:

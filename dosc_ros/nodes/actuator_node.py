@@ -8,6 +8,18 @@ lock-step a repeated command is answered from the cache and a command for
 any sample but the next is refused; in real time any newer command is
 taken (release by time stamp).
 
+Release ahead (real time): a torque whose release time ``t_k - tau(t_k)``
+is already covered by the recorded commands cannot change any more, so the
+actuator releases it as soon as ``plant/state`` k comes, without waiting
+for command k: with a delay longer than the loop's latency the plant's
+torque no longer waits for the controller, and a late controller costs the
+plant nothing. The torque carries the newest command the actuator has for
+the plant's record; when command k then comes, in time, the torque is sent
+again with v_k (the same u), so the plant's observer ground truth uses v_k
+as in lock-step. A command for a sample whose torque is already out is
+recorded only (counted ``late_commands``). With a delay shorter than the
+latency (tau = 0) each torque still waits for its command.
+
 Watchdog (real time): the actuator also listens to ``plant/state``. When no
 command has come for ``watchdog_timeout`` seconds (wall clock, counted from
 the later of the last command and the first state), it enters a safe stop:
@@ -56,6 +68,10 @@ class ActuatorNode(SuiteNode):
         self.safe_stops = 0           # how many times the watchdog tripped
         self.zero_torques = 0         # zero torques released in safe stops
         self.zero_k = -1              # the newest sample answered with a zero torque
+        self.released_k = -1          # the newest sample whose torque was published
+        self.last_v = 0.0             # the newest accepted command
+        self.released_ahead = 0       # real time: torques released before their command
+        self.late_commands = 0        # real time: commands for a sample already released
         self._torque_msg = make_array_message(TORQUE_FIELDS)
         self._command_size = len(COMMAND_FIELDS)
         self.torque_pub = self.create_publisher(Float64MultiArray, TOPICS["torque"],
@@ -72,6 +88,11 @@ class ActuatorNode(SuiteNode):
         links = [(self.command_sub, 1), (self.torque_pub, 1)]
         return links + ([(self.state_sub, 1)] if self.state_sub is not None else [])
 
+    def status_figures(self) -> dict:
+        if self.mode != "realtime":
+            return {}
+        return {"released_ahead": self.released_ahead, "late_commands": self.late_commands}
+
     def on_command(self, msg) -> None:
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"])
@@ -85,17 +106,37 @@ class ActuatorNode(SuiteNode):
             self.safe_stopped = False
             self.get_logger().warning(f"commands resumed at sample {k}: safe stop ended")
             self.actuator.reset()
+            self.released_k = -1   # the plant takes the newer torque for its current sample
             self.publish_status("running", k=k, safe_stops=self.safe_stops)
-        u = self.actuator.apply(t, v)
         self.last_k = k
+        self.last_v = v
         self.last_command_at = time.monotonic()
+        if k < self.released_k:
+            # Real time: the plant is past this sample; keep the command for later releases.
+            self.actuator.record(t, v)
+            self.late_commands += 1
+            return
+        self._publish_torque(k, t, self.actuator.apply(t, v), v)
+
+    def _publish_torque(self, k: int, t: float, u: float, v: float) -> None:
         out = self._torque_msg.data
         out[0] = k
         out[1] = t
         out[2] = u
         out[3] = v
         out[4] = self.deadzone(v)
+        self.released_k = k
         self.torque_pub.publish(self._torque_msg)
+
+    def _release_ahead(self, k: int) -> None:
+        """Real time: publish sample k's torque now if no command to come can change it."""
+        if k <= self.released_k:
+            return
+        t = sample_time(k, self.dt)
+        u = self.actuator.release_if_known(t, sample_time(self.last_k + 1, self.dt))
+        if u is not None:
+            self.released_ahead += 1
+            self._publish_torque(k, t, u, self.last_v)
 
     # -- the watchdog (real time) ---------------------------------------------------
     def on_state(self, msg) -> None:
@@ -113,6 +154,7 @@ class ActuatorNode(SuiteNode):
         if not self.safe_stopped:
             since = max(self.first_state_at, self.last_command_at or self.first_state_at)
             if now - since <= self.watchdog_timeout:
+                self._release_ahead(k)
                 return
             self.safe_stopped = True
             self.safe_stops += 1

@@ -9,6 +9,11 @@ as the offline simulator, while the actuator and plant work); a repeated
 state is answered from the cache and a state for any sample but the next is
 refused. In real time it acts on the newest state: the states are
 integrated over the time since the last command just before the next one.
+A controller that takes the applied torque (``wants_applied_input``: the
+predictor with ``applied_input: measured``) is integrated just before the
+next command in lock-step too, with the torque that state reports the plant
+applied (the simulator gives it the same value); in a real-time gap of
+several samples that torque (the last sample's) stands for the whole gap.
 
 Live tuning: the gains (``live`` in the schema) may be set through the
 standard parameter services; a change is validated as a whole parameter set
@@ -59,6 +64,8 @@ class ControllerNode(SuiteNode):
         self._pending = None
         self._deferred_advance = False
         self._state_size = len(state_fields(self.n))
+        # It takes the torque the plant reports it applied (plant/state's last field).
+        self._measured = bool(getattr(self.controller, "wants_applied_input", False))
         self._command_msg = make_array_message(COMMAND_FIELDS)
         self._estimates_msg = make_array_message(estimate_fields(self.n))
         self._internals_msg = None
@@ -123,11 +130,14 @@ class ControllerNode(SuiteNode):
         t = sample_time(k, self.dt)
         controller = self.controller
         if self._deferred_advance:
-            controller.advance((k - self.last_k) * self.dt)
+            if self._measured:
+                controller.advance((k - self.last_k) * self.dt, applied_input=data[-1])
+            else:
+                controller.advance((k - self.last_k) * self.dt)
             self._deferred_advance = False
         if self._pending:
             self._apply_pending(k)
-        out = controller.command(t, data[2:])
+        out = controller.command(t, data[2:-1])
         if not (math.isfinite(out.v) and controller.state_is_finite()):
             self.diagnosis = f"controller command v is not finite at t = {t:g}"
             self.get_logger().error(self.diagnosis)
@@ -139,7 +149,7 @@ class ControllerNode(SuiteNode):
         cmd[1] = t
         cmd[2] = out.v
         self.command_pub.publish(self._command_msg)
-        if self.mode == "realtime":
+        if self.mode == "realtime" or self._measured:
             self._deferred_advance = True
         else:
             controller.advance(self.dt)

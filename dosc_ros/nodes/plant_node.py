@@ -2,7 +2,8 @@
 
 Lock-step (default): the plant owns time (``t_k = k dt``). It publishes
 ``plant/state`` for sample k and waits for ``actuator/torque`` for the same k;
-with exactly that torque it integrates one RK4 step, publishes the state k+1,
+with exactly that torque it integrates one RK4 step, publishes the state k+1
+(with that torque, as a measurement of what was applied over sample k),
 then ``plant/disturbance_truth`` for k (with x_k, so a recorder needs no
 reader on the state topic) and ``/clock``. A torque for
 another sample is refused (counted), so no step is lost or applied twice; a
@@ -12,7 +13,9 @@ state whose torque does not come within ``retry_period`` is published again
 
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
-the last torque, counted as missed) and publishes the new state; it reports
+the last torque, counted as missed; a second torque for the same sample,
+the actuator's v_k after a release ahead, replaces the first and is not
+late) and publishes the new state; it reports
 the state-to-torque latency and the late/missed counts in its status. When
 no torque at all has come for ``silence_timeout`` (a dead actuator), it logs
 an error, reports ``torque_lost_at`` in its status and applies zero torque
@@ -56,6 +59,7 @@ class PlantNode(SuiteNode):
         self.k = 0
         self.x = list(self.plant.x0)
         self.u_held, self.v_held = 0.0, 0.0
+        self.u_applied = 0.0   # the torque integrated over the last sample (on plant/state)
         self.diverged_at = None
         self.diagnosis = None
         self._state_msg = make_array_message(state_fields(self.n))
@@ -81,6 +85,7 @@ class PlantNode(SuiteNode):
         # Real-time bookkeeping: publish time of each state, arrival latency of each torque.
         self._published_at = np.full(self.steps + 1, math.nan)
         self.latency = np.full(self.steps + 1, math.nan)
+        self._on_time = np.zeros(self.steps + 1, dtype=bool)   # a torque for k came in time
         self.late = 0
         self.missed = 0
         self.first_missed = None   # the first sample integrated with a held torque
@@ -149,13 +154,14 @@ class PlantNode(SuiteNode):
         msg = self._state_msg
         msg.data[0] = k
         msg.data[1] = sample_time(k, self.dt)
-        msg.data[2:] = self._x_array()
+        msg.data[2:] = self._state_values()
         self._last_publish = time.monotonic()
         self._published_at[k] = self._last_publish
         self.state_pub.publish(msg)
 
-    def _x_array(self):
-        return _doubles(self.x)
+    def _state_values(self):
+        """``x_k`` and the torque integrated over sample k - 1 (a torque measurement)."""
+        return _doubles([*self.x, self.u_applied])
 
     def _parse_torque(self, msg):
         """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
@@ -209,6 +215,7 @@ class PlantNode(SuiteNode):
             failure = (f"the plant could not be integrated from x = "
                        f"{[float(f'{v:.6g}') for v in self.x]} ({exc})")
         self.k = k + 1
+        self.u_applied = u
         self._last_progress = time.monotonic()
         t_next = sample_time(self.k, self.dt)
         reason = failure or divergence_check(self.x, self.bound)
@@ -254,8 +261,9 @@ class PlantNode(SuiteNode):
                 and math.isnan(self.latency[k]):
             self.latency[k] = now - self._published_at[k]
         if k == self.k:
-            self._pending = (u, v)
-        elif k < self.k:
+            self._pending = (u, v)   # a second torque for k (v_k after a release ahead) wins
+            self._on_time[k] = True
+        elif k < self.k and not self._on_time[k]:
             self.late += 1  # it came after its sample's deadline: the plant held the last one
 
     def on_tick(self) -> None:

@@ -66,6 +66,7 @@ class SuiteNode(Node):
         self._status_fields = {}
         self._published_counters = None
         self._published_linked = None
+        self._published_figures = None
         self.status_pub = self.create_publisher(String, TOPICS[f"{role}_status"],
                                                 self.profile("status"))
         self.counter_timer = self.create_timer(
@@ -168,15 +169,22 @@ class SuiteNode(Node):
         self._published_counters = dict(self.counters)
         unmatched = self.unmatched_links()
         self._published_linked = not unmatched
+        figures = self.status_figures()
+        self._published_figures = figures
         body = {"node": self.role, "state": state, "counters": self.counters,
-                "unmatched": unmatched, **fields}
+                "unmatched": unmatched, **figures, **fields}
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
 
+    def status_figures(self) -> dict:
+        """Running figures of this node added to each status (none by default)."""
+        return {}
+
     def _publish_changed_counters(self) -> None:
-        """Republish the last status if a count or whether the links are matched changed."""
+        """Republish the last status if a count, a figure or the links' match changed."""
         if self._published_counters is None:
             return
         if self.counters != self._published_counters \
+                or self.status_figures() != self._published_figures \
                 or (not self.unmatched_links()) != self._published_linked:
             self.publish_status(self.state, **self._status_fields)
 

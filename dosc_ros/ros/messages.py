@@ -36,8 +36,9 @@ def numbered(stem: str, count: int, first: int = 1) -> list[str]:
 
 
 def state_fields(n: int) -> list[str]:
-    """``k, t, x1..xn``: the plant state at sample k."""
-    return ["k", "t"] + numbered("x", n)
+    """``k, t, x1..xn, u``: the plant state at sample k, and the torque it applied over
+    sample k - 1 (0 at k = 0); a controller may use u as a torque measurement."""
+    return ["k", "t"] + numbered("x", n) + ["u"]
 
 
 COMMAND_FIELDS = ["k", "t", "v"]
