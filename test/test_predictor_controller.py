@@ -183,3 +183,55 @@ def test_a_long_advance_is_split_into_stable_sub_steps():
     f_hat = controller.observer.estimate(np.array(x))
     u_a = out.u_delayed
     assert f_hat == pytest.approx([-0.4, 0.3, -u_a], abs=1e-3)
+
+
+def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1) -> float:
+    """Example 2 at tau = 2 s, dt = 10 ms, 30 s; a share of samples holds the last torque.
+
+    That is what a missed deadline does in the ROS real-time mode (the plant
+    keeps the previous torque). Returns the rms error over the last 10 s
+    (inf if it diverged).
+    """
+    from dosc_ros.core.actuator import Actuator
+    from dosc_ros.core.builders import (make_deadzone_from_params, make_delay_from_params,
+                                        make_plant_from_params)
+
+    params = load_suite_params(CONFIG / "predictor_example2.yaml", {
+        "dt": 0.01, "tau.offset": 2.0, "tau.amplitude": 0.0, "duration": 30.0,
+        "predictor.applied_input": applied_input})
+    plant = make_plant_from_params(params)
+    actuator = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
+    controller = make_controller_from_params(params)
+    rng = np.random.default_rng(seed)
+    x, u_last, errors = list(plant.x0), 0.0, []
+    for k in range(3000):
+        t = k * 0.01
+        v = controller.command(t, x).v
+        u = actuator.apply(t, v)
+        if rng.random() < hold_rate:
+            u = u_last                      # the plant held the previous torque
+        controller.advance(0.01, applied_input=u)   # what plant/state reports
+        x = plant.step(t, x, u, 0.01)
+        u_last = u
+        if max(abs(value) for value in x) > params["divergence_bound"]:
+            return math.inf
+        errors.append(x[0] - controller.reference(t + 0.01))
+    return float(np.sqrt(np.mean(np.square(errors[-1000:]))))
+
+
+def test_measured_applied_input_keeps_tracking_when_samples_are_held():
+    """Why ``applied_input: measured`` is the default (the ROS real-time mode).
+
+    With 3 % of samples holding the previous torque, the observer driven by
+    its own record of the committed torque learns the holds as a disturbance
+    that the 2 s prediction amplifies: it diverged (22.0 s here; seeds 2, 3:
+    19.9 s, 18.3 s). Driven by the torque the plant applied it tracks as without
+    holds (0.0314 against 0.0313). Bounds: the sweep's 0.05 criterion, and
+    within 10 % of the run without holds.
+    """
+    clean = _run_with_held_samples("measured", 0.0)
+    measured = _run_with_held_samples("measured", 0.03)
+    committed = _run_with_held_samples("committed", 0.03)
+    assert clean < 0.05
+    assert measured < 0.05 and measured < 1.1 * clean
+    assert committed > 0.05

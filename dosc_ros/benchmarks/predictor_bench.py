@@ -1,4 +1,4 @@
-"""Predictor benchmarks: `cost` (µs per controller update) and `cases` (the issue-6 table).
+"""Predictor benchmarks: `cost` (µs per update), `cases` (the issue-6 table), `realtime`.
 
 `cost` times every ``update`` of the predictor controller in a closed loop of
 Example 2 (default tau = 2 s) and prints p50 / p99 / max and the largest
@@ -6,8 +6,15 @@ sample rate at which the p99 update takes under half the period. `cases`
 runs the offline simulator over the issue's cases (Example 1 and 2 at
 tau = 1, 1.5, 2 and the paper's tau(t), with and without the identification
 phase; Example 2 with its disturbances moved; the true-f bound) on at most
---jobs processes and writes a JSON file with one summary per case. Nothing
-here fails on a missed target: it prints what it measures.
+--jobs processes and writes a JSON file with one summary per case.
+`realtime` runs the predictor as the three ROS node processes in real time
+(Example 2, identification phase, tau = 2 s) at each of --rates and prints
+the missed / late samples, the controller's skipped samples, the latency and
+the tracking error beside the offline simulator's at the same sample period.
+A rate is called sustained when the run finished, at most 1 % of its samples
+missed or were late, and it tracked under the sweep's criterion (rms error
+over the last 10 s <= 0.05). Nothing here fails on a missed target: it
+prints what it measures.
 """
 
 from __future__ import annotations
@@ -117,6 +124,56 @@ def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool 
             "load_average_1min": _load_average()}
 
 
+#: A rate is sustained when missed + late samples are at most this share of all samples.
+SUSTAINED_MISS_SHARE = 0.01
+
+
+def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> list[dict]:
+    """One real-time ROS run of the predictor per rate (Hz); a summary row for each."""
+    import os
+
+    from ..analysis.criterion import DEFAULT_THRESHOLD
+    from ..commands.run import run_suite
+    from ..core.config import load_suite_params
+    from ..core.simulator import simulate, summarise
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    config = Path(__file__).resolve().parents[2] / "config" / "predictor_example2.yaml"
+    rows = []
+    for rate in rates:
+        dt = 1.0 / rate
+        base = {"tau.offset": tau, "tau.amplitude": 0.0, "duration": duration, "dt": dt}
+        offline = summarise(simulate(load_suite_params(config, base)),
+                            load_suite_params(config, base))
+        params = load_suite_params(config, {**base, "mode": "realtime"})
+        run_dir = out_dir / f"realtime_{rate:g}hz"
+        run_dir.mkdir(parents=True, exist_ok=True)
+        code, summary = run_suite(params, run_dir, figures=False, quiet=True)
+        summary = summary or {}
+        steps = summary.get("steps") or 0
+        slips = (summary.get("missed") or 0) + (summary.get("late") or 0)
+        rms = summary.get("rms_error_last10s")
+        sustained = bool(summary.get("finished") and steps
+                         and slips <= SUSTAINED_MISS_SHARE * steps
+                         and rms is not None and rms <= DEFAULT_THRESHOLD)
+        rows.append({"rate_hz": rate, "dt": dt, "status": code, "outcome": summary.get("outcome"),
+                     "steps": steps, "missed": summary.get("missed"),
+                     "late": summary.get("late"),
+                     "controller_gaps": summary.get("controller_gaps"),
+                     "released_ahead": summary.get("released_ahead"),
+                     "latency_median_ms": _ms(summary.get("latency_median_s")),
+                     "latency_p99_ms": _ms(summary.get("latency_p99_s")),
+                     "rms_error_last10s": rms, "diverged_at": summary.get("diverged_at"),
+                     "offline_rms_error_last10s": offline.get("rms_error_last10s"),
+                     "sustained": sustained, "load_average_1min": _load_average()})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def _ms(seconds):
+    return None if seconds is None else 1e3 * seconds
+
+
 def _load_average() -> float | None:
     try:
         import os
@@ -126,17 +183,20 @@ def _load_average() -> float | None:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("what", choices=("cost", "cases"), help="which benchmark")
+    parser.add_argument("what", choices=("cost", "cases", "realtime"), help="which benchmark")
+    parser.add_argument("--rates", type=str, default="100,200,500,1000",
+                        help="realtime: comma-separated sample rates (Hz)")
     parser.add_argument("--tau", type=float, default=2.0, help="cost: the constant delay (s)")
     parser.add_argument("--dt", type=float, default=None, help="cost: sample period (s)")
     parser.add_argument("--duration", type=float, default=None,
-                        help="simulated seconds (cost: 10, cases: 30)")
+                        help="simulated seconds (cost: 10, cases and realtime: 30)")
     parser.add_argument("--jobs", type=int, default=2, help="cases: processes (at most 2)")
     parser.add_argument("--no-oracle", action="store_true", help="cases: skip the true-f bound")
     parser.add_argument("--only", type=str, default=None,
                         help="cases: comma-separated methods to keep")
-    parser.add_argument("--out", type=str, default="results/predictor_cases.json",
-                        help="cases: JSON output file")
+    parser.add_argument("--out", type=str, default=None,
+                        help="cases: JSON output file (default results/predictor_cases.json); "
+                             "realtime: output folder (default results/predictor_realtime)")
 
 
 def main(args) -> int:
@@ -145,12 +205,22 @@ def main(args) -> int:
             figures = measure_cost(args.tau, args.duration or 10.0, method=method, dt=args.dt)
             print(json.dumps(figures))
         return 0
+    if args.what == "realtime":
+        out = Path(args.out or "results/predictor_realtime")
+        rows = realtime_rates([float(r) for r in args.rates.split(",")],
+                              args.duration or 30.0, out)
+        (out / "realtime.json").write_text(json.dumps(rows, indent=1))
+        done = [row["rate_hz"] for row in rows if row["sustained"]]
+        print(f"sustained (finished, <= {100 * SUSTAINED_MISS_SHARE:g} % of samples missed or "
+              f"late, rms error last 10 s <= 0.05): "
+              f"{', '.join(f'{r:g} Hz' for r in done) or 'none'}")
+        return 0
     jobs = max(1, min(2, args.jobs))
     cases = issue_cases(args.duration or 30.0, oracle=not args.no_oracle)
     if args.only:
         keep = set(args.only.split(","))
         cases = [c for c in cases if c["method"] in keep]
-    out = Path(args.out)
+    out = Path(args.out or "results/predictor_cases.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     results = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
