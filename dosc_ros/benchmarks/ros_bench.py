@@ -179,7 +179,8 @@ def main(args) -> int:
             print(f"real time {label}, {summary['steps']} samples: state-to-torque latency "
                   f"median {1e3 * med:.3f} ms, p99 {1e3 * p99:.3f} ms; late "
                   f"{summary.get('late')}, missed {summary.get('missed')} "
-                  f"(controller skipped {summary.get('controller_gaps')}); outcome "
+                  f"(controller skipped {summary.get('controller_gaps')}; torques released "
+                  f"ahead of their command {summary.get('released_ahead')}); outcome "
                   f"{summary.get('outcome')}" if med is not None else
                   f"real time {label}: no latency figures (outcome {summary.get('outcome')})")
     _print_load("at the end")
