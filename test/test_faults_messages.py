@@ -227,6 +227,49 @@ def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, 
     assert controller.counters["after_end"] == 1
 
 
+def test_an_overflow_inside_the_controller_is_reported_as_a_divergence(
+        ros_context, ros_executor, params):
+    """A control law that raises OverflowError (the oracle's exp(-x3)) does not kill the
+    node: it reports diverged with the reason, as the simulator does, and sends nothing."""
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    class Overflowing:
+        def __init__(self, inner):
+            self._inner = inner
+
+        def __getattr__(self, name):
+            return getattr(self._inner, name)
+
+        def command(self, t, x):
+            if t > 0.0:
+                raise OverflowError("math range error")
+            return self._inner.command(t, x)
+
+    controller = ControllerNode(params, context=ros_context,
+                                controller=Overflowing(make_controller_from_params(params)))
+    ros_executor.add_node(controller)
+    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
+    try:
+        probe.listen("command", command_qos())
+        probe.listen("controller_status", status_qos(), String)
+        state = probe.publisher("state", loop_qos())
+        assert spin_until(ros_executor,
+                          lambda: controller.command_pub.get_subscription_count() >= 1, 10)
+        probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
+        assert probe.wait("command", 1)
+        probe.send(state, [1, DT, 0.5, 0.0, 0.0, 0.0])
+        assert spin_until(ros_executor, lambda: probe.last_status("controller_status")
+                          .get("state") == "diverged", 5.0)
+        status = probe.last_status("controller_status")
+        assert status["diverged_at"] == DT
+        assert status["diagnosis"] == (f"controller computation overflowed at t = {DT:g} "
+                                       "(math range error)")
+        assert len(probe.got["command"]) == 1
+    finally:
+        ros_executor.remove_node(controller)
+        controller.destroy_node()
+
+
 @pytest.mark.parametrize("role", ["plant", "actuator", "controller"])
 def test_rejections_are_logged_throttled(ros_context, params, role):
     """Fifty bad messages in a burst: every one counted, one warning logged per period."""

@@ -235,3 +235,34 @@ def test_measured_applied_input_keeps_tracking_when_samples_are_held():
     assert clean < 0.05
     assert measured < 0.05 and measured < 1.1 * clean
     assert committed > 0.05
+
+
+class _OverflowingFrom:
+    """A controller whose ``command`` raises OverflowError from time ``t_fail`` on.
+
+    That is what the oracle's true f of Example 1 (``exp(-x3)`` in float math)
+    does on a diverging prediction.
+    """
+
+    def __init__(self, inner, t_fail: float):
+        self._inner, self._t_fail = inner, t_fail
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def command(self, t, x):
+        if t >= self._t_fail - 1e-12:
+            raise OverflowError("math range error")
+        return self._inner.command(t, x)
+
+
+def test_an_overflow_inside_the_controller_is_a_divergence_with_the_data_kept():
+    from dosc_ros.core.simulator import Loop
+
+    loop = Loop(_params(2, tau__offset=1.0, tau__amplitude=0.0, duration=0.05))
+    loop.controller = _OverflowingFrom(loop.controller, 0.02)
+    result = loop.run()
+    assert not result.finished and result.diverged_at == 0.02
+    assert result.diagnosis == ("controller computation overflowed at t = 0.02 "
+                                "(math range error)")
+    assert result.steps == 20 and len(result.trajectory) == 20

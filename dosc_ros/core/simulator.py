@@ -100,7 +100,15 @@ class Loop:
         measured = getattr(controller, "wants_applied_input", False)
         for k in range(steps):
             t = sample_time(k, dt)
-            out = command(t, x)
+            try:
+                out = command(t, x)
+            except ArithmeticError as exc:
+                # A model evaluated on a diverging prediction (the oracle's true f of
+                # Example 1, exp(-x3)) can overflow in plain float math: the controller
+                # has diverged, as if its command were not finite.
+                diverged_at = t
+                diagnosis = f"controller computation overflowed at t = {t:g} ({exc})"
+                break
             if not (isfinite(out.v) and state_is_finite()):
                 diverged_at, diagnosis = t, f"controller command v is not finite at t = {t:g}"
                 break

@@ -137,9 +137,15 @@ class ControllerNode(SuiteNode):
             self._deferred_advance = False
         if self._pending:
             self._apply_pending(k)
-        out = controller.command(t, data[2:-1])
-        if not (math.isfinite(out.v) and controller.state_is_finite()):
-            self.diagnosis = f"controller command v is not finite at t = {t:g}"
+        try:
+            out = controller.command(t, data[2:-1])
+            failure = None
+        except ArithmeticError as exc:   # as the simulator: an overflow is a divergence
+            out, failure = None, f"controller computation overflowed at t = {t:g} ({exc})"
+        if failure is None and not (math.isfinite(out.v) and controller.state_is_finite()):
+            failure = f"controller command v is not finite at t = {t:g}"
+        if failure is not None:
+            self.diagnosis = failure
             self.get_logger().error(self.diagnosis)
             self.publish_status("diverged", k=k, diverged_at=t, diagnosis=self.diagnosis)
             return
