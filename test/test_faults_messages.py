@@ -198,11 +198,14 @@ def test_controller_never_uses_a_rejected_state(ros_context, ros_executor, param
         (controller.counters, probe.last_status("controller_status"))
 
 
-def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, params):
-    """A finite but huge state (|x| = 1e308) overflows the control law to v = -inf."""
+def _answering_controller(ros_context, ros_executor, params, core=None):
+    """A controller node (on ``core`` if given) that has answered state 0 from a probe.
+
+    Returns ``(node, probe, state publisher)``; the probe records commands and statuses.
+    """
     from dosc_ros.nodes.controller_node import ControllerNode
 
-    controller = ControllerNode(params, context=ros_context)
+    controller = ControllerNode(params, context=ros_context, controller=core)
     ros_executor.add_node(controller)
     probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("command", command_qos())
@@ -212,6 +215,12 @@ def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, 
                       lambda: controller.command_pub.get_subscription_count() >= 1, 10)
     probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
     assert probe.wait("command", 1)
+    return controller, probe, state
+
+
+def test_controller_never_emits_a_non_finite_command(ros_context, ros_executor, params):
+    """A finite but huge state (|x| = 1e308) overflows the control law to v = -inf."""
+    controller, probe, state = _answering_controller(ros_context, ros_executor, params)
     with warnings.catch_warnings():      # numpy warns of the overflow it makes
         warnings.simplefilter("ignore", RuntimeWarning)
         probe.send(state, [1, DT, 1e308, 1e308, 1e308, 0.0])
@@ -231,8 +240,6 @@ def test_an_overflow_inside_the_controller_is_reported_as_a_divergence(
         ros_context, ros_executor, params):
     """A control law that raises OverflowError (the oracle's exp(-x3)) does not kill the
     node: it reports diverged with the reason, as the simulator does, and sends nothing."""
-    from dosc_ros.nodes.controller_node import ControllerNode
-
     class Overflowing:
         def __init__(self, inner):
             self._inner = inner
@@ -245,18 +252,9 @@ def test_an_overflow_inside_the_controller_is_reported_as_a_divergence(
                 raise OverflowError("math range error")
             return self._inner.command(t, x)
 
-    controller = ControllerNode(params, context=ros_context,
-                                controller=Overflowing(make_controller_from_params(params)))
-    ros_executor.add_node(controller)
-    probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
+    controller, probe, state = _answering_controller(
+        ros_context, ros_executor, params, Overflowing(make_controller_from_params(params)))
     try:
-        probe.listen("command", command_qos())
-        probe.listen("controller_status", status_qos(), String)
-        state = probe.publisher("state", loop_qos())
-        assert spin_until(ros_executor,
-                          lambda: controller.command_pub.get_subscription_count() >= 1, 10)
-        probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
-        assert probe.wait("command", 1)
         probe.send(state, [1, DT, 0.5, 0.0, 0.0, 0.0])
         assert spin_until(ros_executor, lambda: probe.last_status("controller_status")
                           .get("state") == "diverged", 5.0)
