@@ -96,7 +96,7 @@ def assert_gone(pids: dict) -> None:
 class Probe:
     """Watches ``<namespace>/plant/state`` and the status topics of one suite."""
 
-    def __init__(self, context, executor, namespace="/dosc"):
+    def __init__(self, context, executor, namespace="/dosc", mode="lockstep"):
         self.node = rclpy.create_node("fault_watch", namespace=namespace, context=context)
         executor.add_node(self.node)
         self.executor = executor
@@ -105,7 +105,7 @@ class Probe:
         # A volatile reader, like any monitor: it must also match the test's own
         # (volatile) publishers of bad states, which a TRANSIENT_LOCAL reader would not.
         self.node.create_subscription(Float64MultiArray, TOPICS["state"], self._on_state,
-                                      loop_qos())
+                                      loop_qos(mode))
         for role in ROLES:
             self.node.create_subscription(
                 String, TOPICS[f"{role}_status"],
@@ -170,6 +170,41 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     # Every row recorded before the death is kept, and it is simulate's row.
     rows = assert_prefix_of_simulate(out, 0.1, at_least=90)
     assert rows <= k_died + 1
+
+
+def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
+        ros_context, ros_executor, tmp_path):
+    """The real-time counterpart through `dosc-ros run` (Example 2, tau = 0, 100 Hz, as the
+    watchdog test): the run names the dead controller, exits 1 and keeps every row."""
+    out = tmp_path / "run"
+    run = Run("--example", "2", "--tau", "0", "--dt", "0.01", "--duration", "30",
+              "--mode", "realtime", "--out", str(out))
+    try:
+        pids = run.wait_pids()
+        probe = Probe(ros_context, ros_executor, mode="realtime")
+        probe.wait_sample(50, run)
+        os.kill(pids["controller"], signal.SIGKILL)
+        killed_at = time.monotonic()
+        code = run.finish()
+        ended_after = time.monotonic() - killed_at
+    finally:
+        run.cleanup()
+    assert code == 1, run.err
+    # The plant outlives the controller in real time; the run must not wait for it to
+    # finish its 30 s (it did, draining the plant's newer samples: 17 s after a kill).
+    assert ended_after < 15.0, ended_after
+    line = re.search(r"error: controller node died at sample (\d+) \(t = ([0-9.e-]+) s\): "
+                     r"killed by signal 9", run.err)
+    assert line, run.err
+    k_died = int(line.group(1))
+    assert k_died >= 50
+    assert_gone(pids)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "died" and summary["mode"] == "realtime"
+    assert summary["node_exit_codes"]["controller"] == -signal.SIGKILL
+    header, data = read_csv(out / "trajectory.csv")
+    assert 40 <= data.shape[0] == summary["steps"] <= k_died + 1
+    assert np.isfinite(data[:, header.index("x1"):header.index("x3") + 1]).all()
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

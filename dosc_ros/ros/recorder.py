@@ -108,6 +108,13 @@ class Recorder(Node):
         return bool(np.isfinite(self.x[:rows]).all() and np.isfinite(self.truth[:rows]).all()
                     and not np.isnan(self.internals[:rows, 0]).any())
 
+    def filled_rows(self, rows: int) -> int:
+        """How many of the truth and internals rows ``0..rows-1`` have arrived (both summed)."""
+        truth = int(np.isfinite(self.truth[:rows, 0]).sum())
+        internals = 0 if self.internals is None \
+            else int((~np.isnan(self.internals[:rows, 0])).sum())
+        return truth + internals
+
     def trajectory(self, rows: int, dt: float, fill_gaps: bool = False) -> tuple:
         """The first ``rows`` rows as a :class:`Trajectory`, and the count of filled gaps.
 

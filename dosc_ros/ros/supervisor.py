@@ -178,13 +178,15 @@ class Supervisor:
         """Spin until the recorder holds ``rows`` complete rows or receives nothing for ``idle`` s.
 
         A recorder that fell behind keeps receiving, so the wait is bounded by
-        silence, not by a fixed time that a loaded machine could overrun.
+        silence, not by a fixed time that a loaded machine could overrun. Only
+        messages for those rows count: in real time a plant that outlives a dead
+        controller keeps publishing newer samples, which must not hold the run.
         """
         rec = self.recorder
         while not rec.complete_rows(rows):
-            before = sum(rec.received.values())
+            before = rec.filled_rows(rows)
             spin_until(self.executor, lambda: rec.complete_rows(rows), idle, check_every=0.2)
-            if sum(rec.received.values()) == before:
+            if rec.filled_rows(rows) == before:
                 return
 
     def _outcome(self, state: str, fault: str | None, wall: float) -> Outcome:
