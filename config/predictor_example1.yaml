@@ -40,6 +40,9 @@
       width: 1.0
     sigma_placement: outside   # [reading] see algorithm.md
     omega_init: zero           # [reading] omega(0) = 0 as the paper simulated
+    # Real time: answer every plant state in order, up to 100 behind. The long delays this
+    # method is for release each command much later, so a late command still counts.
+    state_queue_depth: 100
     # --- predictor method (shared/docs/predictor.md; dosc_ros/core/predictor.py) ---
     predictor:
       k: [3.0, 3.0, 3.0]           # DSC surface gains on the prediction

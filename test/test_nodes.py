@@ -303,3 +303,31 @@ def test_each_node_reports_its_own_unmatched_links_until_its_peers_match(
     finally:
         ros_executor.remove_node(controller)
         controller.destroy_node()
+
+
+def test_real_time_controller_queues_states_while_busy_and_answers_each_in_order(
+        ros_context, ros_executor, params):
+    """``state_queue_depth``: ten states published while the controller is not spinning
+    (busy) are all answered, in order, once it runs; with the default 1 it keeps only the
+    newest (the reader's history depth)."""
+    from dosc_ros.nodes.controller_node import ControllerNode
+
+    rt = {**params, "mode": "realtime", "dt": 0.01, "duration": 1.0}
+    newest_only = ControllerNode(rt, context=ros_context)
+    assert newest_only.state_sub.qos_profile.depth == 1
+    newest_only.destroy_node()
+    controller = ControllerNode({**rt, "state_queue_depth": 20}, context=ros_context)
+    assert controller.state_sub.qos_profile.depth == 20
+    ros_executor.add_node(controller)
+    probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
+    try:
+        probe.listen("command", command_qos("realtime"))
+        state = probe.publisher("state", loop_qos("realtime"))
+        assert spin_until(ros_executor, lambda: not controller.unmatched_links(), 10)
+        for k in range(10):   # no spinning in between: the controller is "busy"
+            probe.send(state, [k, k * 0.01, 0.5, 0.0, 0.0, 0.0])
+        assert probe.wait("command", 10)
+        assert [int(m.data[0]) for m in probe.got["command"]] == list(range(10))
+    finally:
+        ros_executor.remove_node(controller)
+        controller.destroy_node()

@@ -10,7 +10,9 @@ phase; Example 2 with its disturbances moved; the true-f bound) on at most
 `realtime` runs the predictor as the three ROS node processes in real time
 (Example 2, identification phase, tau = 2 s) at each of --rates and prints
 the missed / late samples, the controller's skipped samples, the latency and
-the tracking error beside the offline simulator's at the same sample period.
+the tracking error beside the offline simulator's at the same sample period,
+with the load average and the share of CPU time stolen by the hypervisor
+during the run (on a virtual machine the second decides whether it holds).
 A rate is called sustained when the run finished, at most 1 % of its samples
 missed or were late, and it tracked under the sweep's criterion (rms error
 over the last 10 s <= 0.05). Nothing here fails on a missed target: it
@@ -146,9 +148,11 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> l
         offline = summarise(simulate(load_suite_params(config, base)),
                             load_suite_params(config, base))
         params = load_suite_params(config, {**base, "mode": "realtime"})
+        cpu_before = _cpu_times()
         run_dir = out_dir / f"realtime_{rate:g}hz"
         run_dir.mkdir(parents=True, exist_ok=True)
         code, summary = run_suite(params, run_dir, figures=False, quiet=True)
+        steal = _steal_share(cpu_before, _cpu_times())
         summary = summary or {}
         steps = summary.get("steps") or 0
         slips = (summary.get("missed") or 0) + (summary.get("late") or 0)
@@ -165,9 +169,32 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> l
                      "latency_p99_ms": _ms(summary.get("latency_p99_s")),
                      "rms_error_last10s": rms, "diverged_at": summary.get("diverged_at"),
                      "offline_rms_error_last10s": offline.get("rms_error_last10s"),
-                     "sustained": sustained, "load_average_1min": _load_average()})
+                     "sustained": sustained, "load_average_1min": _load_average(),
+                     "cpu_steal_share": steal})
         print(json.dumps(rows[-1]), flush=True)
     return rows
+
+
+def _cpu_times() -> list[int] | None:
+    """The machine's cumulative CPU times (``/proc/stat``, Linux), or None elsewhere."""
+    try:
+        with open("/proc/stat", encoding="ascii") as stream:
+            return [int(v) for v in stream.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+
+
+def _steal_share(before, after) -> float | None:
+    """Share of CPU time the hypervisor gave to other guests between two readings.
+
+    On a virtual machine a real-time loop misses deadlines when its vCPUs are not
+    running at all; the load average does not show it, the steal time does.
+    """
+    if not before or not after or len(before) < 8:
+        return None
+    delta = [b - a for a, b in zip(before, after)]
+    total = sum(delta[:8])
+    return delta[7] / total if total > 0 else None
 
 
 def _ms(seconds):

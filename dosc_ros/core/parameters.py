@@ -146,6 +146,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "which the actuator releases zero torque for each new plant state, a safe stop, "
               "until commands resume (lock-step needs none: the plant waits for its torque)",
               ("actuator",), positive=True),
+    ParamSpec("state_queue_depth", "integer", 1,
+              "real time: plant states the controller queues while it is busy; 1 acts on the "
+              "newest state only (skipping those that came meanwhile: right when the delay is "
+              "shorter than the loop's latency); N > 1 answers every state in order, up to N "
+              "behind, so that with a long delay, whose commands are released much later, a "
+              "stall skips no sample", _C, minimum=1),
     # --- the predictor method (shared/docs/predictor.md; dosc_ros/core/predictor.py) ---
     ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
               "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),

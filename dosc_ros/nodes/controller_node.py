@@ -76,8 +76,11 @@ class ControllerNode(SuiteNode):
                                                    self.profile("record"))
         self.internals_pub = self.create_publisher(Float64MultiArray, TOPICS["internals"],
                                                    self.profile("record"))
+        state_qos = self.profile("loop")
+        if self.mode == "realtime" and "loop" not in self.qos_overrides:
+            state_qos.depth = p["state_queue_depth"]   # a reader-side queue (best effort)
         self.state_sub = self.create_subscription(Float64MultiArray, TOPICS["state"],
-                                                  self.on_state, self.profile("loop"))
+                                                  self.on_state, state_qos)
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.accept_parameters)
         self.publish_status("running", k=-1)
