@@ -104,8 +104,9 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
 def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_command(
         ros_context, ros_executor, params):
     """Release ahead: with tau = 0.05 s at dt = 0.01 s the torque of sample k needs only
-    the commands up to t_k - tau, so it goes out on state k; command k then resends it
-    with v_k (the same u); an uncovered sample waits; a late command is only recorded."""
+    the commands up to t_k - tau, so it goes out on state k, with sample k + 1's; command
+    k then resends it with v_k (the same u); an uncovered sample waits; a command for a
+    sample the plant is past is only recorded."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
 
     rt = {**params, "mode": "realtime", "dt": 0.01, "duration": 1.0, "tau.offset": 0.05,
@@ -114,7 +115,9 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
     ros_executor.add_node(actuator)
     probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
     try:
-        probe.listen("torque", loop_qos("realtime"))
+        torque_qos = loop_qos("realtime")
+        torque_qos.depth = 10    # as the plant's: two torques can come back to back
+        probe.listen("torque", torque_qos)
         command = probe.publisher("command", command_qos("realtime"))
         state = probe.publisher("state", loop_qos("realtime"))
         assert spin_until(ros_executor, lambda: not actuator.unmatched_links(), 10)
@@ -128,24 +131,24 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
             probe.send(command, [k, k * 0.01, v_of(k)])
             assert probe.wait("torque", k + 1)
             reference.apply(k * 0.01, v_of(k))
-        probe.send(state, [12, 0.12, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.07: covered
-        assert probe.wait("torque", 11)
-        ahead = list(probe.got["torque"][10].data)
-        u12 = reference.line.value_at(0.12 - 0.05)
-        assert ahead == [12, 0.12, u12, v_of(9), deadzone(v_of(9))]
-        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.10: not yet covered
-        probe.send(command, [10, 0.10, v_of(10)])      # late for 12: recorded, not released
-        assert spin_until(ros_executor, lambda: actuator.late_commands == 1, 5)
-        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # now covered by command 10
+        probe.send(state, [12, 0.12, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.07 (and 0.08 for 13)
         assert probe.wait("torque", 12)
+        assert [list(m.data) for m in probe.got["torque"][10:12]] == [
+            [12, 0.12, reference.line.value_at(0.12 - 0.05), v_of(9), deadzone(v_of(9))],
+            [13, 0.13, reference.line.value_at(0.13 - 0.05), v_of(9), deadzone(v_of(9))]]
+        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.10: not yet covered
+        probe.send(command, [10, 0.10, v_of(10)])      # the plant is past 10: recorded only
+        assert spin_until(ros_executor, lambda: actuator.late_commands == 1, 5)
+        probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # 15 now covered, 16 (0.11) not
+        assert probe.wait("torque", 13)
         reference.line.record(0.10, deadzone(v_of(10)))
-        assert list(probe.got["torque"][11].data) == [
+        assert list(probe.got["torque"][12].data) == [
             15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(10), deadzone(v_of(10))]
         probe.send(command, [15, 0.15, v_of(15)])      # in time: the same u, with v_15
-        assert probe.wait("torque", 13)
-        assert list(probe.got["torque"][12].data) == [
+        assert probe.wait("torque", 14)
+        assert list(probe.got["torque"][13].data) == [
             15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(15), deadzone(v_of(15))]
-        assert actuator.released_ahead == 2 and len(probe.got["torque"]) == 13
+        assert actuator.released_ahead == 3 and len(probe.got["torque"]) == 14
     finally:
         ros_executor.remove_node(actuator)
         actuator.destroy_node()

@@ -60,18 +60,30 @@ def test_a_silent_controller_is_named_and_the_data_so_far_kept(ros_context, ros_
     assert np.max(np.abs(got - reference)) <= TOLERANCE
 
 
-def test_realtime_mode_runs_on_the_wall_clock_and_reports_latency(ros_context, ros_executor):
+@pytest.mark.parametrize("tau", [0.1, 0.0])
+def test_realtime_mode_runs_on_the_wall_clock_and_reports_latency(ros_context, ros_executor,
+                                                                  tau):
     """Real time on a shared machine misses deadlines by load, so only what holds under any
     load is asserted: the run ends cleanly, reports its latency and late/missed counts, and
-    every sample before the first missed deadline is the lock-step (= simulate) sample."""
-    params = example1(**{"tau.offset": 0.1, "duration": 0.1, "dt": 0.002, "mode": "realtime"})
+    every sample before the first missed deadline is the lock-step (= simulate) sample.
+    With tau = 0.1 s the actuator releases the torques ahead of their commands (a torque
+    that came before its state has latency 0); with tau = 0 each waits for its command."""
+    params = example1(**{"tau.offset": tau, "duration": 0.5, "dt": 0.002, "mode": "realtime"})
     outcome = run_in_process(params, ros_context, executor=ros_executor)
     assert outcome.state in ("finished", "diverged"), outcome.fault
     plant = outcome.plant_status
-    assert plant["latency_samples"] >= 1 and plant["latency_median_s"] > 0
+    ahead = outcome.recorder_status["actuator"].get("released_ahead")
+    if tau > 0:
+        assert ahead > 0
+        assert plant["latency_samples"] >= 1 and plant["latency_median_s"] >= 0
+    else:
+        assert ahead == 0
+        assert plant["latency_samples"] >= 1 and plant["latency_median_s"] > 0
     assert plant["latency_p99_s"] >= plant["latency_median_s"]
     assert 0 <= plant["missed"] <= outcome.result.steps and plant["late"] >= 0
-    exact = plant["first_missed"] if plant["first_missed"] is not None else outcome.result.steps
+    # Exact up to the first held torque or skipped state (a later command then differs).
+    exact = min(k for k in (plant["first_missed"], outcome.result.extras["first_gap"],
+                            outcome.result.steps) if k is not None)
     reference = simulate({**params, "mode": "lockstep"}).trajectory.data[:exact]
     got = outcome.result.trajectory.data[:exact]
     assert np.max(np.abs(got - reference), initial=0.0) <= TOLERANCE

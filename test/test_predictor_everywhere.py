@@ -114,8 +114,10 @@ def test_realtime_nodes_run_the_predictor(ros_context, ros_executor):
     outcome = run_in_process(params, ros_context, executor=ros_executor)
     assert outcome.state in ("finished", "diverged"), outcome.fault
     plant = outcome.plant_status
-    assert plant["latency_samples"] >= 1 and plant["latency_median_s"] > 0
-    exact = plant["first_missed"] if plant["first_missed"] is not None else outcome.result.steps
+    # tau = 1 s: the torques are released ahead of their states (latency 0).
+    assert plant["latency_samples"] >= 1 and plant["latency_median_s"] >= 0
+    exact = min(k for k in (plant["first_missed"], outcome.result.extras["first_gap"],
+                            outcome.result.steps) if k is not None)
     reference = simulate({**params, "mode": "lockstep"}).trajectory.data[:exact]
     got = outcome.result.trajectory.data[:exact]
     assert np.max(np.abs(got - reference), initial=0.0) <= TOLERANCE

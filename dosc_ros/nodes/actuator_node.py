@@ -10,14 +10,17 @@ taken (release by time stamp).
 
 Release ahead (real time): a torque whose release time ``t_k - tau(t_k)``
 is already covered by the recorded commands cannot change any more, so the
-actuator releases it as soon as ``plant/state`` k comes, without waiting
-for command k: with a delay longer than the loop's latency the plant's
-torque no longer waits for the controller, and a late controller costs the
-plant nothing. The torque carries the newest command the actuator has for
-the plant's record; when command k then comes, in time, the torque is sent
-again with v_k (the same u), so the plant's observer ground truth uses v_k
-as in lock-step. A command for a sample whose torque is already out is
-recorded only (counted ``late_commands``). With a delay shorter than the
+actuator releases it without waiting for command k: on ``plant/state`` k it
+releases the torques of samples k .. k + ``TORQUE_LOOKAHEAD`` (4) that are
+covered. With a delay
+longer than the loop's latency the plant then holds its next torque before
+it publishes the next state, so its deadline waits neither for the
+controller nor for a hop through this node. The torque carries the newest
+command the actuator has, for the plant's record; when command k then comes
+before state k + 1 (the plant has not integrated sample k yet), the torque
+is sent again with v_k (the same u), so the plant's observer ground truth
+uses v_k as in lock-step. A command for a sample the plant is already past
+is recorded only (counted ``late_commands``). With a delay shorter than the
 latency (tau = 0) each torque still waits for its command.
 
 Watchdog (real time): the actuator also listens to ``plant/state``. When no
@@ -47,8 +50,8 @@ from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, MessageError,
-                            make_array_message, sample_index)
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD,
+                            MessageError, make_array_message, sample_index)
 
 
 class ActuatorNode(SuiteNode):
@@ -69,6 +72,8 @@ class ActuatorNode(SuiteNode):
         self.zero_torques = 0         # zero torques released in safe stops
         self.zero_k = -1              # the newest sample answered with a zero torque
         self.released_k = -1          # the newest sample whose torque was published
+        self._released_u = {}         # k -> u of the recent torques released ahead
+        self.state_k = -1             # real time: the newest plant state seen
         self.last_v = 0.0             # the newest accepted command
         self.released_ahead = 0       # real time: torques released before their command
         self.late_commands = 0        # real time: commands for a sample already released
@@ -107,14 +112,19 @@ class ActuatorNode(SuiteNode):
             self.get_logger().warning(f"commands resumed at sample {k}: safe stop ended")
             self.actuator.reset()
             self.released_k = -1   # the plant takes the newer torque for its current sample
+            self._released_u.clear()
             self.publish_status("running", k=k, safe_stops=self.safe_stops)
         self.last_k = k
         self.last_v = v
         self.last_command_at = time.monotonic()
-        if k < self.released_k:
-            # Real time: the plant is past this sample; keep the command for later releases.
+        if k <= self.released_k:
+            # Real time, its torque is out already (released ahead): keep the command for
+            # later releases, and resend the torque with v_k while the plant is before it.
             self.actuator.record(t, v)
-            self.late_commands += 1
+            if k >= self.state_k and k in self._released_u:
+                self._publish_torque(k, t, self._released_u[k], v)
+            else:
+                self.late_commands += 1
             return
         self._publish_torque(k, t, self.actuator.apply(t, v), v)
 
@@ -125,18 +135,27 @@ class ActuatorNode(SuiteNode):
         out[2] = u
         out[3] = v
         out[4] = self.deadzone(v)
-        self.released_k = k
+        self.released_k = max(self.released_k, k)
         self.torque_pub.publish(self._torque_msg)
 
-    def _release_ahead(self, k: int) -> None:
-        """Real time: publish sample k's torque now if no command to come can change it."""
+    def _release_ahead(self, k: int) -> bool:
+        """Real time: publish sample k's torque now if no command to come can change it.
+
+        Returns whether sample k's torque is out (now or before).
+        """
         if k <= self.released_k:
-            return
+            return True
         t = sample_time(k, self.dt)
         u = self.actuator.release_if_known(t, sample_time(self.last_k + 1, self.dt))
-        if u is not None:
-            self.released_ahead += 1
-            self._publish_torque(k, t, u, self.last_v)
+        if u is None:
+            return False
+        self.released_ahead += 1
+        released = self._released_u
+        released[k] = u
+        for old in [j for j in released if j < k - 2 * TORQUE_LOOKAHEAD]:
+            del released[old]
+        self._publish_torque(k, t, u, self.last_v)
+        return True
 
     # -- the watchdog (real time) ---------------------------------------------------
     def on_state(self, msg) -> None:
@@ -149,12 +168,15 @@ class ActuatorNode(SuiteNode):
         except MessageError:
             return
         now = time.monotonic()
+        self.state_k = max(self.state_k, k)
         if self.first_state_at is None:
             self.first_state_at = now
         if not self.safe_stopped:
             since = max(self.first_state_at, self.last_command_at or self.first_state_at)
             if now - since <= self.watchdog_timeout:
-                self._release_ahead(k)
+                for ahead in range(k, k + TORQUE_LOOKAHEAD + 1):
+                    if not self._release_ahead(ahead):
+                        break   # a later sample's release time is later still
                 return
             self.safe_stopped = True
             self.safe_stops += 1

@@ -36,7 +36,8 @@ from std_msgs.msg import Empty, Float64MultiArray
 from ..core.builders import make_deadzone_from_params, make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, make_array_message, state_fields, truth_fields)
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, make_array_message,
+                            state_fields, truth_fields)
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -74,8 +75,13 @@ class PlantNode(SuiteNode):
         if p["publish_clock"] and ClockMsg is not None:
             self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
             self._clock_msg = ClockMsg()
+        torque_qos = self.profile("loop")
+        if self.mode == "realtime" and "loop" not in self.qos_overrides:
+            # The actuator may send several samples' torques back to back (and resend one
+            # with v_k): a reader queue of one would drop all but the last.
+            torque_qos.depth = 2 * (TORQUE_LOOKAHEAD + 1)
         self.torque_sub = self.create_subscription(Float64MultiArray, TOPICS["torque"],
-                                                   self.on_torque, self.profile("loop"))
+                                                   self.on_torque, torque_qos)
         self.start_sub = self.create_subscription(Empty, TOPICS["start"], self.on_start,
                                                   self.profile("start"))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -91,7 +97,7 @@ class PlantNode(SuiteNode):
         self.first_missed = None   # the first sample integrated with a held torque
         self._last_torque_at = None   # real time: monotonic time of the newest torque
         self.torque_lost = False      # real time: no torque for silence_timeout
-        self._pending = None  # real time: the torque that answered the current state
+        self._pending = {}    # real time: k -> the torque for sample k, if it has come
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
@@ -157,6 +163,8 @@ class PlantNode(SuiteNode):
         msg.data[2:] = self._state_values()
         self._last_publish = time.monotonic()
         self._published_at[k] = self._last_publish
+        if k in self._pending and math.isnan(self.latency[k]):
+            self.latency[k] = 0.0   # its torque came before its state (released ahead)
         self.state_pub.publish(msg)
 
     def _state_values(self):
@@ -260,8 +268,8 @@ class PlantNode(SuiteNode):
         if k <= self.steps and not math.isnan(self._published_at[k]) \
                 and math.isnan(self.latency[k]):
             self.latency[k] = now - self._published_at[k]
-        if k == self.k:
-            self._pending = (u, v)   # a second torque for k (v_k after a release ahead) wins
+        if self.k <= k <= min(self.k + TORQUE_LOOKAHEAD, self.steps):
+            self._pending[k] = (u, v)   # a second torque for k (v_k after a release ahead) wins
             self._on_time[k] = True
         elif k < self.k and not self._on_time[k]:
             self.late += 1  # it came after its sample's deadline: the plant held the last one
@@ -285,13 +293,13 @@ class PlantNode(SuiteNode):
                 "applying zero torque")
             self.publish_status("running", k=self.k, steps=self.steps, torque_lost_at=self.k)
         while self.k < due and self.state == "running":
-            if self._pending is not None:
-                self.u_held, self.v_held = self._pending
+            got = self._pending.pop(self.k, None)
+            if got is not None:
+                self.u_held, self.v_held = got
             else:
                 self.missed += 1
                 if self.first_missed is None:
                     self.first_missed = self.k
-            self._pending = None
             self._integrate(self.u_held, self.v_held)   # publishes each new state
 
     def realtime_figures(self) -> dict:

@@ -41,6 +41,10 @@ def state_fields(n: int) -> list[str]:
     return ["k", "t"] + numbered("x", n) + ["u"]
 
 
+#: Real time: on plant state k the actuator releases the torques of samples k .. k + this
+#: that its recorded commands already fix; the plant keeps torques that far ahead.
+TORQUE_LOOKAHEAD = 4
+
 COMMAND_FIELDS = ["k", "t", "v"]
 #: The torque for sample k carries the command it answers, so the plant needs one input.
 TORQUE_FIELDS = ["k", "t", "u", "v", "Dv"]

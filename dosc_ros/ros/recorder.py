@@ -49,6 +49,7 @@ class Recorder(Node):
         self.last_k = {"truth": -1, "internals": -1}
         self.received = {"truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
+        self.first_gap = None        # the first row trajectory() filled (real time)
         self._truth_size = len(truth_fields(n))
         self.subs = {
             "truth": self.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
@@ -120,7 +121,8 @@ class Recorder(Node):
 
         With ``fill_gaps`` (real time), a sample the controller skipped takes the
         previous sample's controller signals (the command the actuator held);
-        otherwise every row must be complete.
+        otherwise every row must be complete. ``first_gap`` is set to the first
+        filled row (None without one).
         """
         n = self.n
         traj = Trajectory(n, capacity=max(rows, 1))
@@ -133,6 +135,7 @@ class Recorder(Node):
         x = self.x[:rows].copy()
         truth = self.truth[:rows].copy()
         gaps = 0
+        self.first_gap = None
         if fill_gaps:
             # Real time: a sample some topic lost (best effort) or the controller skipped
             # takes the previous sample's values (what the loop held); counted.
@@ -144,6 +147,8 @@ class Recorder(Node):
                         if k > 0:
                             table[k] = table[k - 1]
                 gaps += missing
+                if missing and self.first_gap is None:
+                    self.first_gap = k
             first = [np.flatnonzero(~np.isnan(t).any(axis=1)) for t in (x, truth, internals)]
             if any(f.size == 0 for f in first):
                 return traj, gaps

@@ -220,5 +220,5 @@ class Supervisor:
         traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
         result = RunResult(traj, state == "finished", diverged_at, diagnosis, rows, wall)
         fault = fault if state != "finished" else None
-        result.extras = {"controller_gaps": gaps}
+        result.extras = {"controller_gaps": gaps, "first_gap": rec.first_gap}
         return Outcome(result, state, fault, plant, dict(rec.status))
