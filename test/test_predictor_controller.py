@@ -185,12 +185,16 @@ def test_a_long_advance_is_split_into_stable_sub_steps():
     assert f_hat == pytest.approx([-0.4, 0.3, -u_a], abs=1e-3)
 
 
-def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1) -> float:
-    """Example 2 at tau = 2 s, dt = 10 ms, 30 s; a share of samples holds the last torque.
+def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1,
+                           skip_rate: float = 0.0) -> float:
+    """Example 2 at tau = 2 s, dt = 10 ms, 30 s, with the ROS real-time mode's slips.
 
-    That is what a missed deadline does in the ROS real-time mode (the plant
-    keeps the previous torque). Returns the rms error over the last 10 s
-    (inf if it diverged).
+    A share ``hold_rate`` of samples holds the last torque (a missed deadline:
+    the plant keeps the previous torque); a share ``skip_rate`` of states is
+    skipped by the controller (a stall with ``state_queue_depth: 1``: no command
+    for that sample, the actuator interpolates its neighbours, and the
+    controller then integrates over two samples). Returns the rms error over
+    the last 10 s (inf if it diverged).
     """
     from dosc_ros.core.actuator import Actuator
     from dosc_ros.core.builders import (make_deadzone_from_params, make_delay_from_params,
@@ -203,14 +207,18 @@ def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1) 
     actuator = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
     controller = make_controller_from_params(params)
     rng = np.random.default_rng(seed)
-    x, u_last, errors = list(plant.x0), 0.0, []
+    x, u_last, errors, last_command = list(plant.x0), 0.0, [], None
     for k in range(3000):
         t = k * 0.01
-        v = controller.command(t, x).v
-        u = actuator.apply(t, v)
+        if k and rng.random() < skip_rate:
+            u = actuator.release(t)          # no command for this sample
+        else:
+            if last_command is not None:     # what plant/state reports: the last torque
+                controller.advance((k - last_command) * 0.01, applied_input=u_last)
+            u = actuator.apply(t, controller.command(t, x).v)
+            last_command = k
         if rng.random() < hold_rate:
             u = u_last                      # the plant held the previous torque
-        controller.advance(0.01, applied_input=u)   # what plant/state reports
         x = plant.step(t, x, u, 0.01)
         u_last = u
         if max(abs(value) for value in x) > params["divergence_bound"]:
@@ -224,10 +232,10 @@ def test_measured_applied_input_keeps_tracking_when_samples_are_held():
 
     With 3 % of samples holding the previous torque, the observer driven by
     its own record of the committed torque learns the holds as a disturbance
-    that the 2 s prediction amplifies: it diverged (22.0 s here; seeds 2, 3:
-    19.9 s, 18.3 s). Driven by the torque the plant applied it tracks as without
-    holds (0.0314 against 0.0313). Bounds: the sweep's 0.05 criterion, and
-    within 10 % of the run without holds.
+    that the 2 s prediction amplifies: it diverged here (and at 18-22 s over
+    three seeds in docs/predictor_results.md). Driven by the torque the plant
+    applied it tracks as without holds (0.0315 against 0.0312). Bounds: the
+    sweep's 0.05 criterion, and within 10 % of the run without holds.
     """
     clean = _run_with_held_samples("measured", 0.0)
     measured = _run_with_held_samples("measured", 0.03)
@@ -235,6 +243,16 @@ def test_measured_applied_input_keeps_tracking_when_samples_are_held():
     assert clean < 0.05
     assert measured < 0.05 and measured < 1.1 * clean
     assert committed > 0.05
+
+
+def test_skipped_states_disturb_the_predictor():
+    """Why the predictor configs set ``state_queue_depth: 100`` (answer every state).
+
+    Skipping 4 % of the states (seeded) made the run diverge here (at dt = 2 ms,
+    1 % / 2 % / 4 % gave 0.0301 / 0.0457 / a divergence). The bound: the sweep's
+    0.05 criterion, against 0.0312 without skips.
+    """
+    assert _run_with_held_samples("measured", 0.0, skip_rate=0.04) > 0.05
 
 
 class _OverflowingFrom:

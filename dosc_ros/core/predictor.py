@@ -424,8 +424,7 @@ class PredictorController:
                 u_c = value / self.settings.b
         return z, alpha, u_c
 
-    def advance(self, dt: float, applied_input: float | None = None,
-                state_after=None) -> None:
+    def advance(self, dt: float, applied_input: float | None = None) -> None:
         """Integrate the controller's states over ``dt`` (forward Euler, inputs held).
 
         A ``dt`` longer than the sample period (a real-time gap) is split into
@@ -433,10 +432,6 @@ class PredictorController:
         ``applied_input`` is the torque the plant applied since the last
         command; with ``applied_input: measured`` it drives the observer in place
         of the committed record's value (ignored with ``committed`` or None).
-        ``state_after`` (n floats), the state at the end of ``dt``: over a gap the
-        sub-steps then take the state interpolated linearly from the held one to
-        it, instead of holding a state that is several samples old (with one step
-        it is not used, so a gap-free run is unchanged).
         """
         if self._held is None:
             raise RuntimeError("controller: advance() called before command()")
@@ -448,14 +443,8 @@ class PredictorController:
         steps = max(1, int(math.ceil(dt / self.dt - 1e-9)))
         h = dt / steps
         gain = self.settings.observer_gain
-        start = x
-        drift = None
-        if state_after is not None and steps > 1:
-            drift = np.array([float(v) for v in state_after]) - start
         for step in range(steps):
             if step:
-                if drift is not None:
-                    x = start + (step / steps) * drift
                 f_hat = self.observer.estimate(x)
                 if not self.oracle:
                     phi = self.rls.regressors(self.observer.x_filtered)
