@@ -17,10 +17,11 @@ longer than the loop's latency the plant then holds its next torque before
 it publishes the next state, so its deadline waits neither for the
 controller nor for a hop through this node. The torque carries the newest
 command the actuator has, for the plant's record; when command k then comes
-before state k + 1 (the plant has not integrated sample k yet), the torque
-is sent again with v_k (the same u), so the plant's observer ground truth
-uses v_k as in lock-step. A command for a sample the plant is already past
-is recorded only (counted ``late_commands``). With a delay shorter than the
+the torque is sent again with v_k (the same u), so the plant's observer
+ground truth uses v_k as in lock-step: before its tick the plant takes it
+for the sample, after it the plant republishes that sample's truth. A
+command for a sample the plant is already past (``late_commands``) changes
+nothing else. With a delay shorter than the
 latency (tau = 0) each torque still waits for its command.
 
 Watchdog (real time): the actuator also listens to ``plant/state``. When no
@@ -121,10 +122,10 @@ class ActuatorNode(SuiteNode):
             # Real time, its torque is out already (released ahead): keep the command for
             # later releases, and resend the torque with v_k while the plant is before it.
             self.actuator.record(t, v)
-            if k >= self.state_k and k in self._released_u:
+            if k < self.state_k:
+                self.late_commands += 1   # the plant is past it: only its truth can change
+            if k in self._released_u:
                 self._publish_torque(k, t, self._released_u[k], v)
-            else:
-                self.late_commands += 1
             return
         self._publish_torque(k, t, self.actuator.apply(t, v), v)
 

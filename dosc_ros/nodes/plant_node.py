@@ -98,6 +98,8 @@ class PlantNode(SuiteNode):
         self._last_torque_at = None   # real time: monotonic time of the newest torque
         self.torque_lost = False      # real time: no torque for silence_timeout
         self._pending = {}    # real time: k -> the torque for sample k, if it has come
+        self._recent = {}     # real time: k -> (x_k, u, v) of the last samples integrated
+        self.truth_corrections = 0   # real time: truths republished with a late v_k
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
@@ -229,11 +231,12 @@ class PlantNode(SuiteNode):
         reason = failure or divergence_check(self.x, self.bound)
         if reason is None and self.k < self.steps:
             self._publish_state()
-        msg = self._truth_msg
-        msg.data[0] = k
-        msg.data[1] = t
-        msg.data[2:] = _doubles([*x_k, *truth, u, v])
-        self.truth_pub.publish(msg)
+        self._publish_truth(k, t, x_k, truth, u, v)
+        if self.mode == "realtime":
+            # Kept for a late v_k (its torque came ahead with an older command's v).
+            recent = self._recent
+            recent[k] = (x_k, u, v)
+            recent.pop(k - 2 * TORQUE_LOOKAHEAD, None)
         if reason is not None:
             self.diverged_at = t_next
             self.diagnosis = f"diverged at t = {t_next:g} s: {reason}"
@@ -250,6 +253,30 @@ class PlantNode(SuiteNode):
             self.clock_pub.publish(self._clock_msg)
         if self.k >= self.steps:
             self._stop("finished")
+
+    def _publish_truth(self, k: int, t: float, x_k, truth, u: float, v: float) -> None:
+        msg = self._truth_msg
+        msg.data[0] = k
+        msg.data[1] = t
+        msg.data[2:] = _doubles([*x_k, *truth, u, v])
+        self.truth_pub.publish(msg)
+
+    def _correct_truth(self, k: int, v: float) -> None:
+        """Real time: republish sample k's truth with the command v_k that came after it.
+
+        A torque released ahead carries the newest command the actuator had; the
+        plant integrated its u (final) and took that v for the truth's ``D(v) - m v``.
+        When command k's resend comes after the tick, only the truth changes.
+        """
+        sample = self._recent.get(k)
+        if sample is None or sample[2] == v:
+            return
+        x_k, u, _ = sample
+        self._recent[k] = (x_k, u, v)
+        t = sample_time(k, self.dt)
+        truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
+        self._publish_truth(k, t, x_k, truth, u, v)
+        self.truth_corrections += 1
 
     def _stop(self, state: str) -> None:
         if self._tick_timer is not None:
@@ -271,7 +298,9 @@ class PlantNode(SuiteNode):
         if self.k <= k <= min(self.k + TORQUE_LOOKAHEAD, self.steps):
             self._pending[k] = (u, v)   # a second torque for k (v_k after a release ahead) wins
             self._on_time[k] = True
-        elif k < self.k and not self._on_time[k]:
+        elif k < self.k and self._on_time[k]:
+            self._correct_truth(k, v)   # its u was applied in time; v_k came late
+        elif k < self.k:
             self.late += 1  # it came after its sample's deadline: the plant held the last one
 
     def on_tick(self) -> None:
@@ -313,6 +342,7 @@ class PlantNode(SuiteNode):
             "latency_samples": int(got.size),
             "late": self.late,
             "missed": self.missed,
+            "truth_corrections": self.truth_corrections,
             "first_missed": self.first_missed,
         }
 
