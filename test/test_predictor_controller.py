@@ -227,6 +227,7 @@ def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1,
     return float(np.sqrt(np.mean(np.square(errors[-1000:]))))
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")   # the diverging run overflows
 def test_measured_applied_input_keeps_tracking_when_samples_are_held():
     """Why ``applied_input: measured`` is the default (the ROS real-time mode).
 
@@ -245,6 +246,7 @@ def test_measured_applied_input_keeps_tracking_when_samples_are_held():
     assert committed > 0.05
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")   # the diverging run overflows
 def test_skipped_states_disturb_the_predictor():
     """Why the predictor configs set ``state_queue_depth: 100`` (answer every state).
 
