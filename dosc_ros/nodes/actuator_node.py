@@ -77,7 +77,7 @@ class ActuatorNode(SuiteNode):
         self.state_k = -1             # real time: the newest plant state seen
         self.last_v = 0.0             # the newest accepted command
         self.released_ahead = 0       # real time: torques released before their command
-        self.late_commands = 0        # real time: commands for a sample already released
+        self.late_commands = 0        # real time: commands for a sample the plant is past
         self._torque_msg = make_array_message(TORQUE_FIELDS)
         self._command_size = len(COMMAND_FIELDS)
         self.torque_pub = self.create_publisher(Float64MultiArray, TOPICS["torque"],
@@ -120,7 +120,7 @@ class ActuatorNode(SuiteNode):
         self.last_command_at = time.monotonic()
         if k <= self.released_k:
             # Real time, its torque is out already (released ahead): keep the command for
-            # later releases, and resend the torque with v_k while the plant is before it.
+            # later releases, and resend that torque with v_k for the plant's truth.
             self.actuator.record(t, v)
             if k < self.state_k:
                 self.late_commands += 1   # the plant is past it: only its truth can change

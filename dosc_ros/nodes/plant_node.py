@@ -13,9 +13,13 @@ state whose torque does not come within ``retry_period`` is published again
 
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
-the last torque, counted as missed; a second torque for the same sample,
-the actuator's v_k after a release ahead, replaces the first and is not
-late) and publishes the new state; it reports
+the last torque, counted as missed) and publishes the new state. Torques
+may come ahead of their sample (the actuator releases those its commands
+already fix, up to ``TORQUE_LOOKAHEAD`` samples ahead): they are kept until
+their tick. A second torque for a sample, the actuator's resend with v_k,
+replaces the first before the tick and is not late; after the tick it
+republishes that sample's disturbance truth with v_k (``truth_corrections``:
+the torque u is the same, only the truth's ``D(v) - m v`` changes). It reports
 the state-to-torque latency and the late/missed counts in its status. When
 no torque at all has come for ``silence_timeout`` (a dead actuator), it logs
 an error, reports ``torque_lost_at`` in its status and applies zero torque
