@@ -143,25 +143,37 @@ def assert_prefix_of_simulate(out_dir, tau: float, at_least: int) -> int:
     return rows
 
 
+def kill_mid_run(ros_context, ros_executor, args, role: str, at_sample: int,
+                 mode: str = "lockstep"):
+    """Start `dosc-ros run` with ``args``, SIGKILL ``role`` once the plant reached
+    ``at_sample``; return the finished run, the node pids, the exit status, the seconds
+    from the kill to the exit, and the sample and time `run` reported the death at."""
+    run = Run(*args)
+    try:
+        pids = run.wait_pids()
+        probe = Probe(ros_context, ros_executor, mode=mode)
+        probe.wait_sample(at_sample, run)
+        os.kill(pids[role], signal.SIGKILL)
+        killed_at = time.monotonic()
+        code = run.finish()
+        ended_after = time.monotonic() - killed_at
+    finally:
+        run.cleanup()
+    line = re.search(rf"error: {role} node died at sample (\d+) \(t = ([0-9.e-]+) s\): "
+                     r"killed by signal 9", run.err)
+    assert line, run.err
+    return run, pids, code, ended_after, int(line.group(1)), float(line.group(2))
+
+
 @pytest.mark.parametrize("role", ROLES)
 def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
         role, ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"
-    run = Run("--example", "1", "--tau", "0.1", "--duration", "30", "--out", str(out))
-    try:
-        pids = run.wait_pids()
-        probe = Probe(ros_context, ros_executor)
-        probe.wait_sample(100, run)
-        os.kill(pids[role], signal.SIGKILL)
-        code = run.finish()
-    finally:
-        run.cleanup()
+    run, pids, code, _, k_died, t_died = kill_mid_run(
+        ros_context, ros_executor,
+        ("--example", "1", "--tau", "0.1", "--duration", "30", "--out", str(out)), role, 100)
     assert code == 1, run.err
-    line = re.search(rf"error: {role} node died at sample (\d+) \(t = ([0-9.e-]+) s\): "
-                     r"killed by signal 9", run.err)
-    assert line, run.err
-    k_died = int(line.group(1))
-    assert k_died >= 100 and float(line.group(2)) == pytest.approx(k_died * 0.001)
+    assert k_died >= 100 and t_died == pytest.approx(k_died * 0.001)
     assert_gone(pids)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "died" and summary["finished"] is False
@@ -177,26 +189,14 @@ def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
     """The real-time counterpart through `dosc-ros run` (Example 2, tau = 0, 100 Hz, as the
     watchdog test): the run names the dead controller, exits 1 and keeps every row."""
     out = tmp_path / "run"
-    run = Run("--example", "2", "--tau", "0", "--dt", "0.01", "--duration", "30",
-              "--mode", "realtime", "--out", str(out))
-    try:
-        pids = run.wait_pids()
-        probe = Probe(ros_context, ros_executor, mode="realtime")
-        probe.wait_sample(50, run)
-        os.kill(pids["controller"], signal.SIGKILL)
-        killed_at = time.monotonic()
-        code = run.finish()
-        ended_after = time.monotonic() - killed_at
-    finally:
-        run.cleanup()
+    run, pids, code, ended_after, k_died, _ = kill_mid_run(
+        ros_context, ros_executor,
+        ("--example", "2", "--tau", "0", "--dt", "0.01", "--duration", "30",
+         "--mode", "realtime", "--out", str(out)), "controller", 50, mode="realtime")
     assert code == 1, run.err
     # The plant outlives the controller in real time; the run must not wait for it to
     # finish its 30 s (it did, draining the plant's newer samples: 17 s after a kill).
     assert ended_after < 15.0, ended_after
-    line = re.search(r"error: controller node died at sample (\d+) \(t = ([0-9.e-]+) s\): "
-                     r"killed by signal 9", run.err)
-    assert line, run.err
-    k_died = int(line.group(1))
     assert k_died >= 50
     assert_gone(pids)
     summary = json.loads((out / "summary.json").read_text())

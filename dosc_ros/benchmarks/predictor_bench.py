@@ -145,8 +145,8 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> l
     for rate in rates:
         dt = 1.0 / rate
         base = {"tau.offset": tau, "tau.amplitude": 0.0, "duration": duration, "dt": dt}
-        offline = summarise(simulate(load_suite_params(config, base)),
-                            load_suite_params(config, base))
+        offline_params = load_suite_params(config, base)
+        offline = summarise(simulate(offline_params), offline_params)
         params = load_suite_params(config, {**base, "mode": "realtime"})
         cpu_before = _cpu_times()
         run_dir = out_dir / f"realtime_{rate:g}hz"

@@ -34,8 +34,8 @@ from ..core.builders import make_controller_from_params
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, estimate_fields, flatten_extras,
-                            internals_fields, make_array_message, state_fields)
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, doubles, estimate_fields,
+                            flatten_extras, internals_fields, make_array_message, state_fields)
 from ..ros.parameters import changed_values
 
 
@@ -171,7 +171,7 @@ class ControllerNode(SuiteNode):
             est = self._estimates_msg
             est.data[0] = k
             est.data[1] = t
-            est.data[2:] = _doubles(out.d_hat)
+            est.data[2:] = doubles(out.d_hat)
             self.estimates_pub.publish(est)
         extras = out.extras or {}
         if self._internals_keys != tuple(extras):
@@ -182,13 +182,8 @@ class ControllerNode(SuiteNode):
                   *out.alpha]
         if extras:
             values += flatten_extras(extras)
-        self._internals_msg.data = _doubles(values)
+        self._internals_msg.data = doubles(values)
         self.internals_pub.publish(self._internals_msg)
-
-
-def _doubles(values):
-    import array
-    return array.array("d", values)
 
 
 def main(argv=None) -> int:

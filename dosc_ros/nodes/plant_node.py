@@ -40,8 +40,8 @@ from std_msgs.msg import Empty, Float64MultiArray
 from ..core.builders import make_deadzone_from_params, make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, make_array_message,
-                            state_fields, truth_fields)
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, doubles,
+                            make_array_message, state_fields, truth_fields)
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -175,7 +175,7 @@ class PlantNode(SuiteNode):
 
     def _state_values(self):
         """``x_k`` and the torque integrated over sample k - 1 (a torque measurement)."""
-        return _doubles([*self.x, self.u_applied])
+        return doubles([*self.x, self.u_applied])
 
     def _parse_torque(self, msg):
         """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
@@ -262,7 +262,7 @@ class PlantNode(SuiteNode):
         msg = self._truth_msg
         msg.data[0] = k
         msg.data[1] = t
-        msg.data[2:] = _doubles([*x_k, *truth, u, v])
+        msg.data[2:] = doubles([*x_k, *truth, u, v])
         self.truth_pub.publish(msg)
 
     def _correct_truth(self, k: int, v: float) -> None:
@@ -349,11 +349,6 @@ class PlantNode(SuiteNode):
             "truth_corrections": self.truth_corrections,
             "first_missed": self.first_missed,
         }
-
-
-def _doubles(values):
-    import array
-    return array.array("d", values)
 
 
 def main(argv=None) -> int:

@@ -101,10 +101,10 @@ def make_array_message(fields: list[str]) -> Float64MultiArray:
     return msg
 
 
-def fill(msg: Float64MultiArray, values) -> Float64MultiArray:
-    """Put ``values`` (floats) in ``msg.data`` without the per-element checks of a list."""
-    msg.data = array.array("d", values)
-    return msg
+def doubles(values) -> array.array:
+    """``values`` as an ``array('d')``: assigned to ``msg.data`` (or a slice of it), it
+    skips the per-element checks rclpy makes on a list."""
+    return array.array("d", values)
 
 
 def labels(msg: Float64MultiArray) -> list[str]:
