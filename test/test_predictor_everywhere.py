@@ -137,14 +137,14 @@ FORECASTING = {
     "disturbance.channels": [1, 2, 3]}
 
 
-def forecasting_config(tmp_path):
-    """``config/example2.yaml`` with :data:`FORECASTING` written into it."""
+def forecasting_config(tmp_path, settings=None, base="example2.yaml"):
+    """``config/<base>`` with ``settings`` (default :data:`FORECASTING`) written into it."""
     import yaml
 
     from dosc_ros.core.config import config_dir
-    tree = yaml.safe_load((config_dir() / "example2.yaml").read_text())
+    tree = yaml.safe_load((config_dir() / base).read_text())
     blocks = {"plant": "/**/plant", "disturbance": "/**/plant"}
-    for name, value in FORECASTING.items():
+    for name, value in (FORECASTING if settings is None else settings).items():
         head, _, leaf = name.partition(".")
         block = tree[blocks.get(head, "/**/controller" if head == "predictor" else "/**")]
         target = block["ros__parameters"]
@@ -204,4 +204,66 @@ def test_lockstep_nodes_run_the_forecaster_like_simulate(ros_context, ros_execut
     assert outcome.state == "finished", outcome.fault
     got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
     assert got.shape == want.shape == (1600, len(outcome.result.trajectory.columns))
+    assert np.max(np.abs(got - want)) == 0.0
+
+
+# --- the declared basis (predictor.basis: declared) on Example 1, everywhere ------------------
+# Example 1's declared terms (core/plants.py, EXAMPLE1_BASIS), the nonlinear prediction, the
+# model clamped to the states seen, the forecaster; short runs at tau = 0.3 s.
+DECLARED = {"tau.offset": 0.3, "tau.amplitude": 0.0, "duration": 0.4,
+            "predictor.basis": "declared", "predictor.model_input_clamp": True,
+            "predictor.disturbance_model": "ar", "predictor.max_step": 0.002}
+
+
+def declared_params(**overrides):
+    return load_suite_params(example_config_path(1), {"method": "predictor", **DECLARED,
+                                                      **overrides})
+
+
+def test_sweep_and_margin_take_the_declared_basis_from_a_config_file(tmp_path):
+    config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
+    out = tmp_path / "sweep"
+    code = cli_main(["sweep", "--example", "1", "--config", str(config), "--taus", "0.3",
+                     "--methods", "predictor", "--duration", "0.4", "--jobs", "1",
+                     "--out", str(out)])
+    assert code == 0
+    import csv
+    with open(out / "runs.csv", newline="", encoding="utf-8") as stream:
+        (row,) = list(csv.DictReader(stream))
+    from dosc_ros.core.simulator import summarise
+    params = declared_params()
+    want = summarise(simulate(params), params)["rms_error_last10s"]
+    # Not the generic basis's number: the sweep ran the declared one.
+    generic = declared_params(**{"predictor.basis": "generic",
+                                 "predictor.model_input_clamp": False})
+    assert want != summarise(simulate(generic), generic)["rms_error_last10s"]
+    assert float(row["rms_error_last10s"]) == pytest.approx(want, rel=1e-12)
+    out = tmp_path / "margin"
+    code = cli_main(["margin", "--example", "1", "--config", str(config), "--methods",
+                     "predictor", "--start", "0.1", "--max-tau", "0.3", "--resolution", "0.2",
+                     "--duration", "0.4", "--jobs", "1", "--out", str(out)])
+    assert code == 0
+    assert "predictor" in (out / "margin.json").read_text()
+
+
+def test_simulate_command_runs_the_declared_basis(tmp_path):
+    config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
+    out = tmp_path / "sim"
+    code = cli_main(["simulate", "--config", str(config), "--method", "predictor",
+                     "--duration", "0.2", "--no-figures", "--no-bag", "--out", str(out)])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] is True and summary["steps"] == 200
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_declared_basis_like_simulate(ros_context, ros_executor):
+    pytest.importorskip("rclpy")
+    from dosc_ros.ros.inprocess import run_in_process
+
+    params = declared_params()
+    outcome = run_in_process(params, ros_context, executor=ros_executor)
+    assert outcome.state == "finished", outcome.fault
+    got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
+    assert got.shape == want.shape == (400, len(outcome.result.trajectory.columns))
     assert np.max(np.abs(got - want)) == 0.0

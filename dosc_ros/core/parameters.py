@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from .plants import check_coefficients
+from .plants import check_coefficients, make_plant
 
 
 class ConfigError(ValueError):
@@ -247,6 +247,13 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "predictor: a user-given basis for the least squares, n (n + 1) entries 0 or 1: "
               "row i (constant, x_1..x_n) says which regressors F_i's model uses, within the "
               "strict-feedback pattern; [-1] (the default): the whole pattern 1, x_1..x_i", _C),
+    ParamSpec("predictor.basis", "string", "generic",
+              "predictor: the least squares' regressors: generic (1, x_1..x_i, with "
+              "regressor_mask) or declared (the plant's own regressor functions 1, phi_i(x); "
+              "dosc_ros/core/plants.py)", _C, choices=("generic", "declared")),
+    ParamSpec("predictor.model_input_clamp", "bool", False,
+              "predictor: with basis: declared, evaluate the learned model at the state clipped "
+              "to the box of the states seen so far", _C),
     ParamSpec("predictor.ar_blend_time", "double", 0.0,
               "predictor: seconds over which a channel blends between hold and forecast when "
               "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),
@@ -469,6 +476,14 @@ def _rule_predictor(p):
                 return "predictor.regressor_mask", (
                     f"entry {j} (row {row + 1}, x_{column}) must be 0: F_{row + 1}'s model may "
                     f"use only the constant and x_1..x_{row + 1} (strict feedback)")
+    if p.get("predictor.basis") == "declared":
+        if mask is not None and list(mask) != [-1.0]:
+            return "predictor.regressor_mask", ("applies to the generic basis only "
+                                                "(predictor.basis: declared takes the plant's "
+                                                "own regressors); set it to [-1]")
+        if p.get("plant") in plant_names() and make_plant(p["plant"]).basis is None:
+            return "predictor.basis", (f"declared: plant {p['plant']!r} declares no regressor "
+                                       "functions")
     if p.get("predictor.disturbance_model") == "ar" and all(
             name in p for name in ("predictor.ar_order", "predictor.ar_window",
                                    "predictor.ar_sample_period", "predictor.ar_refit_period")):

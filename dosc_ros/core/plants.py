@@ -13,6 +13,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .basis import RegressorBasis
+
 
 class StrictFeedbackPlant:
     """A strict-feedback plant of order ``n >= 2``.
@@ -33,10 +35,13 @@ class StrictFeedbackPlant:
     open_loop_stable : bool
         Whether the plant is declared stable with ``u = 0`` (the predictor's
         identification phase is refused otherwise).
+    basis : RegressorBasis, optional
+        Regressor functions the plant declares for a model of ``f``
+        (``predictor.basis: declared``): its structure, not its coefficients.
     """
 
     def __init__(self, f, d, b: float, x0, name: str = "generic",
-                 open_loop_stable: bool = False):
+                 open_loop_stable: bool = False, basis: RegressorBasis | None = None):
         x0 = [float(v) for v in x0]
         n = len(x0)
         if n < 2:
@@ -50,6 +55,9 @@ class StrictFeedbackPlant:
         self.x0 = x0
         self.name = name
         self.open_loop_stable = bool(open_loop_stable)
+        if basis is not None and basis.n != n:
+            raise ValueError(f"plant basis has {basis.n} channels, expected {n}")
+        self.basis = basis
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
         self._rk4 = _compile_plant_rk4(n)
@@ -57,7 +65,7 @@ class StrictFeedbackPlant:
     def with_disturbance(self, d) -> "StrictFeedbackPlant":
         """The same plant (``f``, ``b``, ``x0``, name) with the disturbance ``d`` instead."""
         return StrictFeedbackPlant(self._f, d, self.b, self.x0, name=self.name,
-                                   open_loop_stable=self.open_loop_stable)
+                                   open_loop_stable=self.open_loop_stable, basis=self.basis)
 
     def f(self, x) -> list[float]:
         """The unknown nonlinearities ``f_1..f_n`` at state ``x``."""
@@ -271,6 +279,21 @@ def _example1_f_with(a) -> Callable:
     return f
 
 
+def _example1_terms(x, xp):
+    """Example 1's true terms (:func:`_example1_f_with` without its coefficients)."""
+    x1, x2, x3 = x[0], x[1], x[2]
+    x1x2 = x1 * x2
+    return ([x1, xp.sin(x1)], [x1 * x1, x1x2, x2 * xp.cos(x1)],
+            [x1x2 * xp.exp(-x3), x3 * xp.cos(x1x2)])
+
+
+#: Example 1's declared basis: the terms of f whose weights are ``-a1, -a2``,
+#: ``a3, a4, a5`` and ``a6, a7`` (each channel's constant comes first in the model).
+EXAMPLE1_BASIS = RegressorBasis(
+    [["x1", "sin x1"], ["x1^2", "x1 x2", "x2 cos x1"], ["x1 x2 exp(-x3)", "x3 cos(x1 x2)"]],
+    _example1_terms)
+
+
 def example1_plant(x0=(0.5, 0.0, 0.0), coefficients=None) -> StrictFeedbackPlant:
     """The paper's Example 1, ``x(0) = (0.5, 0, 0)``.
 
@@ -281,12 +304,22 @@ def example1_plant(x0=(0.5, 0.0, 0.0), coefficients=None) -> StrictFeedbackPlant
     if coefficients is not None:
         f = _example1_f_with(check_coefficients("example1", coefficients))
     return StrictFeedbackPlant(f, _example1_d, 1.0, x0, name="example1",
-                               open_loop_stable=False)
+                               open_loop_stable=False, basis=EXAMPLE1_BASIS)
 
 
 # --- Example 2: one-link robot ----------------------------------------------
 
 ROBOT_CONSTANTS = {"D": 1.0, "B": 1.0, "M": 1.0, "K_m": 10.0, "H": 0.5, "N": 10.0}
+
+
+def _robot_terms(x, xp):
+    """The robot's physics without its constants: x1' = x2 (kinematics), sin q and friction."""
+    return ([], [xp.sin(x[0]), x[1]], [x[1], x[2]])
+
+
+#: Example 2's declared basis: ``f_2 = -(N/D) sin x1 - (B/D) x2``,
+#: ``f_3 = -(K_m/(M D)) x2 - (H/M) x3`` with D, B, M, K_m, H, N unknown; ``f_1 = 0``.
+ROBOT_BASIS = RegressorBasis([[], ["sin x1", "x2"], ["x2", "x3"]], _robot_terms)
 
 
 def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
@@ -321,7 +354,8 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
         return [0.3 * math.sin(w1 * t), 0.2 * math.sin(w2 * t), 0.3 * math.cos(w3 * t)]
 
     name = "example2" if (w1, w2, w3) == (1.0, 2.0, 1.0) else "example2-shifted-disturbance"
-    return StrictFeedbackPlant(f, d, 1.0 / (M * D), x0, name=name, open_loop_stable=True)
+    return StrictFeedbackPlant(f, d, 1.0 / (M * D), x0, name=name, open_loop_stable=True,
+                               basis=ROBOT_BASIS)
 
 
 #: Plants by configuration name. A new plant is one entry: name -> factory(x0).

@@ -41,7 +41,7 @@ from .arrival import CommittedInput, arrival_rate, arrival_time
 from .controller import ControlOutput, sub_step_count
 from .forecaster import ARForecaster
 from .lumped_observer import LumpedObserver
-from .rls import StateLinearRLS
+from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
 LIVE_SETTINGS = ("k", "eps", "b", "observer_gain", "rls_gamma", "rls_forgetting", "max_step")
@@ -100,6 +100,15 @@ class PredictorSettings:
         A user-given basis for the least squares: ``n (n + 1)`` entries 0 or 1, row
         ``i`` (constant, ``x_1..x_n``) saying which regressors ``F_i``'s model uses
         (within the strict-feedback pattern); empty: every one of ``1, x_1..x_i``.
+    basis : str
+        ``generic``: the state-linear regressors ``1, x_1..x_i`` (with ``regressor_mask``);
+        ``declared``: the plant's declared regressor functions ``1, phi_i(x)``
+        (:class:`~dosc_ros.core.basis.RegressorBasis`), filtered by the observer's filter,
+        and the prediction integrates that nonlinear model.
+    model_input_clamp : bool
+        With ``basis: declared``: the model is evaluated at the state clipped to the box
+        of the states seen so far (the fit says nothing beyond it; ``exp(-x3)`` on
+        Example 1 extrapolates to overflow).
     """
 
     k: tuple = (3.0, 3.0, 3.0)
@@ -127,6 +136,8 @@ class PredictorSettings:
     ar_lag_correction: bool = True
     ar_blend_time: float = 0.0
     regressor_mask: tuple = ()
+    basis: str = "generic"
+    model_input_clamp: bool = False
 
     @property
     def n(self) -> int:
@@ -187,6 +198,12 @@ class PredictorSettings:
                 self.mask()
             except ValueError as exc:
                 raise ValueError(f"predictor: regressor_mask: {exc}") from None
+        if self.basis not in ("generic", "declared"):
+            raise ValueError(f"predictor: basis must be 'generic' or 'declared', "
+                             f"got {self.basis!r}")
+        if self.basis == "declared" and self.regressor_mask:
+            raise ValueError("predictor: regressor_mask applies to the generic basis only "
+                             "(basis: declared takes the plant's own regressors)")
         if self.disturbance_model not in ("hold", "ar"):
             raise ValueError(f"predictor: disturbance_model must be 'hold' or 'ar', "
                              f"got {self.disturbance_model!r}")
@@ -367,10 +384,12 @@ class PredictorController:
     true_f : callable, optional
         The plant's true ``f(x) -> n floats``: the oracle variant (a bound, not
         an admissible controller). Without it the model is learned.
+    regressor_basis : RegressorBasis, optional
+        The plant's declared regressors, required by ``basis: declared``.
     """
 
     def __init__(self, settings: PredictorSettings, deadzone, delay, reference, dt: float,
-                 true_f=None):
+                 true_f=None, regressor_basis=None):
         settings.check()
         self.settings = settings
         self.n = settings.n
@@ -381,8 +400,17 @@ class PredictorController:
         self.true_f = true_f
         self.oracle = true_f is not None
         self.observer = LumpedObserver(self.n, settings.observer_gain, settings.b)
-        self.rls = StateLinearRLS(self.n, settings.rls_gamma, settings.rls_forgetting,
-                                  settings.rls_initial_covariance, mask=settings.mask())
+        self.declared = settings.basis == "declared"
+        if self.declared:
+            if regressor_basis is None or regressor_basis.n != self.n:
+                raise ValueError("predictor: basis: declared needs the plant's declared "
+                                 f"regressors for n = {self.n}")
+            self.rls = DeclaredBasisRLS(regressor_basis, settings.rls_gamma,
+                                        settings.rls_forgetting,
+                                        settings.rls_initial_covariance)
+        else:
+            self.rls = StateLinearRLS(self.n, settings.rls_gamma, settings.rls_forgetting,
+                                      settings.rls_initial_covariance, mask=settings.mask())
         self.committed = CommittedInput(delay, dt)
         self.forecaster = settings.make_forecaster()
         self.reset()
@@ -430,13 +458,16 @@ class PredictorController:
         self._identified = False       # the last sample was in the identification phase
         self.omega = None              # omega_2..omega_n
         self.f_filtered = None         # oracle: f(x) through the observer's filter
+        self.phi_filtered = None       # declared basis: phi(x) through the observer's filter
+        self._seen = None              # model_input_clamp: (lowest, highest) state seen
         self._held = None
         self.time = None
 
     def state_is_finite(self) -> bool:
         """Whether every controller state is finite."""
         parts = [self.rls.theta, self.rls.covariance]
-        for extra in (self.observer.xi, self.observer.x_filtered, self.omega, self.f_filtered):
+        for extra in (self.observer.xi, self.observer.x_filtered, self.omega, self.f_filtered,
+                      self.phi_filtered):
             if extra is not None:
                 parts.append(np.asarray(extra))
         return all(bool(np.isfinite(p).all()) for p in parts)
@@ -499,6 +530,21 @@ class PredictorController:
             model = self.true_f
             phi = None
             theta = np.zeros((n, n + 1))
+        elif self.declared:
+            # phi(x) through l / (s + l), as F_hat is F through it: F_hat = theta . phi_f
+            # when F = theta . phi(x) (the features of the filtered state would not be).
+            f_now = self.rls.regressors(x)
+            if self.phi_filtered is None:
+                self.phi_filtered = f_now.copy()
+            phi = self.phi_filtered
+            if s.model_input_clamp:
+                self._seen = (x.copy(), x.copy()) if self._seen is None else (
+                    np.minimum(self._seen[0], x), np.maximum(self._seen[1], x))
+                model = self.rls.model(*self._seen)
+            else:
+                model = self.rls.model()
+            delta = f_hat - self.rls.fitted(phi)
+            theta = self.rls.theta
         else:
             f_now, model = None, None
             phi = self.rls.regressors(self.observer.x_filtered)
@@ -597,13 +643,17 @@ class PredictorController:
         for step in range(steps):
             if step:
                 f_hat = self.observer.estimate(x)
-                if not self.oracle:
+                if self.declared and not self.oracle:
+                    phi = self.phi_filtered
+                elif not self.oracle:
                     phi = self.rls.regressors(self.observer.x_filtered)
             self.observer.advance(x, f_hat, u_applied, h)
             if self.oracle:
                 self.f_filtered = self.f_filtered + h * gain * (f_now - self.f_filtered)
             else:
                 self.rls.advance(phi, f_hat, h)
+                if self.declared:   # f_now holds phi(x) here
+                    self.phi_filtered = self.phi_filtered + h * gain * (f_now - self.phi_filtered)
             if identifying:
                 self.omega = list(alpha)  # held equal to alpha: no filter transient at the switch
             else:
@@ -641,7 +691,8 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         ar_lag_correction=params[p + "ar_lag_correction"],
         ar_blend_time=params[p + "ar_blend_time"],
         regressor_mask=() if list(params[p + "regressor_mask"]) == [-1.0]
-        else tuple(params[p + "regressor_mask"]))
+        else tuple(params[p + "regressor_mask"]),
+        basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"])
 
 
 def check_identification_allowed(params: dict) -> None:
@@ -677,12 +728,19 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
                            make_plant_from_params, make_reference_from_params)
     check_identification_allowed(params)
     from .parameters import ConfigError
-    true_f = None
+    true_f = regressor_basis = None
     if oracle:
         if "plant" not in params:
             raise ConfigError("plant", "predictor-true-f is given the true f of the plant this "
                                        "parameter names, and it is not set for the controller")
         true_f = make_plant_from_params(params).f
+    if params["predictor.basis"] == "declared":
+        if "plant" not in params:
+            raise ConfigError("predictor.basis", "declared takes the regressors of the plant "
+                                                 "that plant names, and it is not set for the "
+                                                 "controller")
+        regressor_basis = make_plant_from_params(params).basis
     return PredictorController(predictor_settings_from_params(params),
                                make_deadzone_from_params(params), make_delay_from_params(params),
-                               make_reference_from_params(params), params["dt"], true_f=true_f)
+                               make_reference_from_params(params), params["dt"], true_f=true_f,
+                               regressor_basis=regressor_basis)

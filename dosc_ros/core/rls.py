@@ -74,9 +74,8 @@ class StateLinearRLS:
 
     def reset(self) -> None:
         """``theta = 0``, ``Gamma_i = g0 I`` on each row's own entries."""
-        n = self.n
-        self.theta = np.zeros((n, n + 1))
-        eye = np.eye(n + 1)
+        self.theta = np.zeros(self.mask.shape)
+        eye = np.eye(self.mask.shape[1])
         self.covariance = self.initial_covariance * (
             eye[None, :, :] * self.mask[:, :, None] * self.mask[:, None, :])
 
@@ -108,3 +107,45 @@ class StateLinearRLS:
     def theta_rows(self) -> list:
         """``theta_i`` without padding, one list per row."""
         return [self.theta[i, :i + 2].tolist() for i in range(self.n)]
+
+
+class DeclaredBasisRLS(StateLinearRLS):
+    """The same least squares on a plant's declared basis ``[1, phi_i(x)]`` per row.
+
+    Parameters
+    ----------
+    basis : RegressorBasis
+        The regressor functions (:mod:`dosc_ros.core.basis`); its ``n`` is the order.
+    gamma, forgetting, initial_covariance : float
+        As :class:`StateLinearRLS`.
+
+    Notes
+    -----
+    :meth:`regressors` is ``phi(x)`` itself; the controller filters it (the observer's
+    filter ``l / (s + l)``) before :meth:`advance`, since for a nonlinear basis the
+    filtered features differ from the features of the filtered state.
+    """
+
+    def __init__(self, basis, gamma: float, forgetting: float, initial_covariance: float):
+        super().__init__(basis.n, gamma, forgetting, initial_covariance)
+        self.basis = basis
+        self.mask = basis.mask
+        self.reset()
+
+    def regressors(self, x) -> np.ndarray:
+        """``[1, phi_i(x)]`` padded, shape ``(n, width)``."""
+        return self.basis.rows(x)
+
+    def evaluate(self, x) -> np.ndarray:
+        """The model ``theta_i . [1, phi_i(x)]`` at the state ``x``."""
+        return self.fitted(self.basis.rows(x))
+
+    def model(self, lower=None, upper=None):
+        """The current model as a plain-Python function of one state (for the prediction),
+        optionally evaluated at the state clipped to the box ``[lower, upper]``."""
+        return self.basis.model(self.theta, lower, upper)
+
+    @property
+    def theta_rows(self) -> list:
+        """``theta_i`` without padding, one list per row."""
+        return [self.theta[i, self.mask[i]].tolist() for i in range(self.n)]
