@@ -166,3 +166,25 @@ def test_the_declared_model_is_what_the_prediction_integrates():
     x = [0.4, 0.1, -0.2]
     assert model(x) == pytest.approx(controller.rls.evaluate(x).tolist(), abs=1e-12)
     assert math.isfinite(sum(model(x)))
+
+
+# --- recovery from x(tau) on Example 1: the physics check --------------------------------
+
+def test_at_a_1_ms_step_no_held_torque_keeps_example1_bounded_from_x_at_1_5_s():
+    """From x(1.5) (open loop from x0, about [1.14, 4.30, 1.14]) stopping x2 needs
+    x3 < -(x1^2 + x1 x2 + x2 cos x1) ~ -8, where f3's 0.1 x1 x2 exp(-x3) is ~1e3 and
+    its rate exceeds what RK4 at 1 ms integrates stably. At 0.1 ms a torque of -2e4 holds
+    the plant for 1 s; at the project's 1 ms none of these does (held over 1 s: bounded but
+    x2 still growing, or the step itself blows up)."""
+    from dosc_ros.analysis.escape import held_input_outcome, open_loop_state
+    plant = make_plant("example1")
+    x = open_loop_state(plant, 1.5, 1e-4)
+    assert x == pytest.approx([1.143, 4.30, 1.137], abs=2e-3)
+    fine = held_input_outcome(plant, x, 1.5, -2e4, 1e-4, 1.0)
+    # x2 held below 5 by x3 driven to about -10 (exp(10) ~ 2e4 against the torque).
+    assert fine["bounded"] and abs(fine["state"][1]) < 5.0 and -11.0 < fine["state"][2] < -9.0
+    for u in (0.0, -5e3, -2e4):
+        assert not held_input_outcome(plant, x, 1.5, u, 1e-3, 1.0)["bounded"], u
+    for u in (-1e3, -2e3):   # bounded over the second, x2 grown 9-17x
+        coarse = held_input_outcome(plant, x, 1.5, u, 1e-3, 1.0)
+        assert coarse["bounded"] and coarse["state"][1] > 30.0, (u, coarse)

@@ -294,3 +294,26 @@ def test_an_overflow_inside_the_controller_is_a_divergence_with_the_data_kept():
     assert result.diagnosis == ("controller computation overflowed at t = 0.02 "
                                 "(math range error)")
     assert result.steps == 20 and len(result.trajectory) == 20
+
+
+def test_a_domain_error_in_the_predicted_model_is_a_divergence_with_the_data_kept():
+    """A nonlinear model on a diverging prediction meets cos(inf) (a ValueError in plain
+    float math) where exp overflows: the run ends as diverged, not with a traceback."""
+    from dosc_ros.core.simulator import Loop
+
+    loop = Loop(_params(1, method="predictor-true-f", tau__offset=0.3, tau__amplitude=0.0,
+                        duration=0.05))
+    true_f = loop.controller.true_f
+
+    def breaks_in_the_prediction(x):
+        # The sample's state comes as an array, the prediction's RK4 stages as lists.
+        if isinstance(x, list) and len(calls) >= 20:
+            return [math.cos(math.inf)] * 3
+        calls.append(1)
+        return true_f(x)
+    calls = []
+    loop.controller.true_f = breaks_in_the_prediction
+    result = loop.run()
+    assert not result.finished and result.steps < 50
+    assert "controller computation overflowed" in result.diagnosis
+    assert "left the model's domain" in result.diagnosis

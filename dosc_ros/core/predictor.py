@@ -559,12 +559,19 @@ class PredictorController:
                 self.forecaster.reset()
             self._identified = identifying
             self.forecaster.observe(t, delta, sigma - t)
-        P, sigma, horizon, steps = self.predict(t, x, theta, delta, model, sigma)
-        residual = self.residual_at(t, sigma, delta)
-        if model is not None:
-            m_p = np.asarray([a + d for a, d in zip(model(P), residual)])
-        else:
-            m_p = np.asarray(self.rls.evaluate(P) + residual)
+        try:
+            P, sigma, horizon, steps = self.predict(t, x, theta, delta, model, sigma)
+            residual = self.residual_at(t, sigma, delta)
+            if model is not None:
+                m_p = np.asarray([a + d for a, d in zip(model(P), residual)])
+            else:
+                m_p = np.asarray(self.rls.evaluate(P) + residual)
+        except ValueError as exc:
+            # A nonlinear model on a diverging prediction: cos(inf) is a domain error where
+            # exp overflows; both are the controller diverging (an ArithmeticError).
+            if str(exc) != "math domain error":
+                raise
+            raise ArithmeticError(f"the prediction left the model's domain ({exc})") from exc
         rate = arrival_rate(self.delay, sigma)
         z, alpha, u_c = self._surfaces(P, m_p, sigma)
         if identifying:
