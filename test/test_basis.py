@@ -188,3 +188,34 @@ def test_at_a_1_ms_step_no_held_torque_keeps_example1_bounded_from_x_at_1_5_s():
     for u in (-1e3, -2e3):   # bounded over the second, x2 grown 9-17x
         coarse = held_input_outcome(plant, x, 1.5, u, 1e-3, 1.0)
         assert coarse["bounded"] and coarse["state"][1] > 30.0, (u, coarse)
+
+
+def test_the_recovery_reference_starts_the_surfaces_at_zero_and_returns_to_y_d():
+    """``predictor.recovery_time``: y_d + w starts at the predicted output and its predicted
+    rate, so the first sample's surfaces are 0 (they are not without it), and w decays."""
+    from dosc_ros.core.builders import make_controller_from_params
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    params = load_suite_params(example_config_path(1), {
+        "method": "predictor-true-f", "tau.offset": 0.3, "predictor.recovery_time": 0.5})
+    controller = make_controller_from_params(params)
+    x = [0.5, 0.0, 0.0]
+    first = controller.command(0.0, x)
+    assert np.max(np.abs(first.z)) < 1e-12, first.z
+    plain = make_controller_from_params({**params, "predictor.recovery_time": 0.0})
+    assert abs(plain.command(0.0, x).z[0]) > 0.1
+    s0 = controller._recovery[0]
+    late = s0 + 40 * 0.5
+    got = controller._recovery_reference([0.0] * 3, [0.0] * 3, late, 0.3, -0.2)
+    assert got == pytest.approx((0.3, -0.2), abs=1e-6)
+
+
+def test_the_clamped_model_is_the_model_at_the_clipped_state():
+    theta = true_weights(EXAMPLE1_COEFFICIENTS_LIST)
+    lower, upper = [-1.0, -2.0, -0.5], [1.0, 2.0, 0.5]
+    clamped = EXAMPLE1_BASIS.model(theta, lower, upper)
+    free = EXAMPLE1_BASIS.model(theta)
+    assert clamped([3.0, -5.0, 0.2]) == free([1.0, -2.0, 0.2])
+    assert clamped([0.3, 0.4, -0.1]) == free([0.3, 0.4, -0.1])
+
+
+EXAMPLE1_COEFFICIENTS_LIST = [1.0, 1.0, 1.0, 1.0, 1.0, 0.1, 0.5]

@@ -42,7 +42,8 @@ HELD_RESIDUAL = {"predictor.disturbance_model": "hold", "predictor.regressor_mas
                  "predictor.rls_forgetting": 0.2, "predictor.max_step": 0.005}
 
 
-@pytest.mark.parametrize("name", ["predictor_example1.yaml", "predictor_example2.yaml"])
+@pytest.mark.parametrize("name", ["predictor_example1.yaml", "predictor_example2.yaml",
+                                  "predictor_example1_declared.yaml"])
 def test_predictor_config_files_load_and_build(name):
     params = load_suite_params(CONFIG / name)
     assert params["method"] == "predictor"

@@ -254,6 +254,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("predictor.model_input_clamp", "bool", False,
               "predictor: with basis: declared, evaluate the learned model at the state clipped "
               "to the box of the states seen so far", _C),
+    ParamSpec("predictor.recovery_time", "double", 0.0,
+              "predictor: time constant T (s) of a recovery reference that starts at the "
+              "predicted output and rate and reaches y_d smoothly; 0: off", _C, minimum=0.0),
     ParamSpec("predictor.ar_blend_time", "double", 0.0,
               "predictor: seconds over which a channel blends between hold and forecast when "
               "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),

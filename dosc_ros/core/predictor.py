@@ -109,6 +109,12 @@ class PredictorSettings:
         With ``basis: declared``: the model is evaluated at the state clipped to the box
         of the states seen so far (the fit says nothing beyond it; ``exp(-x3)`` on
         Example 1 extrapolates to overflow).
+    recovery_time : float
+        ``T > 0``: the DSC tracks a recovery reference ``y_d + w`` instead of ``y_d``, with
+        ``w(s) = (a + b (s - s0)) exp(-(s - s0) / T)`` in arrival time from the first
+        sample's ``s0 = sigma``, ``a``, ``b`` chosen so that ``y_d + w`` starts at the
+        predicted output and its predicted rate (``P_1``, ``P_2 + M_1(P)``): the surfaces
+        start at 0 and the reference reaches ``y_d`` smoothly. 0: off.
     """
 
     k: tuple = (3.0, 3.0, 3.0)
@@ -138,6 +144,7 @@ class PredictorSettings:
     regressor_mask: tuple = ()
     basis: str = "generic"
     model_input_clamp: bool = False
+    recovery_time: float = 0.0
 
     @property
     def n(self) -> int:
@@ -184,7 +191,8 @@ class PredictorSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"predictor: {name} must be > 0, got {value!r}")
-        for name in ("rls_forgetting", "identification_time", "identification_amplitude"):
+        for name in ("rls_forgetting", "identification_time", "identification_amplitude",
+                     "recovery_time"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"predictor: {name} must be >= 0, got {value!r}")
@@ -460,6 +468,7 @@ class PredictorController:
         self.f_filtered = None         # oracle: f(x) through the observer's filter
         self.phi_filtered = None       # declared basis: phi(x) through the observer's filter
         self._seen = None              # model_input_clamp: (lowest, highest) state seen
+        self._recovery = None          # recovery_time: (s0, a, b) of the recovery reference
         self._held = None
         self.time = None
 
@@ -604,6 +613,8 @@ class PredictorController:
         P = P.tolist()
         m_p = [float(v) for v in m_p]
         yd, yd_rate = self.reference(sigma), self.reference.derivative(sigma)
+        if s.recovery_time > 0:
+            yd, yd_rate = self._recovery_reference(P, m_p, sigma, yd, yd_rate)
         if self.omega is None:
             # omega_i(0) = alpha_{i-1}(0), filled in order i = 2..n.
             self.omega = [0.0] * (n - 1)
@@ -611,6 +622,17 @@ class PredictorController:
                 self.omega[i - 1] = self._chain(P, m_p, yd, yd_rate, k, eps, upto=i)[1][i - 1]
         z, alpha, u_c = self._chain(P, m_p, yd, yd_rate, k, eps, upto=n)
         return z, alpha, u_c
+
+    def _recovery_reference(self, P, m_p, sigma, yd, yd_rate):
+        """``y_d + w`` and its rate at ``sigma`` (``recovery_time``; set up at the first sample)."""
+        T = self.settings.recovery_time
+        if self._recovery is None:
+            start, rate = P[0] - yd, P[1] + m_p[0] - yd_rate
+            self._recovery = (sigma, start, rate + start / T)
+        s0, a, b = self._recovery
+        r = sigma - s0
+        decay = math.exp(-r / T)
+        return yd + (a + b * r) * decay, yd_rate + (b - (a + b * r) / T) * decay
 
     def _chain(self, P, m_p, yd, yd_rate, k, eps, upto):
         n = self.n
@@ -699,7 +721,8 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         ar_blend_time=params[p + "ar_blend_time"],
         regressor_mask=() if list(params[p + "regressor_mask"]) == [-1.0]
         else tuple(params[p + "regressor_mask"]),
-        basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"])
+        basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"],
+        recovery_time=params[p + "recovery_time"])
 
 
 def check_identification_allowed(params: dict) -> None:
