@@ -624,7 +624,7 @@ class PredictorController:
         return z, alpha, u_c
 
     def _recovery_reference(self, P, m_p, sigma, yd, yd_rate):
-        """``y_d + w`` and its rate at ``sigma`` (``recovery_time``; set up at the first sample)."""
+        """``y_d + w`` and its rate at ``sigma`` (``recovery_time``; set up at sample one)."""
         T = self.settings.recovery_time
         if self._recovery is None:
             start, rate = P[0] - yd, P[1] + m_p[0] - yd_rate
