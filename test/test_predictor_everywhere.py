@@ -53,17 +53,21 @@ def test_sweep_and_margin_take_the_predictor(tmp_path):
     assert "predictor" in json.dumps(report)
 
 
-@pytest.mark.ros
-def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executor):
+def lockstep_difference(params, ros_context, ros_executor, samples: int) -> float:
+    """The largest difference between a lock-step run of the nodes and ``simulate``."""
     pytest.importorskip("rclpy")
     from dosc_ros.ros.inprocess import run_in_process
 
-    params = predictor_params()
     outcome = run_in_process(params, ros_context, executor=ros_executor)
     assert outcome.state == "finished", outcome.fault
     got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
-    assert got.shape == want.shape == (200, len(outcome.result.trajectory.columns))
-    assert np.max(np.abs(got - want)) <= TOLERANCE
+    assert got.shape == want.shape == (samples, len(outcome.result.trajectory.columns))
+    return float(np.max(np.abs(got - want)))
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executor):
+    assert lockstep_difference(predictor_params(), ros_context, ros_executor, 200) <= TOLERANCE
 
 
 @pytest.mark.ros
@@ -171,40 +175,41 @@ def test_the_forecast_branch_runs_in_simulate_and_uses_the_configured_disturbanc
     assert np.max(np.abs(hold - result.trajectory.data)) > 1e-6
 
 
-def test_sweep_and_margin_take_the_forecaster_from_a_config_file(tmp_path):
-    config = forecasting_config(tmp_path)
+def sweep_and_margin_agree_with_simulate(tmp_path, config, params, margin_start: float):
+    """``sweep`` at ``params``' tau gives simulate's rms; ``margin`` from ``margin_start`` runs."""
+    example, tau, duration = str(2 if params["plant"].startswith("example2") else 1), \
+        str(params["tau.offset"]), str(params["duration"])
     out = tmp_path / "sweep"
-    code = cli_main(["sweep", "--example", "2", "--config", str(config), "--taus", "0.3",
-                     "--methods", "predictor", "--duration", "1.6", "--jobs", "1",
+    code = cli_main(["sweep", "--example", example, "--config", str(config), "--taus", tau,
+                     "--methods", "predictor", "--duration", duration, "--jobs", "1",
                      "--out", str(out)])
     assert code == 0
     import csv
     with open(out / "runs.csv", newline="", encoding="utf-8") as stream:
         (row,) = list(csv.DictReader(stream))
     from dosc_ros.core.simulator import summarise
-    params = predictor_params(**FORECASTING)
     want = summarise(simulate(params), params)["rms_error_last10s"]
     assert float(row["rms_error_last10s"]) == pytest.approx(want, rel=1e-12)
     out = tmp_path / "margin"
-    code = cli_main(["margin", "--example", "2", "--config", str(config), "--methods",
-                     "predictor", "--start", "0.3", "--max-tau", "0.6", "--resolution", "0.3",
-                     "--duration", "1.6", "--jobs", "1", "--out", str(out)])
+    code = cli_main(["margin", "--example", example, "--config", str(config), "--methods",
+                     "predictor", "--start", str(margin_start), "--max-tau", tau,
+                     "--resolution", "0.2", "--duration", duration, "--jobs", "1",
+                     "--out", str(out)])
     assert code == 0
     report = json.loads((out / "margin.json").read_text())
     assert "predictor" in json.dumps(report)
+    return want
+
+
+def test_sweep_and_margin_take_the_forecaster_from_a_config_file(tmp_path):
+    sweep_and_margin_agree_with_simulate(tmp_path, forecasting_config(tmp_path),
+                                         predictor_params(**FORECASTING), 0.1)
 
 
 @pytest.mark.ros
 def test_lockstep_nodes_run_the_forecaster_like_simulate(ros_context, ros_executor):
-    pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
-
     params = predictor_params(**FORECASTING)
-    outcome = run_in_process(params, ros_context, executor=ros_executor)
-    assert outcome.state == "finished", outcome.fault
-    got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
-    assert got.shape == want.shape == (1600, len(outcome.result.trajectory.columns))
-    assert np.max(np.abs(got - want)) == 0.0
+    assert lockstep_difference(params, ros_context, ros_executor, 1600) == 0.0
 
 
 # --- the declared basis (predictor.basis: declared) on Example 1, everywhere ------------------
@@ -222,28 +227,12 @@ def declared_params(**overrides):
 
 def test_sweep_and_margin_take_the_declared_basis_from_a_config_file(tmp_path):
     config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
-    out = tmp_path / "sweep"
-    code = cli_main(["sweep", "--example", "1", "--config", str(config), "--taus", "0.3",
-                     "--methods", "predictor", "--duration", "0.4", "--jobs", "1",
-                     "--out", str(out)])
-    assert code == 0
-    import csv
-    with open(out / "runs.csv", newline="", encoding="utf-8") as stream:
-        (row,) = list(csv.DictReader(stream))
-    from dosc_ros.core.simulator import summarise
-    params = declared_params()
-    want = summarise(simulate(params), params)["rms_error_last10s"]
+    want = sweep_and_margin_agree_with_simulate(tmp_path, config, declared_params(), 0.1)
     # Not the generic basis's number: the sweep ran the declared one.
     generic = declared_params(**{"predictor.basis": "generic",
                                  "predictor.model_input_clamp": False})
+    from dosc_ros.core.simulator import summarise
     assert want != summarise(simulate(generic), generic)["rms_error_last10s"]
-    assert float(row["rms_error_last10s"]) == pytest.approx(want, rel=1e-12)
-    out = tmp_path / "margin"
-    code = cli_main(["margin", "--example", "1", "--config", str(config), "--methods",
-                     "predictor", "--start", "0.1", "--max-tau", "0.3", "--resolution", "0.2",
-                     "--duration", "0.4", "--jobs", "1", "--out", str(out)])
-    assert code == 0
-    assert "predictor" in (out / "margin.json").read_text()
 
 
 def test_simulate_command_runs_the_declared_basis(tmp_path):
@@ -258,12 +247,4 @@ def test_simulate_command_runs_the_declared_basis(tmp_path):
 
 @pytest.mark.ros
 def test_lockstep_nodes_run_the_declared_basis_like_simulate(ros_context, ros_executor):
-    pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
-
-    params = declared_params()
-    outcome = run_in_process(params, ros_context, executor=ros_executor)
-    assert outcome.state == "finished", outcome.fault
-    got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
-    assert got.shape == want.shape == (400, len(outcome.result.trajectory.columns))
-    assert np.max(np.abs(got - want)) == 0.0
+    assert lockstep_difference(declared_params(), ros_context, ros_executor, 400) == 0.0
