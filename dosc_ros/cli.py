@@ -101,6 +101,10 @@ def main(argv=None) -> int:
             print(f"{command}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
     finally:
+        # A command holds its output folder's lock until it ends (commands.outputs).
+        outputs = sys.modules.get("dosc_ros.commands.outputs")
+        if outputs is not None:
+            outputs.release_out_dirs()
         if argv is None:
             # The process is ending with its status decided and its files whole: a late
             # signal must not turn that into a traceback or a death by signal.

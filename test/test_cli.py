@@ -120,11 +120,13 @@ def test_divergence_by_overflow_inside_a_step_is_a_divergence(tmp_path):
     (["--example", 1, "--method", "nope"], "method"),
     (["--example", 1, "--duration", 0.0001], "duration"),         # shorter than dt
     ([], "--example"),
-    # Issue 9: a sample count beyond the stated limit, or a record that would not fit in
-    # memory, is refused before anything is allocated (each says which).
+    # Issue 9: a sample count beyond the stated limit, or a run whose files would not fit
+    # on the disk, is refused before anything is allocated (each says which). Memory is
+    # no limit any more (a constant working set): 1e9 samples need about 1.7 TB of disk
+    # (CSV, bag, working record), more than this machine has.
     (["--example", 1, "--dt", "1e-12"], "more than the limit of 1e+09"),
     (["--example", 1, "--duration", "1e15"], "more than the limit of 1e+09"),
-    (["--example", 1, "--duration", "1e6"], "GB of memory"),
+    (["--example", 1, "--duration", "1e6"], "needs about"),
 ])
 def test_bad_command_line_input(tmp_path, args, says):
     proc = dosc_ros("simulate", *args, "--out", tmp_path / "out", "--no-figures")

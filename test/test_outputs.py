@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from dosc_ros.commands.outputs import (PROBE_NAME, OutputError, claim_out_dir,
-                                       previous_run_files, write_run_outputs)
+                                       previous_run_files, release_out_dirs,
+                                       write_run_outputs)
 from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.recording import (ChunkedRows, finite_json, read_csv,
                                      write_summary)
@@ -173,6 +174,8 @@ def test_overwrite_removes_only_the_known_files_and_their_leftovers(tmp_path):
     with pytest.raises(OutputError, match="holds another run's files"):
         claim_out_dir(tmp_path)
     claim_out_dir(tmp_path, overwrite=True)
+    assert previous_run_files(tmp_path) == []        # the folder's lock file is not one
+    release_out_dirs()                                # (a command ends: its lock file goes)
     assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["mine.csv",
                                                                           "other.log"]
     assert not (tmp_path / PROBE_NAME).exists()

@@ -134,14 +134,16 @@ def engine_errors():
 
 
 def make_out_dir(path: str) -> Path:
-    """Create ``--out`` and probe that it can be written (sweep and margin)."""
-    from .outputs import probe
+    """Create ``--out``, lock it for this command and probe that it can be written (sweep,
+    margin, study, record)."""
+    from .outputs import lock_out_dir, probe
 
     out = Path(path)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CommandLineError(f"--out: cannot create {path!r}: {exc.strerror}") from None
+    lock_out_dir(out)
     probe(out)
     return out
 

@@ -1,11 +1,17 @@
 """A run's output folder: claimed before the run, written whole whatever happens.
 
-- :func:`claim_out_dir` creates ``--out``, refuses a folder that holds another
+- :func:`lock_out_dir` takes an advisory lock on the folder (``flock`` on
+  :data:`LOCK_NAME` in it) for the whole command, so a second command into the
+  same folder is refused with one line naming the holder's pid, before it
+  touches anything (exit 2). The lock file is removed when the command ends
+  (a killed command leaves it, unlocked: the next command takes it over).
+- :func:`claim_out_dir` locks and creates ``--out``, refuses a folder that holds another
   run's files unless ``--overwrite`` (which removes exactly those files: the
   names in :data:`RUN_FILES`, their ``.tmp`` leftovers and ``logs/<role>.log``,
   nothing else), checks that the folder can be written (a probe file) and
-  that the disk has room for the trajectory the run asks for, and that the
-  record fits in memory, all before the simulation starts.
+  that the disk has room for the files the run will write (the trajectory, the
+  bag and its working record), and that its working set fits in memory, all
+  before the simulation starts.
 - :class:`SignalGuard` notes SIGINT, SIGTERM and SIGHUP instead of acting on
   them, so the simulation stops at a sample boundary and files being
   written are finished first: the command then exits 130 with whole files.
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import shutil
 import signal
@@ -44,6 +51,13 @@ FIGURE_BYTES = 400_000
 MEMORY_SHARE = 0.8
 #: Name of the file written to probe whether the output folder can be written.
 PROBE_NAME = ".dosc-write-probe.tmp"
+#: The lock file of a folder a command writes into (it holds the command's pid).
+LOCK_NAME = ".dosc-lock"
+#: Prefix of a command's working folder inside ``--out`` (``run``'s node records); removed
+#: when the command ends, and a killed command's by the next one that takes the lock.
+WORK_PREFIX = ".dosc-work-"
+#: The bag's staging folder (``dosc_ros.ros.bag``), a killed command's removed the same way.
+BAG_STAGING = ".bag.writing"
 
 
 class OutputError(CommandLineError):
@@ -52,6 +66,109 @@ class OutputError(CommandLineError):
 
 def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
+
+
+class FolderLock:
+    """An exclusive advisory lock (``flock``) on ``<folder>/.dosc-lock``.
+
+    The file holds ``<pid> <command>`` of the holder. :meth:`release` removes the
+    file and then drops the lock; a command that is killed leaves the file, whose
+    lock the system has dropped: the next command takes it over.
+    """
+
+    def __init__(self, folder, command: str):
+        self.folder, self.command = Path(folder), command
+        self.path = self.folder / LOCK_NAME
+        self._fd = None
+
+    def acquire(self) -> None:
+        """Take the lock; :class:`OutputError` (one line, the holder's pid) if it is held."""
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise OutputError(f"--out: cannot write into {str(self.folder)!r}: "
+                                  f"{_reason(exc)}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _holder(fd)
+                os.close(fd)
+                raise OutputError(f"--out: {str(self.folder)!r} is in use by another "
+                                  f"dosc-ros command ({holder}); wait until it ends or "
+                                  "choose another folder") from None
+            # The holder may have removed the file between our open and our lock: then
+            # this lock is on a file no one else will open; take the one at the path.
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {self.command}\n".encode(), 0)
+        except OSError as exc:       # a full disk: leave no lock file behind
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            os.close(fd)
+            raise OutputError(f"--out: cannot write into {str(self.folder)!r}: "
+                              f"{_reason(exc)}") from None
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            self.path.unlink()       # while still locked: no one can take a stale file
+        os.close(self._fd)
+        self._fd = None
+
+
+def _holder(fd) -> str:
+    """``pid N, command`` of a lock file's holder as it wrote it, else ``pid unknown``."""
+    try:
+        text = os.pread(fd, 200, 0).decode("utf-8", "replace").split(None, 1)
+    except OSError:
+        text = []
+    if text and text[0].isdigit():
+        return f"pid {text[0]}" + (f", {text[1].strip()}" if len(text) > 1 else "")
+    return "pid unknown"
+
+
+#: Folders locked by this process: folder (resolved) -> its lock, until :func:`release_out_dirs`.
+_LOCKS: dict[Path, FolderLock] = {}
+
+
+def lock_out_dir(folder, command: str | None = None) -> FolderLock:
+    """Lock ``folder`` (which must exist) for this command, until :func:`release_out_dirs`
+    (the command line calls it when the command ends) or the process ends.
+
+    A folder this process has locked already is not locked twice.
+    """
+    key = Path(folder).resolve()
+    lock = _LOCKS.get(key)
+    if lock is None:
+        lock = FolderLock(folder, command or "dosc-ros " + " ".join(sys.argv[1:2]))
+        lock.acquire()
+        _LOCKS[key] = lock
+    return lock
+
+
+def release_out_dirs() -> None:
+    """Release every folder lock this process holds (the lock files are removed)."""
+    while _LOCKS:
+        _LOCKS.popitem()[1].release()
+
+
+def remove_stale_work(out_dir) -> None:
+    """Remove a killed command's working folders in ``out_dir`` (this command holds the lock:
+    no other one uses them)."""
+    out_dir = Path(out_dir)
+    for path in list(out_dir.glob(WORK_PREFIX + "*")) + [out_dir / BAG_STAGING]:
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def previous_run_files(out_dir) -> list[Path]:
@@ -69,8 +186,8 @@ def previous_run_files(out_dir) -> list[Path]:
 
 
 def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
-                  say=None) -> Path:
-    """Create (or take over) the output folder of one run, before the run starts.
+                  say=None, other_bytes: dict | None = None) -> Path:
+    """Lock and create (or take over) the output folder of one run, before the run starts.
 
     Parameters
     ----------
@@ -83,12 +200,15 @@ def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
         The estimated size of the run's ``trajectory.csv`` (:func:`csv_size_estimate`).
     say : callable, optional
         ``say(line)`` for the one line saying what was cleared.
+    other_bytes : dict, optional
+        What else the run writes into the folder: its name (``the bag``) -> estimated bytes.
 
     Raises
     ------
     OutputError
-        The folder cannot be created or written, holds another run's files
-        (without ``overwrite``), or its disk has no room for the run.
+        Another command holds the folder (:func:`lock_out_dir`), the folder cannot
+        be created or written, holds another run's files (without ``overwrite``),
+        or its disk has no room for the run.
     """
     out = Path(path)
     if out.exists() and not out.is_dir():
@@ -97,6 +217,7 @@ def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"--out: cannot create {str(path)!r}: {_reason(exc)}") from None
+    lock_out_dir(out)      # first: a second command touches none of the first's files
     old = previous_run_files(out)
     if old and not overwrite:
         names = ", ".join(str(p.relative_to(out)) for p in old[:4]) + \
@@ -113,13 +234,16 @@ def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
         (out / "bag").rmdir()
     if old and say is not None:
         say(f"--overwrite: removed {len(old)} file(s) of the earlier run in {out}")
+    remove_stale_work(out)
     probe(out)
-    need = csv_bytes + FIGURE_BYTES
+    others = {name: size for name, size in (other_bytes or {}).items() if size}
+    need = csv_bytes + sum(others.values()) + FIGURE_BYTES
     free = shutil.disk_usage(out).free
     if csv_bytes and need > free:
+        rest = "".join(f", {name} about {size / 1e6:.3g} MB" for name, size in others.items())
         raise OutputError(f"--out: {str(path)!r} has {free / 1e6:.3g} MB free; this run's "
                           f"trajectory.csv needs about {csv_bytes / 1e6:.3g} MB "
-                          f"({CSV_BYTES_PER_VALUE} bytes a value) and the figures about "
+                          f"({CSV_BYTES_PER_VALUE} bytes a value){rest} and the figures about "
                           f"{FIGURE_BYTES / 1e6:g} MB")
     return out
 
@@ -144,6 +268,21 @@ def probe(out_dir) -> None:
                           f"{_reason(exc)}") from None
 
 
+#: Bytes per sample of the bag (``bag/bag.mcap``): measured 1047 on an Example 1 run (seven
+#: messages a sample, each array with its field labels).
+BAG_BYTES_PER_SAMPLE = 1100
+
+
+def disk_needs(samples: int, n: int, bag: bool = True, records: int = 0) -> dict:
+    """What a run of ``samples`` writes into its folder beside ``trajectory.csv``: the bag
+    and the working record (the trajectory, 8 bytes a value, or ``records`` bytes a sample
+    of ``run``'s node and recorder records), named -> bytes."""
+    from ..core.recording import trajectory_columns
+    working = records or 8 * len(trajectory_columns(n))
+    return {"the bag": samples * BAG_BYTES_PER_SAMPLE if bag else 0,
+            "the working record": samples * working}
+
+
 def csv_size_estimate(samples: int, n: int) -> int:
     """Bytes of a ``trajectory.csv`` of ``samples`` rows of an order-``n`` run."""
     from ..core.recording import trajectory_columns
@@ -162,25 +301,29 @@ def available_memory() -> int | None:
     return None
 
 
-#: Memory that drawing the figures takes beside the copy of the record (matplotlib, its
-#: buffers): measured 0.23 GB for a 0.3 and 0.30 GB for a 1.8 million-sample run.
+#: Memory that drawing the figures takes (matplotlib, its buffers, the points drawn):
+#: measured 0.23 GB for a 0.3 and 0.30 GB for a 1.8 million-sample run.
 FIGURE_MEMORY = 300_000_000
+#: Rows a run whose figures are drawn sample by sample keeps for them (``plotting``).
+FIGURE_ROWS = 100_000
 
 
-def check_memory(samples: int, bytes_per_sample: int, what: str, extra: int = 0) -> None:
-    """Refuse (:class:`OutputError`) a record that would not fit in the available memory.
+def working_set_bytes(width: int, figures: bool = True) -> int:
+    """Memory a ``simulate`` or ``run`` of any length holds beside the interpreter: the
+    records' chunks in memory (spilled to disk beyond that), the rows kept for the
+    figures and matplotlib. It does not grow with the run's duration."""
+    from ..core.recording import CHUNK_ROWS, RESIDENT_CHUNKS
+    chunks = 4 * RESIDENT_CHUNKS * CHUNK_ROWS * 8 * width   # up to four tables of that width
+    return chunks + ((FIGURE_MEMORY + FIGURE_ROWS * 8 * width) if figures else 0)
 
-    ``bytes_per_sample`` is what the command holds per recorded sample at its
-    peak (the record, and the copies made when it is written); ``extra`` a
-    fixed amount beside it (:data:`FIGURE_MEMORY` when the figures are drawn).
-    """
-    need = samples * bytes_per_sample + extra
+
+def check_memory(need: int, what: str) -> None:
+    """Refuse (:class:`OutputError`) a command whose working set of ``need`` bytes would not
+    fit in the available memory."""
     have = available_memory()
     if have is not None and need > MEMORY_SHARE * have:
-        raise OutputError(f"{what}: the record of {samples} samples would need about "
-                          f"{need / 1e9:.3g} GB of memory ({bytes_per_sample} bytes a sample"
-                          + (f" and {extra / 1e9:.2g} GB for the figures" if extra else "") + "), "
-                          f"{have / 1e9:.3g} GB is available: shorten --duration or raise --dt")
+        raise OutputError(f"{what}: the run needs about {need / 1e9:.3g} GB of memory, "
+                          f"{have / 1e9:.3g} GB is available")
 
 
 class SignalGuard:
@@ -222,13 +365,14 @@ class SignalGuard:
 
 
 @contextlib.contextmanager
-def output_errors(out_dir):
-    """Turn an ``OSError`` while writing into ``out_dir`` into one line (:class:`OutputError`)."""
+def output_errors(out_dir, what: str | None = None):
+    """Turn an ``OSError`` while writing into ``out_dir`` into one line (:class:`OutputError`)
+    naming the file (or ``what``)."""
     try:
         yield
     except OSError as exc:
         full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
-        name = Path(exc.filename).name if exc.filename else "a file"
+        name = Path(exc.filename).name if exc.filename else (what or "a file")
         raise OutputError(f"--out: writing {name} into {str(out_dir)!r} failed{full}: "
                           f"{_reason(exc)}") from None
 
@@ -236,9 +380,10 @@ def output_errors(out_dir):
 def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True) -> list[str]:
     """``trajectory.csv``, ``summary.json``, then (optionally) the figures; the names written.
 
-    Each file appears whole or not at all. On an ``OSError`` the partial file
-    is removed and :class:`OutputError` says what failed and which files are
-    complete.
+    ``trajectory`` (:class:`~dosc_ros.core.recording.TrajectoryRows`) is read block by
+    block, so memory does not grow with the run. Each file appears whole or not at all.
+    On an ``OSError`` the partial file is removed and :class:`OutputError` says what
+    failed and which files are complete.
     """
     from ..core.recording import write_summary
     from ..plotting import draw_run_figures
@@ -256,7 +401,7 @@ def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True) 
             step = "the figures"
             title = (f"example {summary.get('example')}, {summary.get('method')}, "
                      f"tau = {summary.get('tau')}")
-            draw_run_figures(trajectory.columns, trajectory.data, out_dir, title)
+            draw_run_figures(trajectory, out_dir, title)
             written.append("the figures")
     except OSError as exc:
         for name in RUN_FILES:

@@ -25,8 +25,8 @@ from ..errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXI
                       CommandLineError)
 from ..ros.scheduling import DEFAULT_SCHEDULING, SCHEDULING_ENV, parse_scheduling
 from .common import add_run_arguments, finite_positive_option, params_from_args, ros_name
-from .outputs import (FIGURE_MEMORY, SignalGuard, check_memory, claim_out_dir,
-                      csv_size_estimate)
+from .outputs import (WORK_PREFIX, SignalGuard, check_memory, claim_out_dir,
+                      csv_size_estimate, disk_needs, working_set_bytes)
 
 
 def add_arguments(parser) -> None:
@@ -105,11 +105,12 @@ def main(args) -> int:
     if args.composed and len(roles) != 3:
         raise CommandLineError("--composed runs the three nodes in one process: no --nodes")
     steps = sample_count(params["duration"], params["dt"])
-    check_memory(steps, recorder_bytes_per_sample(params["n"]),
-                 f"duration {params['duration']:g} s at dt {params['dt']:g} s",
-                 FIGURE_MEMORY if not args.no_figures else 0)
+    check_memory(working_set_bytes(internals_width(params["n"]), figures=not args.no_figures),
+                 f"duration {params['duration']:g} s at dt {params['dt']:g} s")
     out_dir = claim_out_dir(args.out, args.overwrite, csv_size_estimate(steps, params["n"]),
-                            say=lambda line: print(line, file=sys.stderr))
+                            say=lambda line: print(line, file=sys.stderr),
+                            other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag,
+                                                   records=record_bytes_per_sample(params["n"])))
     code, _summary_fields = run_suite(params, out_dir, namespace=namespace,
                                       discovery_timeout=discovery_timeout,
                                       figures=not args.no_figures, example=args.example,
@@ -118,12 +119,18 @@ def main(args) -> int:
     return code
 
 
-def recorder_bytes_per_sample(n: int) -> int:
-    """Peak bytes per sample of ``run``: the recorder's three tables (state, truth, the
-    controller's internals with room for a method's extras), their copies when the
-    trajectory is assembled, and the trajectory with its copy for the figures."""
-    recorded = n + (n + 2) + (7 * n + 4)
-    return 8 * (2 * recorded + 2 * (4 + 5 * n))
+def internals_width(n: int) -> int:
+    """Values of a ``controller/internals`` row, with room for a method's extras."""
+    return 7 * n + 4
+
+
+def record_bytes_per_sample(n: int) -> int:
+    """Disk bytes per sample of ``run``'s working record: the plant's and the controller's
+    record files and the recorder's three tables (state, truth, internals), spilled to
+    disk in the output folder while the run lasts."""
+    nodes = (2 * n + 4) + internals_width(n)
+    recorder = n + (n + 2) + internals_width(n)
+    return 8 * (nodes + recorder)
 
 
 def parse_nodes(text: str) -> tuple:
@@ -172,8 +179,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     # The run's identity: every loop and record message carries it, each node takes its own.
     run_id = run_id or secrets.token_hex(8)
     # The plant and the controller stream their records here; the recorder reads them
-    # (no DDS message per sample to this process; see dosc_ros/ros/records.py).
-    record_dir = tempfile.TemporaryDirectory(prefix="dosc_ros_records_")
+    # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
+    # output folder, whose disk was checked for them; the recorder spills its tables there.
+    record_dir = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
     params_file = write_params_file(out_dir / "ros_params.yaml", {**params, "run_id": run_id})
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
@@ -216,7 +224,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             context=context, namespace=namespace,
                             node_name="run_recorder" if local
                             else "run_recorder_" + "_".join(roles),   # one per host
-                            record_dir=record_dir.name if local else None)
+                            record_dir=record_dir.name if local else None,
+                            spill=record_dir.name)
         executor.add_node(recorder)
         processes.start()
         started = "plant, actuator, controller in one process" if composed \

@@ -14,8 +14,8 @@ import sys
 
 from ..errors import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_OK
 from .common import add_run_arguments, params_from_args
-from .outputs import (FIGURE_MEMORY, SignalGuard, check_memory, claim_out_dir, csv_size_estimate,
-                      write_run_outputs)
+from .outputs import (SignalGuard, check_memory, claim_out_dir, csv_size_estimate,
+                      disk_needs, output_errors, working_set_bytes, write_run_outputs)
 from .progress import SimTimeProgress
 
 
@@ -42,27 +42,27 @@ def report_line(summary: dict) -> str:
     return f"diverged: {summary['diagnosis']}"
 
 
-def record_bytes_per_sample(n: int, figures: bool = True) -> int:
-    """Peak bytes per sample of ``simulate``: the record, and its copy for the figures."""
-    from ..core.recording import trajectory_columns
-    return (2 if figures else 1) * 8 * len(trajectory_columns(n))
-
-
 def main(args) -> int:
     from ..core.simulator import sample_count, simulate, summarise
 
+    from ..core.recording import trajectory_columns
+
     params = params_from_args(args)
     steps = sample_count(params["duration"], params["dt"])
-    check_memory(steps, record_bytes_per_sample(params["n"], figures=not args.no_figures),
-                 f"duration {params['duration']:g} s at dt {params['dt']:g} s",
-                 FIGURE_MEMORY if not args.no_figures else 0)
+    width = len(trajectory_columns(params["n"]))
+    check_memory(working_set_bytes(width, figures=not args.no_figures),
+                 f"duration {params['duration']:g} s at dt {params['dt']:g} s")
     out_dir = claim_out_dir(args.out, args.overwrite, csv_size_estimate(steps, params["n"]),
-                            say=lambda line: print(line, file=sys.stderr))
+                            say=lambda line: print(line, file=sys.stderr),
+                            other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag))
     progress = SimTimeProgress(f"simulate {args.config or f'example {args.example}'}",
                                params["duration"], params["dt"])
     with SignalGuard("dosc-ros simulate",
                      "stopping at the next sample and writing the outputs") as guard:
-        result = simulate(params, progress=progress, stop=guard.requested)
+        # The record goes to disk in the output folder as it grows (an unnamed file, freed
+        # when the command ends): memory stays flat however long the run.
+        with output_errors(out_dir, "the record of the simulation"):
+            result = simulate(params, progress=progress, stop=guard.requested, spill=out_dir)
         progress(result.steps, result.steps)   # where it ended: the end, or the divergence
         progress.close()
         interrupted = result.extras.get("interrupted", False)
@@ -74,6 +74,7 @@ def main(args) -> int:
         if not args.no_bag:
             from ..ros.bag import write_run_bag
             print(f"wrote {write_run_bag(out_dir, result.trajectory, params)} (rosbag2, MCAP)")
+        result.trajectory.close()
     print(report_line(summary), file=sys.stdout if result.finished else sys.stderr)
     print(f"wrote {out_dir}/trajectory.csv, summary.json"
           + ("" if args.no_figures else " and figures"))

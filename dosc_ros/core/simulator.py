@@ -18,7 +18,7 @@ import numpy as np
 from .actuator import Actuator
 from .builders import (make_controller_from_params, make_deadzone_from_params,
                        make_delay_from_params, make_plant_from_params)
-from .recording import Trajectory, error_metrics
+from .recording import Trajectory, trajectory_metrics
 
 
 def sample_time(k: int, dt: float) -> float:
@@ -70,7 +70,8 @@ class Loop:
         self.bound = params["divergence_bound"]
         self.reference = self.controller.reference
 
-    def run(self, duration: float | None = None, progress=None, stop=None) -> RunResult:
+    def run(self, duration: float | None = None, progress=None, stop=None,
+            spill=None) -> RunResult:
         """Simulate ``duration`` seconds (default ``params['duration']``).
 
         Parameters
@@ -81,13 +82,17 @@ class Loop:
             ``stop() -> bool``, asked before each sample: True ends the run there
             (a signal), keeping every sample recorded so far; the result is not
             finished and ``extras["interrupted"]`` is True.
+        spill : str or Path, optional
+            Keep the record on disk in this folder (:class:`~.recording.Trajectory`),
+            only a few chunks of it in memory: a run of any length then holds a
+            constant amount of memory.
         """
         duration = self.params["duration"] if duration is None else duration
         dt = self.dt
         steps = sample_count(duration, dt)
         plant, actuator, controller = self.plant, self.actuator, self.controller
         n = plant.n
-        traj = Trajectory(n)
+        traj = Trajectory(n, spill=spill)
         x = list(plant.x0)
         diverged_at, diagnosis = None, None
         report_every = max(1, steps // 100)
@@ -159,20 +164,18 @@ class Loop:
         return result
 
 
-def simulate(params: dict, progress=None, stop=None) -> RunResult:
+def simulate(params: dict, progress=None, stop=None, spill=None) -> RunResult:
     """Run the offline simulator for ``params`` (validated) and return the result.
 
-    ``stop`` as for :meth:`Loop.run`.
+    ``stop`` and ``spill`` as for :meth:`Loop.run`.
     """
-    return Loop(params).run(progress=progress, stop=stop)
+    return Loop(params).run(progress=progress, stop=stop, spill=spill)
 
 
 def summarise(result: RunResult, params: dict, **fields) -> dict:
     """The ``summary.json`` fields of a run."""
     from .builders import make_delay_from_params
-    traj = result.trajectory
-    metrics = error_metrics(traj.column("t"), traj.column("e"), traj.column("v"),
-                            params["duration"])
+    metrics = trajectory_metrics(result.trajectory, params["duration"])
     summary = {
         "tau": make_delay_from_params(params).describe(),
         "dt": params["dt"],

@@ -69,34 +69,40 @@ def topic_qos(mode: str) -> dict:
             "controller_status": status_qos()}
 
 
-def sample_tables(trajectory, params: dict, deadzone) -> dict:
-    """Topic key -> (fields, rows) of every array topic, from a trajectory's record."""
-    n = trajectory.n
-    data = trajectory.data
-    col = {name: i for i, name in enumerate(trajectory.columns)}
+def array_topic_fields(n: int) -> dict:
+    """Topic key -> the fields of every array topic of the bag, in the bag's order."""
+    return {"state": state_fields(n), "disturbance_truth": truth_fields(n),
+            "command": COMMAND_FIELDS, "estimates": estimate_fields(n),
+            "internals": recorded_internals_fields(n), "torque": TORQUE_FIELDS}
 
-    def block(stem):
-        return data[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
 
-    rows = len(data)
-    k = np.arange(rows, dtype=float)
-    t = data[:, col["t"]]
-    x, v, u = block("x"), data[:, col["v"]], data[:, col["u"]]
-    u_before = np.concatenate([[0.0], u[:-1]])[:rows]   # the torque over sample k - 1
+def sample_tables(columns: list[str], n: int, start: int, block: np.ndarray,
+                  u_before: float, deadzone) -> dict:
+    """Topic key -> rows of every array topic (:func:`array_topic_fields`) for trajectory
+    rows ``start..start+len(block)-1``; ``u_before`` is the torque of the row before
+    ``start`` (0 before the first sample)."""
+    col = {name: i for i, name in enumerate(columns)}
+
+    def part(stem):
+        return block[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
+
+    rows = len(block)
+    k = np.arange(start, start + rows, dtype=float)
+    t = block[:, col["t"]]
+    x, v, u = part("x"), block[:, col["v"]], block[:, col["u"]]
+    u_held = np.concatenate([[u_before], u[:-1]])[:rows]   # the torque over sample k - 1
     dv = np.array([deadzone(value) for value in v], dtype=float)
     tables = {
-        "state": (state_fields(n), np.column_stack([k, t, x, u_before])),
-        "disturbance_truth": (truth_fields(n),
-                              np.column_stack([k, t, x, block("Dtrue"), u, v])),
-        "command": (COMMAND_FIELDS, np.column_stack([k, t, v])),
-        "estimates": (estimate_fields(n), np.column_stack([k, t, block("Dhat")])),
-        "internals": (recorded_internals_fields(n),
-                      np.column_stack([k, t, v, data[:, col["yd"]], block("z"), block("mu"),
-                                       block("Dhat"), block("Wnorm")])),
-        "torque": (TORQUE_FIELDS, np.column_stack([k, t, u, v, dv])),
+        "state": np.column_stack([k, t, x, u_held]),
+        "disturbance_truth": np.column_stack([k, t, x, part("Dtrue"), u, v]),
+        "command": np.column_stack([k, t, v]),
+        "estimates": np.column_stack([k, t, part("Dhat")]),
+        "internals": np.column_stack([k, t, v, block[:, col["yd"]], part("z"), part("mu"),
+                                      part("Dhat"), part("Wnorm")]),
+        "torque": np.column_stack([k, t, u, v, dv]),
     }
-    return {key: (fields, np.ascontiguousarray(rows, dtype=np.float64))
-            for key, (fields, rows) in tables.items()}
+    return {key: np.ascontiguousarray(table, dtype=np.float64)
+            for key, table in tables.items()}
 
 
 def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = None,
@@ -107,7 +113,8 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
     ----------
     out_dir : path
         The run's output folder; an older ``bag`` there is replaced.
-    trajectory : dosc_ros.core.recording.Trajectory
+    trajectory : dosc_ros.core.recording.TrajectoryRows
+        Read block by block: the bag's memory does not grow with the run.
     params : dict
         The run's validated parameters (``dt``, ``mode``, the dead-zone).
     statuses : dict, optional
@@ -126,7 +133,8 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
     qos = topic_qos(params["mode"])
     ns = "/" + namespace.strip("/")
     dt = params["dt"]
-    tables = sample_tables(trajectory, params, make_deadzone_from_params(params))
+    deadzone = make_deadzone_from_params(params)
+    n = trajectory.n
     with Writer(tmp, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP) as bag:
         def connect(topic, msgtype, profile):
             return bag.add_connection(topic, msgtype, typestore=store,
@@ -142,19 +150,26 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         clock_type, time_type = types["rosgraph_msgs/msg/Clock"], \
             types["builtin_interfaces/msg/Time"]
         streams = []
-        for key, (fields, rows) in tables.items():
+        for key, fields in array_topic_fields(n).items():
             layout = layout_type(dim=[dim_type(label=",".join(fields), size=len(fields),
                                                stride=len(fields))], data_offset=0)
-            streams.append((connect(f"{ns}/{TOPICS[key]}", ARRAY, qos[key]), layout, rows))
-        for k in range(len(trajectory)):   # in time order: sample k's messages, its clock
-            stamp = round(tables["state"][1][k, 1] * 1e9)
-            for connection, layout, rows in streams:
-                bag.write(connection, stamp,
-                          store.serialize_cdr(array_type(layout=layout, data=rows[k]), ARRAY))
-            tick = round((k + 1) * dt * 1e9)
-            message = clock_type(clock=time_type(sec=tick // 1_000_000_000,
-                                                 nanosec=tick % 1_000_000_000))
-            bag.write(clock, tick, store.serialize_cdr(message, "rosgraph_msgs/msg/Clock"))
+            streams.append((key, connect(f"{ns}/{TOPICS[key]}", ARRAY, qos[key]), layout))
+        u_column = trajectory.columns.index("u")
+        u_before = 0.0
+        for first, block in trajectory.blocks():   # a block at a time: memory stays flat
+            tables = sample_tables(trajectory.columns, n, first, block, u_before, deadzone)
+            u_before = float(block[-1, u_column])
+            times = tables["state"][:, 1]
+            for i in range(len(block)):   # in time order: sample k's messages, its clock
+                stamp = round(times[i] * 1e9)
+                for key, connection, layout in streams:
+                    bag.write(connection, stamp, store.serialize_cdr(
+                        array_type(layout=layout, data=tables[key][i]), ARRAY))
+                tick = round((first + i + 1) * dt * 1e9)
+                message = clock_type(clock=time_type(sec=tick // 1_000_000_000,
+                                                     nanosec=tick % 1_000_000_000))
+                bag.write(clock, tick, store.serialize_cdr(message,
+                                                           "rosgraph_msgs/msg/Clock"))
         end = round(len(trajectory) * dt * 1e9)
         for role, status in (statuses or {}).items():
             if status is None:

@@ -32,7 +32,7 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Empty, Float64MultiArray, String
 
-from ..core.recording import ChunkedRows, Trajectory
+from ..core.recording import BlockTrajectory, ChunkedRows
 from ..core.simulator import sample_time
 from .base import MAX_NAMED_PUBLISHERS, count_and_log, name_foreign_publishers
 from .messages import (TOPICS, ForeignMessage, MessageError, from_run, internals_fields,
@@ -72,11 +72,15 @@ class Recorder(Node):
     record_dir : str or Path, optional
         Read the nodes' records from the files they stream there (:meth:`poll`) instead
         of subscribing to ``plant/disturbance_truth`` and ``controller/internals``.
+    spill : str or Path, optional
+        Keep the record's tables on disk in this folder, a few chunks of each in memory
+        (:class:`~dosc_ros.core.recording.ChunkedRows`): the recorder's memory then stays
+        flat however long the run (``dosc-ros run``).
     """
 
     def __init__(self, n: int, steps: int, mode: str = "lockstep", *, dt: float | None = None,
                  run_id: str = "", context=None, namespace: str = "/dosc",
-                 node_name: str = "recorder", record_dir=None):
+                 node_name: str = "recorder", record_dir=None, spill=None):
         super().__init__(node_name, namespace=namespace, context=context)
         self.n, self.steps, self.mode, self.dt = n, steps, mode, dt
         self.run_id, self.run_tag = run_id, run_tag(run_id)
@@ -86,9 +90,11 @@ class Recorder(Node):
         self.own_publishers = {}      # recorded topic -> GIDs of this run's publishers
         self._seen_foreign = {}       # recorded topic -> GIDs of the others named
         self._last_log = {}
-        # Chunked records: memory follows the samples received, not the run's length.
-        self.x = ChunkedRows(n)
-        self.truth = ChunkedRows(n + 2)
+        # Chunked records: memory follows the samples received, not the run's length (with
+        # ``spill``, a constant: the chunks go to disk).
+        self.spill = spill
+        self.x = ChunkedRows(n, spill=spill)
+        self.truth = ChunkedRows(n + 2, spill=spill)
         self.internals = None        # a ChunkedRows as wide as the first message's layout
         self.internal_labels = None
         self.last_k = {"truth": -1, "internals": -1}
@@ -195,7 +201,7 @@ class Recorder(Node):
                                       "...)")
                 return
             self.internal_labels = names
-            self.internals = ChunkedRows(len(names))
+            self.internals = ChunkedRows(len(names), spill=self.spill)
         got = self._row(msg, self.internals.width, TOPICS["internals"], self.internals)
         if got is not None:
             k, row = got
@@ -223,8 +229,12 @@ class Recorder(Node):
         return taken
 
     def close_records(self) -> None:
+        """Close the nodes' record files and free the tables (their spill files with them)."""
         for reader in self.readers.values():
             reader.close()
+        for table in (self.x, self.truth, self.internals):
+            if table is not None:
+                table.close()
 
     def on_status(self, role: str, msg) -> None:
         try:
@@ -260,66 +270,105 @@ class Recorder(Node):
 
     # -- the record --------------------------------------------------------------
     def complete_rows(self, rows: int) -> bool:
-        """Whether rows ``0..rows-1`` have their state, truth and internals."""
+        """Whether rows ``0..rows-1`` have their state, truth and internals (a row is put
+        whole and finite, or not at all)."""
         if rows <= 0:
             return True
         if self.internals is None:
             return False
-        return bool(all(np.isfinite(block).all() for _, block in self.x.blocks(rows))
-                    and all(np.isfinite(block).all() for _, block in self.truth.blocks(rows))
-                    and not np.isnan(self.internals.column(0, rows)).any())
+        return all(table.present(rows) == rows for table in (self.x, self.truth,
+                                                              self.internals))
 
     def filled_rows(self, rows: int) -> int:
         """How many of the truth and internals rows ``0..rows-1`` have arrived (both summed)."""
-        truth = int(np.isfinite(self.truth.column(0, rows)).sum())
-        internals = 0 if self.internals is None \
-            else int((~np.isnan(self.internals.column(0, rows))).sum())
-        return truth + internals
+        internals = 0 if self.internals is None else self.internals.present(rows)
+        return self.truth.present(rows) + internals
+
+    def _tables(self, rows: int):
+        """``(start, x, truth, internals)`` blocks of rows ``0..rows-1``, one chunk each."""
+        for (start, x), (_, truth), (_, internals) in zip(
+                self.x.blocks(rows), self.truth.blocks(rows), self.internals.blocks(rows)):
+            yield start, x, truth, internals
+
+    def _joined(self, start: int, x, truth, internals, dt: float) -> np.ndarray:
+        """Trajectory rows ``start..`` of one block of the three tables, in
+        :func:`~dosc_ros.core.recording.trajectory_columns` order."""
+        n = self.n
+        col = {name: i for i, name in enumerate(self.internal_labels)}
+
+        def part(stem):
+            return internals[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
+
+        yd = internals[:, col["yd"]]
+        t = np.arange(start, start + len(x)) * dt
+        return np.column_stack([t, x, yd, x[:, 0] - yd, internals[:, col["v"]], truth[:, n],
+                                part("mu"), part("z"), part("Dhat"), truth[:, :n],
+                                part("Wnorm")])
 
     def trajectory(self, rows: int, dt: float, fill_gaps: bool = False) -> tuple:
-        """The first ``rows`` rows as a :class:`Trajectory`, and the count of filled gaps.
+        """The first ``rows`` rows as a trajectory, and the count of filled gaps.
 
+        The trajectory (:class:`~dosc_ros.core.recording.BlockTrajectory`) joins the
+        tables block by block each time it is read: no copy of the run is held.
         With ``fill_gaps`` (real time), a sample the controller skipped takes the
-        previous sample's controller signals (the command the actuator held);
-        otherwise every row must be complete. ``first_gap`` is set to the first
-        filled row (None without one).
+        previous sample's controller signals (the command the actuator held), and
+        samples before the first complete one that sample's; otherwise every row
+        must be complete. ``first_gap`` is set to the first filled row (None without
+        one).
         """
         n = self.n
-        traj = Trajectory(n)
+        self.first_gap = None
         if rows == 0:
-            return traj, 0
+            return BlockTrajectory(n, 0, None), 0
         if self.internals is None:
             raise RuntimeError("recorder: no controller internals were received")
-        col = {name: i for i, name in enumerate(self.internal_labels)}
-        internals = self.internals.to_array(rows)
-        x = self.x.to_array(rows)
-        truth = self.truth.to_array(rows)
+        if not fill_gaps:
+            return BlockTrajectory(n, rows, lambda: (
+                (start, self._joined(start, x, truth, internals, dt))
+                for start, x, truth, internals in self._tables(rows))), 0
+        # Real time: a sample some topic lost (best effort) or the controller skipped
+        # takes the previous sample's values (what the loop held); counted.
         gaps = 0
-        self.first_gap = None
-        if fill_gaps:
-            # Real time: a sample some topic lost (best effort) or the controller skipped
-            # takes the previous sample's values (what the loop held); counted.
-            for k in range(rows):
-                missing = False
-                for table in (x, truth, internals):
-                    if np.isnan(table[k]).any():
-                        missing = True
-                        if k > 0:
-                            table[k] = table[k - 1]
-                gaps += missing
-                if missing and self.first_gap is None:
-                    self.first_gap = k
-            first = [np.flatnonzero(~np.isnan(t).any(axis=1)) for t in (x, truth, internals)]
-            if any(f.size == 0 for f in first):
-                return traj, gaps
-            start = max(int(f[0]) for f in first)
-            for table in (x, truth, internals):   # leading gaps: the first complete sample
-                table[:start] = table[start]
-        def block(stem):
-            return internals[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
-        z, mu, d_hat, w_norm = block("z"), block("mu"), block("Dhat"), block("Wnorm")
-        v, yd = internals[:, col["v"]], internals[:, col["yd"]]
-        for k in range(rows):
-            traj.append(k * dt, x[k], yd[k], v[k], truth[k, n], mu[k], z[k], d_hat[k],
-                        truth[k, :n], w_norm[k])
-        return traj, gaps
+        first = [None, None, None]       # each table's first row that arrived
+        for start, *tables in self._tables(rows):
+            present = [~np.isnan(table[:, 0]) for table in tables]
+            missing = ~(present[0] & present[1] & present[2])
+            gaps += int(missing.sum())
+            if self.first_gap is None and missing.any():
+                self.first_gap = start + int(np.argmax(missing))
+            for i, mask in enumerate(present):
+                if first[i] is None and mask.any():
+                    first[i] = start + int(np.argmax(mask))
+        if any(f is None for f in first):
+            return BlockTrajectory(n, 0, None), gaps
+        lead = max(first)       # rows before it take its values (the first complete sample)
+        return BlockTrajectory(n, rows, lambda: self._filled_blocks(rows, lead, dt)), gaps
+
+    def _filled_blocks(self, rows: int, lead: int, dt: float):
+        """The trajectory's blocks with gaps filled forward (:meth:`trajectory`)."""
+        carry = [None, None, None]
+        for start, *tables in self._tables(rows):
+            filled = []
+            for i, table in enumerate(tables):
+                index = np.where(~np.isnan(table[:, 0]), np.arange(len(table)), -1)
+                np.maximum.accumulate(index, out=index)
+                block = table[np.maximum(index, 0)]
+                if carry[i] is not None:
+                    block[index < 0] = carry[i]
+                else:
+                    block[index < 0] = np.nan
+                carry[i] = block[-1].copy()
+                filled.append(block)
+            stop = start + len(filled[0])
+            if stop <= lead:
+                continue
+            if start <= lead:
+                at = lead - start
+                first_row = [table[at] for table in filled]
+                for head in range(0, lead, self.x.chunk_rows):   # rows before ``lead``
+                    size = min(self.x.chunk_rows, lead - head)
+                    yield head, self._joined(head, *(np.tile(row, (size, 1))
+                                                     for row in first_row), dt)
+                filled = [table[at:] for table in filled]
+                start = lead
+            yield start, self._joined(start, *filled, dt)
