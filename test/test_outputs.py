@@ -258,12 +258,13 @@ def test_a_full_disk_is_refused_by_the_write_probe(tmp_path):
 def test_a_disk_that_fills_during_the_run_keeps_whole_files_and_no_partial_one(
         tmp_path, monkeypatch, capsys, leave, kept):
     # Another process fills the disk while the simulation runs (after the checks passed):
-    # simulate, then fill the disk to `leave` bytes free, then let the command write.
+    # simulate, then fill the disk to `leave` bytes free, then let the command write
+    # (1000k: room for the checks of the CSV, the bag, the working record and the figures).
     from dosc_ros import cli
     from dosc_ros.core import simulator
 
     real = simulator.simulate
-    with tmpfs(tmp_path / "tight", "600k") as folder:
+    with tmpfs(tmp_path / "tight", "1000k") as folder:
         def simulate_then_fill(*args, **kwargs):
             result = real(*args, **kwargs)
             fill(folder, leave)
@@ -407,10 +408,13 @@ def test_a_long_series_is_drawn_from_its_envelope_keeping_every_peak():
     assert envelope(short, short)[1] is short            # a run up to 100 s at 1 ms: as is
 
 
-def test_bench_soak_prints_rss_over_the_run(tmp_path):
-    proc = dosc_ros("bench", "soak", "--duration", 2, "--write", tmp_path / "soak")
+def test_bench_soak_prints_rss_over_the_run(tmp_path, ros_domain):
+    proc = dosc_ros("bench", "soak", "--command", "both", "--duration", 2, "--every", 1,
+                    "--write", tmp_path / "soak")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
-    assert "load average" in out and "RSS grew" in out and "bytes a row" in out
-    assert "a 24 h run at dt = 0.002 s: 43200000 rows" in out
-    assert "trajectory.csv" in out and (tmp_path / "soak" / "trajectory.csv").is_file()
+    assert "load average" in out and "RSS MB" in out
+    assert "peak RSS: simulate" in out and "peak RSS: run" in out and "controller" in out
+    assert "trajectory.csv" in out and "bytes a sample" in out and "bag/bag.mcap" in out
+    for name in ("simulate", "run"):
+        assert (tmp_path / "soak" / name / "trajectory.csv").is_file()

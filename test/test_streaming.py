@@ -286,7 +286,8 @@ def held_open(folder: Path):
     pytest.fail("simulate did not take the folder's lock within 60 s")
 
 
-def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tmp_path):
+def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tmp_path,
+                                                                              ros_domain):
     folder = tmp_path / "out"
     first = held_open(folder)
     try:
@@ -329,9 +330,14 @@ def test_a_lock_held_by_another_process_refuses_then_a_stale_lock_file_is_taken_
     finally:
         holder.release()
     # A killed command leaves its lock file, unlocked: not another run's file, taken over.
+    # So do its scratch folders (run's node records, a bag being written): removed.
     (folder / LOCK_NAME).write_text("999999999 dosc-ros simulate\n")
+    (folder / ".dosc-work-abc").mkdir()
+    (folder / ".dosc-work-abc" / "internals.f64").write_bytes(b"\0" * 64)
+    (folder / ".bag.writing").mkdir()
     assert previous_run_files(folder) == []
     proc = dosc_ros("simulate", "--example", 2, "--duration", 0.05, "--no-bag",
                     "--out", folder)
     assert proc.returncode == 0, proc.stderr
     assert not (folder / LOCK_NAME).exists()
+    assert not (folder / ".dosc-work-abc").exists() and not (folder / ".bag.writing").exists()

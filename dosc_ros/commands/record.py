@@ -13,9 +13,11 @@ the suite's ROS_DOMAIN_ID and discovery settings. Exit status: 0 finished,
 from __future__ import annotations
 
 import sys
+import tempfile
 
 from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from .common import make_out_dir
+from .outputs import WORK_PREFIX
 
 ROLES = ("plant", "actuator", "controller")
 
@@ -80,6 +82,8 @@ def main(args) -> int:
 
     namespace = "/" + args.namespace.strip("/")
     out_dir = make_out_dir(args.out)
+    # The recorder's tables go to disk here (a few chunks in memory), as in `run`.
+    work = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
@@ -91,7 +95,7 @@ def main(args) -> int:
         steps = sample_count(params["duration"], params["dt"])
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
-                            namespace=namespace, node_name="dosc_record")
+                            namespace=namespace, node_name="dosc_record", spill=work.name)
         executor.add_node(recorder)
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
@@ -116,7 +120,10 @@ def main(args) -> int:
         return EXIT_FAILED
     finally:
         executor.shutdown(timeout_sec=1.0)
+        if recorder is not None:
+            recorder.close_records()
         for node in (recorder, helper):
             if node is not None:
                 node.destroy_node()
         rclpy.try_shutdown(context=context)
+        work.cleanup()
