@@ -8,7 +8,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -21,20 +20,7 @@ from dosc_ros.core.recording import (CHUNK_ROWS, RESIDENT_CHUNKS, BlockTrajector
                                      PairwiseSum, error_metrics, trajectory_metrics)
 from dosc_ros.plotting import Envelopes, envelope
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def command(*args):
-    return [sys.executable, "-m", "dosc_ros.cli", *[str(a) for a in args]]
-
-
-def dosc_ros(*args, timeout=300):
-    return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout,
-                          cwd=REPO, env={**os.environ, "MPLBACKEND": "Agg"})
-
-
-def error_lines(proc):
-    return [line for line in proc.stderr.splitlines() if line.strip()]
+from test_outputs import REPO, command, dosc_ros, error_lines
 
 
 def pieces(rng, total, largest):

@@ -236,7 +236,7 @@ def soak_recorder(samples: int) -> None:
                       f"{disk / 1e6:11.1f}")
         held = recorder.x.nbytes + recorder.truth.nbytes + recorder.internals.nbytes
         print(f"  recorder chunks in memory: {held / 1e6:.1f} MB for {samples} samples")
-        recorder.close_records()
+        recorder.close_tables()
         recorder.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)

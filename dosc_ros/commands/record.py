@@ -122,6 +122,7 @@ def main(args) -> int:
         executor.shutdown(timeout_sec=1.0)
         if recorder is not None:
             recorder.close_records()
+            recorder.close_tables()
         for node in (recorder, helper):
             if node is not None:
                 node.destroy_node()

@@ -286,6 +286,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         executor.shutdown(timeout_sec=1.0)
         if recorder is not None:
             recorder.close_records()
+            recorder.close_tables()
             recorder.destroy_node()
         rclpy.try_shutdown(context=context)
         record_dir.cleanup()

@@ -229,9 +229,12 @@ class Recorder(Node):
         return taken
 
     def close_records(self) -> None:
-        """Close the nodes' record files and free the tables (their spill files with them)."""
+        """Close the nodes' record files (the tables stay: the trajectory reads them)."""
         for reader in self.readers.values():
             reader.close()
+
+    def close_tables(self) -> None:
+        """Free the tables (their spill files with them): the trajectory is read no more."""
         for table in (self.x, self.truth, self.internals):
             if table is not None:
                 table.close()
