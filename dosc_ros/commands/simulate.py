@@ -1,9 +1,10 @@
 """Run the controller offline (the pure-numpy core, one process).
 
-Writes trajectory.csv, summary.json and the figures to --out (a folder holding
-another run's files is refused unless --overwrite). Ctrl-C or SIGTERM stops
-the simulation at the next sample and the files of the samples so far are
-written whole (a second signal while writing is deferred). Exit status:
+Writes trajectory.csv, summary.json, the figures and the bag to --out (a folder holding
+another run's files is refused unless --overwrite, one in use by another command always);
+the record is kept on disk there while it grows, so memory does not grow with --duration.
+Ctrl-C or SIGTERM stops the simulation at the next sample and the files of the samples so
+far are written whole (a second signal while writing is deferred). Exit status:
 0 finished, 3 diverged (the data up to the divergence is kept), 2 bad input
 or an output folder that cannot take the files, 130 interrupted.
 """
@@ -43,9 +44,8 @@ def report_line(summary: dict) -> str:
 
 
 def main(args) -> int:
-    from ..core.simulator import sample_count, simulate, summarise
-
     from ..core.recording import trajectory_columns
+    from ..core.simulator import sample_count, simulate, summarise
 
     params = params_from_args(args)
     steps = sample_count(params["duration"], params["dt"])
