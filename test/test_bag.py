@@ -8,6 +8,7 @@ offered QoS, message counts) is read as the YAML file ``ros2 bag info`` reads.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -75,7 +76,9 @@ def check_bag_against_csv(out, n, deadzone):
     assert len(clock) == rows
     last = clock[-1][1].clock
     assert last.sec * 10 ** 9 + last.nanosec == round(rows * (t[1] - t[0]) * 1e9)
-    assert len(bag["/dosc/plant/start"]) == 1
+    # One start: a plain Empty (simulate, a suite without a run id), or run's, naming its run.
+    starts = bag.get("/dosc/plant/start", []) + bag.get("/dosc/plant/start_run", [])
+    assert len(starts) == 1, sorted(bag)
     return bag, rows
 
 
@@ -126,6 +129,9 @@ def test_run_writes_the_same_bag_as_simulate_with_the_statuses(ros_domain, tmp_p
     assert main(["simulate", *args, "--out", str(tmp_path / "sim")]) == 0
     deadzone = make_deadzone_from_params(load_suite_params(example_config_path(1), {}))
     run_bag, rows = check_bag_against_csv(tmp_path / "run", 3, deadzone)
+    run_id = json.loads((tmp_path / "run" / "summary.json").read_text())["run_id"]
+    ((_, start, kind),) = run_bag["/dosc/plant/start_run"]
+    assert kind == "std_msgs/msg/String" and start.data == run_id
     sim_bag = read_bag(tmp_path / "sim" / "bag")
     for topic in TOPICS:
         run_values = [list(m.data) for _, m, _ in run_bag[f"/dosc/{topic}"]]

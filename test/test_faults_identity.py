@@ -362,3 +362,115 @@ def test_the_events_executor_cannot_give_a_callback_the_publisher_gid(ros_contex
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
+
+
+# -- the start: a run's plant takes only its own run's start ---------------------------------
+def start_senders(context, executor):
+    """Another run's supervisor (a recorder of OTHER_RUN: its start names that run) and a
+    user's default-QoS ``std_msgs/Empty`` publisher (as ``ros2 topic pub --once``)."""
+    from rclpy.qos import QoSProfile
+    from std_msgs.msg import Empty
+
+    from dosc_ros.ros.recorder import Recorder
+
+    other = Recorder(3, 300, run_id=OTHER_RUN, context=context, node_name="other_run")
+    user = rclpy.create_node("user_start", namespace="/dosc", context=context)
+    empty = user.create_publisher(Empty, f"/dosc/{TOPICS['start']}", QoSProfile(depth=10))
+    for node in (other, user):
+        executor.add_node(node)
+    return other, user, empty
+
+
+def test_a_start_from_another_run_or_a_plain_empty_leaves_a_runs_plant_waiting(
+        ros_context, ros_executor):
+    """issue 9: the start carried no run id, so another suite's supervisor or a stray
+    ``ros2 topic pub`` could start a run's waiting plant. Both are now counted ``foreign``
+    and the plant waits for its own run's start."""
+    from std_msgs.msg import Empty
+
+    from dosc_ros.nodes.plant_node import PlantNode
+    from dosc_ros.ros.executors import spin_for
+    from dosc_ros.ros.recorder import Recorder
+
+    plant = PlantNode({**params(), "autostart": False, "run_id": RUN_ID}, context=ros_context)
+    own = Recorder(3, 300, run_id=RUN_ID, context=ros_context)
+    ros_executor.add_node(plant)
+    ros_executor.add_node(own)
+    other, user, empty = start_senders(ros_context, ros_executor)
+    nodes = (plant, own, other, user)
+    try:
+        assert spin_until(ros_executor, lambda: all(
+            pub.get_subscription_count() >= 1
+            for pub in (own.start_pub, other.start_pub, empty)), 10.0)
+        assert plant.state == "waiting"
+        other.send_start()
+        empty.publish(Empty())
+        assert spin_until(ros_executor, lambda: plant.counters["foreign"] == 2, 5.0), \
+            plant.counters
+        spin_for(ros_executor, 0.5)   # a start taken late would show here
+        assert plant.state == "waiting"
+        own.send_start()   # its own run's supervisor
+        assert spin_until(ros_executor, lambda: plant.state == "running", 5.0), plant.state
+        assert plant.counters["foreign"] == 2
+    finally:
+        for node in nodes:
+            ros_executor.remove_node(node)
+            node.destroy_node()
+
+
+def test_a_standalone_plant_takes_the_users_empty_start_but_not_a_runs(
+        ros_context, ros_executor):
+    """A plant without a run id (started by a user, autostart false) starts on the plain
+    default-QoS Empty; another run's start, which names that run, is not for it."""
+    from std_msgs.msg import Empty
+
+    from dosc_ros.nodes.plant_node import PlantNode
+    from dosc_ros.ros.executors import spin_for
+
+    plant = PlantNode({**params(), "autostart": False}, context=ros_context)
+    ros_executor.add_node(plant)
+    other, user, empty = start_senders(ros_context, ros_executor)
+    nodes = (plant, other, user)
+    try:
+        assert spin_until(ros_executor, lambda: other.start_pub.get_subscription_count() >= 1
+                          and empty.get_subscription_count() >= 1, 10.0)
+        other.send_start()
+        assert spin_until(ros_executor, lambda: plant.counters["foreign"] == 1, 5.0)
+        spin_for(ros_executor, 0.5)
+        assert plant.state == "waiting"
+        empty.publish(Empty())
+        assert spin_until(ros_executor, lambda: plant.state == "running", 5.0), plant.state
+    finally:
+        for node in nodes:
+            ros_executor.remove_node(node)
+            node.destroy_node()
+
+
+def test_forged_starts_before_a_runs_own_start_change_nothing(ros_context, ros_executor):
+    """In a whole run: another run's start and a plain Empty sent while the plant waits
+    are counted ``foreign`` by the plant, it still waits, and the run equals ``simulate``."""
+    from std_msgs.msg import Empty
+
+    run_params = params()
+    other, user, empty = start_senders(ros_context, ros_executor)
+    waiting_after = []
+
+    def forge(nodes):
+        plant = nodes[0]
+        assert spin_until(ros_executor, lambda: other.start_pub.get_subscription_count() >= 1
+                          and empty.get_subscription_count() >= 1, 10.0)
+        other.send_start()
+        empty.publish(Empty())
+        assert spin_until(ros_executor, lambda: plant.counters["foreign"] == 2, 5.0)
+        waiting_after.append(plant.state)
+
+    try:
+        outcome = run_in_process(run_params, ros_context, executor=ros_executor,
+                                 run_id=RUN_ID, before_start=forge)
+    finally:
+        for node in (other, user):
+            ros_executor.remove_node(node)
+            node.destroy_node()
+    assert waiting_after == ["waiting"]
+    assert_equals_simulate(outcome, run_params)
+    assert counts(outcome)["plant"]["foreign"] == 2

@@ -2,7 +2,8 @@
 
 Reads the running nodes' parameters through their parameter services, records
 the run like `dosc-ros run` does (it never starts the plant: start it with
-`ros2 topic pub --once <ns>/plant/start std_msgs/msg/Empty "{}"` or autostart),
+`ros2 topic pub --once <ns>/plant/start std_msgs/msg/Empty "{}"` or autostart; a plant
+given a `run_id` takes only `<ns>/plant/start_run` with that id, a `std_msgs/String`),
 and when the plant reports its end writes trajectory.csv, summary.json and the
 ROS 2 bag (<out>/bag, rosbag2 with MCAP storage) to --out. A recorder that joins
 a run late gets the samples the nodes' writers still hold (20 s at 1 kHz). Use
@@ -102,7 +103,8 @@ def main(args) -> int:
                             outcome=outcome.state, fault=outcome.fault, recorded_by="record")
         write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures)
         bag = write_run_bag(out_dir, result.trajectory, params,
-                            statuses=outcome.recorder_status, namespace=namespace)
+                            statuses=outcome.recorder_status, namespace=namespace,
+                            run_id=params.get("run_id", ""))
         print(f"wrote {out_dir}/trajectory.csv, summary.json, {bag}", file=sys.stderr)
         if outcome.state == "finished":
             print(report_line(summary))

@@ -271,7 +271,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                 from ..ros.bag import write_run_bag
                 bag_path = write_run_bag(out_dir, outcome.result.trajectory, params,
                                          statuses=outcome.recorder_status,
-                                         namespace=namespace)
+                                         namespace=namespace, run_id=run_id)
                 say(f"wrote {bag_path} (rosbag2, MCAP)")
     finally:
         executor.shutdown(timeout_sec=1.0)

@@ -35,13 +35,13 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from std_msgs.msg import Empty, Float64MultiArray
+from std_msgs.msg import Empty, Float64MultiArray, String
 
 from ..core.builders import make_deadzone_from_params, make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
 from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, doubles,
-                            state_fields, truth_fields)
+                            start_is_for, state_fields, truth_fields)
 from ..ros.records import TRUTH_RECORD, RecordWriter
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
@@ -95,8 +95,12 @@ class PlantNode(SuiteNode):
             torque_qos.depth = 2 * (TORQUE_LOOKAHEAD + 1)
         self.torque_sub = self.array_subscription(TOPICS["torque"], self.on_torque,
                                                   torque_qos)
+        # Two starts (docs/ros.md): a user's plain Empty for a plant without a run id, and
+        # the run id on start_run from a run's supervisor; each plant takes only its own.
         self.start_sub = self.create_subscription(Empty, TOPICS["start"], self.on_start,
                                                   self.profile("start"))
+        self.start_run_sub = self.create_subscription(String, TOPICS["start_run"],
+                                                      self.on_start_run, self.profile("start"))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_progress = time.monotonic()
         self._last_publish = time.monotonic()
@@ -143,6 +147,26 @@ class PlantNode(SuiteNode):
         return f"{ns}/{relative}"
 
     def on_start(self, _msg=None) -> None:
+        """``plant/start`` (``std_msgs/Empty``): starts a plant without a run id."""
+        self._take_start(None, TOPICS["start"])
+
+    def on_start_run(self, msg) -> None:
+        """``plant/start_run`` (``std_msgs/String``): starts the plant of the run it names."""
+        self._take_start(msg.data, TOPICS["start_run"])
+
+    def _take_start(self, start_run, topic: str) -> None:
+        """Start the loop on a start meant for this plant; count another's ``foreign``."""
+        if not start_is_for(self.run_id, start_run):
+            said = "no run id" if start_run is None else f"run id {start_run[:40]!r}"
+            wanted = (f"the start of run {self.run_id!r} on {TOPICS['start_run']}"
+                      if self.run_id else f"a std_msgs/Empty on {TOPICS['start']}")
+            self.reject("foreign", f"{topic}: a start with {said} is not this plant's "
+                                   f"(it takes {wanted})")
+            return
+        self._begin()
+
+    def _begin(self) -> None:
+        """Publish the first state (and, in real time, start the tick) once."""
         if self.state != "waiting":
             return
         self.publish_status("running", k=0, steps=self.steps)
@@ -159,7 +183,7 @@ class PlantNode(SuiteNode):
         now = time.monotonic()
         if self.state == "waiting":
             if self.params["autostart"] and self.links_ready():
-                self.on_start()
+                self._begin()
             return
         if self.state != "running" or self.mode == "realtime":
             return

@@ -14,8 +14,9 @@ labels in ``layout.dim[0].label`` (:mod:`dosc_ros.ros.messages`):
   what ``trajectory.csv`` holds; the live topic also carries u_delayed, alpha and a
   method's extras, which the record does not keep);
 - ``actuator/torque`` (k, t, u, v, Dv);
-- ``/clock`` (t_{k+1} after sample k), ``plant/start`` (at t = 0) and, for ``run``,
-  each node's last ``<role>/status``.
+- ``/clock`` (t_{k+1} after sample k), the start at t = 0 (``plant/start``, an Empty, for
+  ``simulate``; ``plant/start_run`` with the run id for ``run``, as its supervisor sent it)
+  and, for ``run``, each node's last ``<role>/status``.
 
 Written from the same record as ``trajectory.csv``, a lock-step run's bag holds the same
 numbers as ``simulate``'s. The writer is ``rosbags``; the tests read the bag back with
@@ -100,7 +101,7 @@ def sample_tables(trajectory, params: dict, deadzone) -> dict:
 
 
 def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = None,
-                  namespace: str = "/dosc") -> Path:
+                  namespace: str = "/dosc", run_id: str = "") -> Path:
     """Write ``<out_dir>/bag`` (rosbag2, MCAP) from ``trajectory``; return its path.
 
     Parameters
@@ -112,6 +113,8 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         The run's validated parameters (``dt``, ``mode``, the dead-zone).
     statuses : dict, optional
         Role -> the node's last status (``run``), written on ``<role>/status``.
+    run_id : str
+        ``run``'s id: the start is its ``plant/start_run``; empty: a ``plant/start``.
     """
     from ..core.builders import make_deadzone_from_params
 
@@ -132,9 +135,11 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
             return bag.add_connection(topic, msgtype, typestore=store,
                                       offered_qos_profiles=[bag_qos(profile)])
 
-        start = connect(f"{ns}/{TOPICS['start']}", "std_msgs/msg/Empty", qos["start"])
-        bag.write(start, 0, store.serialize_cdr(types["std_msgs/msg/Empty"](),
-                                                "std_msgs/msg/Empty"))
+        start_topic, start_type, start_msg = (
+            ("start_run", "std_msgs/msg/String", types["std_msgs/msg/String"](data=run_id))
+            if run_id else ("start", "std_msgs/msg/Empty", types["std_msgs/msg/Empty"]()))
+        start = connect(f"{ns}/{TOPICS[start_topic]}", start_type, qos["start"])
+        bag.write(start, 0, store.serialize_cdr(start_msg, start_type))
         layout_type = types["std_msgs/msg/MultiArrayLayout"]
         dim_type = types["std_msgs/msg/MultiArrayDimension"]
         array_type = types[ARRAY]

@@ -10,6 +10,9 @@ Run identity: a run started by ``dosc-ros run`` has a random ``run_id``; the
 label of each array message ends in ``|run=<run_id>`` (``"k,t,x1,x2,x3,u|run=3fa9c2d1"``)
 and each status carries ``"run_id"``, so a node tells its own run's messages
 from another suite's on the same domain and namespace (counted ``foreign``).
+A run's plant is started on ``plant/start_run`` (``std_msgs/String``, the run id); the
+plain ``plant/start`` (``std_msgs/Empty``, what ``ros2 topic pub`` sends) starts only a
+plant without a run id (:func:`start_is_for`).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ TOPICS = {
     "disturbance_truth": "plant/disturbance_truth",
     "plant_status": "plant/status",
     "start": "plant/start",
+    "start_run": "plant/start_run",
     "command": "controller/command",
     "estimates": "controller/estimates",
     "internals": "controller/internals",
@@ -159,6 +163,17 @@ def from_run(msg, tag: str) -> bool:
         return True
     label = message_label(msg)
     return label is not None and label.endswith(tag)
+
+
+def start_is_for(run_id: str, start_run) -> bool:
+    """Whether a start message may start the plant of ``run_id``.
+
+    ``start_run`` is the run id a ``plant/start_run`` carried, or None for a plain
+    ``plant/start`` (``std_msgs/Empty``, which carries none). A plant of a run (``run_id``
+    set) takes only its own run's start; a plant without one (started by a user) only the
+    plain start: a run's start is for that run's plant.
+    """
+    return start_run == (run_id or None)
 
 
 class MessageError(ValueError):

@@ -21,10 +21,11 @@
   replay of old samples; TRANSIENT_LOCAL ones get at most the writer's history.
 - **status** (``*/status``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, so a
   monitor that joins late still reads the last word of each node.
-- **start** (``plant/start``): the default profile (RELIABLE, VOLATILE, KEEP_LAST 10), so
-  ``ros2 topic pub --once /dosc/plant/start std_msgs/msg/Empty "{}"`` starts a plant run
-  (a TRANSIENT_LOCAL reader refused that volatile writer). The supervisor sends its start
-  only once the plant's reader is matched, and again while the plant still waits.
+- **start** (``plant/start``, ``plant/start_run``): the default profile (RELIABLE, VOLATILE,
+  KEEP_LAST 10), so ``ros2 topic pub --once /dosc/plant/start std_msgs/msg/Empty "{}"``
+  starts a plant without a run id (a TRANSIENT_LOCAL reader refused that volatile writer).
+  The supervisor sends its start (``plant/start_run``, the run id) only once the plant's
+  reader is matched, and again while the plant still waits.
 
 Every writer of the suite is compatible with a default-QoS reader (``ros2 topic echo``)
 and every reader of the three nodes with a default-QoS writer (``ros2 topic pub``):

@@ -113,7 +113,15 @@ class Recorder(Node):
             self.subs[f"{role}_status"] = self.create_subscription(
                 String, TOPICS[f"{role}_status"],
                 lambda msg, role=role: self.on_status(role, msg), status_qos())
-        self.start_pub = self.create_publisher(Empty, TOPICS["start"], start_qos())
+        # A run's plant takes only a start naming its run (plant/start_run); a plant
+        # without a run id the plain Empty.
+        self.start_pub = (self.create_publisher(String, TOPICS["start_run"], start_qos())
+                          if run_id else
+                          self.create_publisher(Empty, TOPICS["start"], start_qos()))
+
+    def send_start(self) -> None:
+        """Start this run's plant (it ignores a start once it runs)."""
+        self.start_pub.publish(String(data=self.run_id) if self.run_id else Empty())
 
     # -- callbacks (kept small: checks, then one copy into a row of a chunk) -------------
     def reject(self, reason: str, error, period: float = 2.0) -> None:

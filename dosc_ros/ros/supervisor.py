@@ -13,8 +13,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from std_msgs.msg import Empty
-
 from ..core.simulator import RunResult
 from .executors import spin_for, spin_until
 from .messages import TOPICS
@@ -179,7 +177,7 @@ class Supervisor:
 
     def start(self) -> None:
         self.recorder.note_own_publishers()
-        self.recorder.start_pub.publish(Empty())
+        self.recorder.send_start()
 
     def silent_node(self, plant_alive: bool = True) -> str:
         """Which node holds up the loop, from the newest sample each topic reached.
