@@ -28,6 +28,8 @@ from dosc_ros.core.simulator import simulate  # noqa: E402
 pytestmark = pytest.mark.ros
 #: Both hosts' runs are one run: the same identity (each refuses another run's messages).
 RUN_ID = "13a1b2c3d4e5f607"
+#: The lock-step run's length across the link (seconds, as given on the command line).
+DURATION = "0.3"
 RUN_ARGS = ["--example", "1", "--tau", "0.1", "--no-figures", "--no-bag",
             "--discovery-timeout", "60", "--run-id", RUN_ID]
 
@@ -101,11 +103,11 @@ def stop(proc):
 def test_lockstep_across_two_hosts_equals_simulate(ros_domain, two_hosts, tmp_path):
     procs = {}
     try:
-        # 3 s, not less: host b's run must see the loop start before host a's plant ends it
-        # (a 0.3 s loop once ended first, and b reported its links unmatched; docs/ros.md).
-        procs["a"] = start_on(two_hosts, "a", ["run", *RUN_ARGS, "--duration", "3",
+        # A short loop may end before host b's supervisor has seen every link matched: b
+        # takes the plant's status as the start (test/test_host_without_plant.py).
+        procs["a"] = start_on(two_hosts, "a", ["run", *RUN_ARGS, "--duration", DURATION,
                                                "--nodes", "plant,actuator"], tmp_path / "a")
-        procs["b"] = start_on(two_hosts, "b", ["run", *RUN_ARGS, "--duration", "3",
+        procs["b"] = start_on(two_hosts, "b", ["run", *RUN_ARGS, "--duration", DURATION,
                                                "--nodes", "controller"], tmp_path / "b")
         outputs = {side: proc.communicate(timeout=240) for side, proc in procs.items()}
         for side, proc in procs.items():
@@ -113,7 +115,7 @@ def test_lockstep_across_two_hosts_equals_simulate(ros_domain, two_hosts, tmp_pa
         assert "started plant, actuator (pids" in outputs["a"][1]
         assert "started controller (pids" in outputs["b"][1]
         params = load_suite_params(example_config_path(1), {"tau.offset": 0.1,
-                                                            "duration": 3.0})
+                                                            "duration": float(DURATION)})
         reference = simulate(params).trajectory.data
         for side in ("a", "b"):   # each host recorded the whole loop
             header, data = read_csv(tmp_path / side / "trajectory.csv")

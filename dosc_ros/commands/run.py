@@ -229,7 +229,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
         progress = None if quiet else SimTimeProgress(
             f"run {params['mode']}", params["duration"], params["dt"])
-        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress)
+        # A host without the plant takes the plant's status as the start: it sends none.
+        plant_here = "plant" in roles
+        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
+                                plant_here=plant_here)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:
@@ -238,9 +241,13 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             say(f"dosc-ros run: error: {exc}")
             start_failed = True
         else:
-            supervisor.start()
+            if plant_here:
+                supervisor.start()
+            else:
+                say(f"the plant node (on another host) started the loop: its status said "
+                    f"{supervisor.joined_at} when this host joined")
             try:
-                outcome = supervisor.run()
+                outcome = supervisor.run(send_start=plant_here)
             finally:
                 if progress is not None:
                     progress.close()

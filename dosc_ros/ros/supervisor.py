@@ -20,6 +20,8 @@ from .messages import TOPICS
 
 #: Seconds after which a start the plant has not acted on is sent again (it ignores repeats).
 START_RESEND = 1.0
+#: The plant's states once its loop has started.
+STARTED_STATES = ("running", "finished", "diverged", "stalled")
 
 
 class SuiteError(RuntimeError):
@@ -91,10 +93,19 @@ class Supervisor:
         ``alive() -> (name, message) | None``: a child process that ended (entry script).
     progress : callable, optional
         ``progress(k, steps)``: samples recorded so far (a terminal's progress bar).
+    plant_here : bool
+        Whether the plant runs on this host (default). A host without it (``run --nodes
+        controller``) never starts the loop: the plant's host does, and this one takes
+        the plant's status of its own run, once it says running or later, as the start
+        (the loop was matched, since the plant started) and its final one as the end, so
+        a short loop that ended before this host saw every link matched is still recorded.
     """
 
-    def __init__(self, recorder, executor, params: dict, alive=None, progress=None):
+    def __init__(self, recorder, executor, params: dict, alive=None, progress=None,
+                 plant_here: bool = True):
         self.recorder = recorder
+        self.plant_here = plant_here
+        self.joined_at = None   # a host without the plant: the plant's state when it joined
         self.progress = progress   # progress(k, steps) every check of the run loop
         self.executor = executor
         self.params = params
@@ -157,20 +168,42 @@ class Supervisor:
                                                         for name in twice))
         return "; ".join(found) or None
 
+    def plant_state(self) -> str | None:
+        """The state of the plant's newest status of this run (None before one)."""
+        return (self.recorder.status["plant"] or {}).get("state")
+
     def wait_for_discovery(self, timeout: float) -> None:
         """Spin until the loop is matched; raise :class:`SuiteError` naming what is missing,
-        :class:`ForeignSuiteError` if another suite shares the domain and namespace."""
+        :class:`ForeignSuiteError` if another suite shares the domain and namespace.
+
+        Without the plant here: until the plant's status says it started (or ended).
+        """
         foreign = [None]
 
         def ready():
             foreign[0] = self.foreign_suite()
-            return foreign[0] is not None or (self.alive() is None and not self.missing_links())
+            if foreign[0] is not None:
+                return True
+            if self.alive() is not None:
+                return False
+            if not self.plant_here:
+                return self.plant_state() in STARTED_STATES
+            return not self.missing_links()
         spin_until(self.executor, ready, timeout, check_every=0.05)
         if foreign[0] is not None:
             raise ForeignSuiteError(self.recorder.get_namespace(), foreign[0])
         dead = self.alive()
         if dead is not None:
             raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}")
+        if not self.plant_here:
+            self.joined_at = self.plant_state()
+            if self.joined_at not in STARTED_STATES:
+                # The plant's host starts the loop once every node's links are matched.
+                raise SuiteError(
+                    f"the plant node (on another host) did not start the loop within "
+                    f"{timeout:g} s (its status: {self.joined_at or 'none received'}); "
+                    "still missing here: " + ("; ".join(self.missing_links()) or "nothing"))
+            return
         missing = self.missing_links()
         if missing:
             raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
@@ -223,7 +256,7 @@ class Supervisor:
                         and time.monotonic() - start_sent > START_RESEND:
                     self.start()   # plant/start is volatile: say it again until it is heard
                     start_sent = time.monotonic()
-                if pstate in ("running", "finished", "diverged", "stalled"):
+                if pstate in STARTED_STATES:
                     plant_started = True
                 if pstate in ("finished", "diverged"):
                     state = pstate
@@ -310,6 +343,10 @@ class Supervisor:
                 # The loop ran further than the recorder received: say so, never hide it.
                 fault = (f"recorder received only samples 0..{rows - 1} of {wanted} "
                          f"(newest per topic: {rec.last_k}); trajectory truncated")
+                if self.joined_at is not None and self.joined_at != "running":
+                    fault += (f" (this host joined after the plant's run had ended: its "
+                              f"first plant status said {self.joined_at}; the other "
+                              "nodes' writers keep the last samples)")
                 diagnosis = fault if state != "diverged" else f"{diagnosis}; {fault}"
                 state = "incomplete"
         traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
