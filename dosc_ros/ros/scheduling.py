@@ -76,6 +76,26 @@ def fifo_refusal() -> str | None:
         return str(getattr(exc, "strerror", None) or exc)
 
 
+def reset_fifo() -> None:
+    """Every thread of this process back to the default class (undoes ``fifo``; a test
+    that ran its in-process loop under the suite's scheduling)."""
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError):
+            pass   # a thread that ended meanwhile, or no scheduler call here
+
+
+def default_class() -> None:
+    """This (new) process in the default class: a ``preexec_fn`` for a child started from a
+    ``SCHED_FIFO`` thread, which would otherwise inherit the class through ``exec``; a
+    node then applies its own settings (:func:`tune_process`)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
 def tune_process(role: str, what=None) -> list[str]:
     """Apply ``what`` (default :func:`requested`) to this process; one line per setting."""
     what = requested() if what is None else tuple(what)
