@@ -119,6 +119,8 @@ class Probe:
     def wait_sample(self, k: int, run: Run, timeout: float = 60.0) -> None:
         ok = spin_until(self.executor, lambda: self.k >= k or run.proc.poll() is not None,
                         timeout)
+        if run.proc.poll() is not None:
+            run.finish()   # it ended: its whole stderr says why
         assert ok and run.proc.poll() is None, (self.k, run.err)
 
     def counters(self, role):
