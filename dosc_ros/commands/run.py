@@ -229,7 +229,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
         progress = None if quiet else SimTimeProgress(
             f"run {params['mode']}", params["duration"], params["dt"])
-        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress)
+        # A host without the plant takes the plant's status as the start: it sends none.
+        plant_here = "plant" in roles
+        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
+                                plant_here=plant_here)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:
@@ -238,9 +241,13 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             say(f"dosc-ros run: error: {exc}")
             start_failed = True
         else:
-            supervisor.start()
+            if plant_here:
+                supervisor.start()
+            else:
+                say(f"the plant node (on another host) started the loop: its status said "
+                    f"{supervisor.joined_at} when this host joined")
             try:
-                outcome = supervisor.run()
+                outcome = supervisor.run(send_start=plant_here)
             finally:
                 if progress is not None:
                     progress.close()
@@ -271,7 +278,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                 from ..ros.bag import write_run_bag
                 bag_path = write_run_bag(out_dir, outcome.result.trajectory, params,
                                          statuses=outcome.recorder_status,
-                                         namespace=namespace)
+                                         namespace=namespace, run_id=run_id)
                 say(f"wrote {bag_path} (rosbag2, MCAP)")
     finally:
         executor.shutdown(timeout_sec=1.0)
