@@ -101,16 +101,17 @@ def main(argv=None) -> int:
             print(f"{command}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
     finally:
+        if argv is None:
+            # The process is ending with its status decided and its files whole: a late
+            # signal (even while the folder lock is released) must not turn that into a
+            # traceback or a death by signal.
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, signal.SIG_IGN)
         # A command holds its output folder's lock until it ends (commands.outputs).
         outputs = sys.modules.get("dosc_ros.commands.outputs")
         if outputs is not None:
             outputs.release_out_dirs()
-        if argv is None:
-            # The process is ending with its status decided and its files whole: a late
-            # signal must not turn that into a traceback or a death by signal.
-            for signum in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(signum, signal.SIG_IGN)
-        else:
+        if argv is not None:
             signal.signal(signal.SIGTERM, previous_sigterm)
 
 

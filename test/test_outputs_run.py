@@ -75,11 +75,11 @@ def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, 
     out = tmp_path / "run"
     proc = start_run(out)
     try:
-        first = read_until(proc, "pids", 60)
-        assert "pids" in first, first
+        first = read_until(proc, "loop started", 60)
+        assert "pids" in first and "loop started" in first, first
         # Let the loop run a while (the trajectory grows), then Ctrl-C and keep signalling
         # through the nodes' stop and the writing of the files.
-        time.sleep(4.0)
+        time.sleep(2.0)
         proc.send_signal(first_signal)   # SIGHUP: the terminal was closed
         sent = hammer(proc)
         rest = proc.stderr.read()

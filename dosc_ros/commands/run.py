@@ -20,6 +20,7 @@ import secrets
 import signal
 import sys
 import tempfile
+import time
 
 from ..errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
                       CommandLineError)
@@ -228,6 +229,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             spill=record_dir.name)
         executor.add_node(recorder)
         processes.start()
+        started_at = time.monotonic()
         started = "plant, actuator, controller in one process" if composed \
             else ", ".join(processes.roles)
         say(f"started {started} (pids {processes.pids}) in {namespace}, "
@@ -252,6 +254,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         else:
             if plant_here:
                 supervisor.start()
+                say(f"loop started ({time.monotonic() - started_at:.1f} s after the nodes)")
             else:
                 say(f"the plant node (on another host) started the loop: its status said "
                     f"{supervisor.joined_at} when this host joined")
