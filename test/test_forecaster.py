@@ -102,6 +102,30 @@ def test_the_back_test_falls_back_to_the_hold_while_the_forecast_is_worse():
     assert active[59.0]
 
 
+def test_each_new_origins_forecast_is_cross_faded_in():
+    # Successive origins' forecasts differ (new sample, refit): read without the fade the
+    # forecast 2 s ahead jumps at every origin; with it, it moves by about the signal's own
+    # change per millisecond.
+    noise = np.random.default_rng(4).normal(size=400)
+
+    def signal(t):
+        return np.array([math.sin(1.3 * t) + 0.5 * math.sin(2.9 * t)
+                         + 1e-3 * noise[int(t / 0.1 + 1e-9)]])
+    forecaster = ARForecaster(1, order=6, lag=0.05)
+    faded, unfaded = [], []
+    for t in feed(forecaster, signal, 30.0, every=1):
+        if t < 15.0:
+            continue
+        assert forecaster.weight[0] == 1.0
+        faded.append(forecaster.forecast(t, [t + 2.0], np.zeros(1))[0, 0])
+        previous, forecaster.previous = forecaster.previous, None
+        unfaded.append(forecaster.forecast(t, [t + 2.0], np.zeros(1))[0, 0])
+        forecaster.previous = previous
+    faded_steps, unfaded_steps = np.abs(np.diff(faded)), np.abs(np.diff(unfaded))
+    assert unfaded_steps.max() > 0.05, unfaded_steps.max()
+    assert faded_steps.max() < 0.01, faded_steps.max()      # the signal moves ~0.0015 / ms
+
+
 def test_without_enough_origins_every_channel_holds():
     forecaster = ARForecaster(3, order=6, backtest_origins=20)
     list(feed(forecaster, three_channels, 2.5))
@@ -267,7 +291,9 @@ def test_the_default_basis_is_the_whole_pattern_for_any_order():
     assert PredictorSettings(k=(3.0, 3.0), eps=(0.02,)).mask() is None
 
 
-def test_the_forecaster_starts_again_when_the_identification_phase_ends():
+def test_the_forecaster_starts_with_the_closed_loop():
+    # No samples while the identification phase runs: a forecast in use when the loop closes
+    # would be dropped there at once (the jump gave |v| = 94-872 at t = 6 s on Example 2).
     from dosc_ros.core.builders import make_controller_from_params
     params = load_suite_params(example_config_path(2).parent / "predictor_example2.yaml", {
         "predictor.identification_time": 1.0, "tau.offset": 1.0, "tau.amplitude": 0.0})
@@ -279,6 +305,6 @@ def test_the_forecaster_starts_again_when_the_identification_phase_ends():
         controller.command(t, [0.01 * math.sin(t), 0.01 * math.cos(t), 0.0])
         controller.advance(0.001)
         counts[k] = controller.forecaster.count
-    assert counts[999] == 10          # samples at 0, 0.1, ..., 0.9 s
+    assert counts[999] == 0
     assert counts[1000] == 1          # the closed loop's first sample
     assert counts[1299] == 3

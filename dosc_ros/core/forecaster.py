@@ -21,7 +21,13 @@ the predictor when ``d`` does not share the reference's period.
 5. the forecast is read between its samples by cubic (Catmull-Rom) interpolation, shifted
    so that it starts at the current (unsampled) estimate, and advanced by the
    observer's lag ``1 / l`` (``F_hat`` is ``F`` through ``l / (s + l)``, about
-   ``F`` delayed by ``1 / l``), which adds about ``1 / l`` times its slope.
+   ``F`` delayed by ``1 / l``), which adds about ``1 / l`` times its slope;
+6. each new origin's forecast is cross-faded in: over the sample period after
+   an origin the forecast read is ``(1 - lam) g_previous + lam g_new``, ``lam``
+   rising linearly from 0 to 1, so that the forecast moves continuously in time.
+   Successive origins' forecasts differ (a new sample, a refit), and a jump in
+   the modelled residual over the whole horizon is a jump in the prediction,
+   which the DSC's filters turn into a command spike.
 
 It sees only the observer's estimates (admissible). Pure numpy.
 """
@@ -107,6 +113,7 @@ class ARForecaster:
         self.coefficients = None            # (channels, order + 1): constant, a_1..a_p
         self.knot_time = None               # time of the forecast's first knot (the origin)
         self.knots = None                   # (knots, channels): the forecast at origin + j T
+        self.previous = None                # (knot_time, knots) of the origin before, or None
         self.pending = deque()              # (target sample index, AR value, hold value)
         self.errors = deque(maxlen=self.backtest_origins)   # (AR sq. error, hold sq. error)
         self.active = np.zeros(self.channels, dtype=bool)
@@ -152,6 +159,7 @@ class ARForecaster:
         if self.coefficients is None:
             self.knots = None
             return True
+        self.previous = None if self.knots is None else (self.knot_time, self.knots)
         steps = int(math.ceil((horizon + self.lag) / self.sample_period - 1e-9)) + 3
         # Knot 0 is the previous sample, knot 1 this one (the origin), then the forecast.
         self.knot_time = t - self.sample_period
@@ -216,7 +224,8 @@ class ARForecaster:
         Channels whose forecast is in use: the interpolated forecast ``g``,
         shifted to start at ``current`` and advanced by the lag:
         ``current + w (g(s + lag) - g(t))``, ``w`` the channel's blend weight (1 once
-        blended in). The others: ``current`` (the hold).
+        blended in). The others: ``current`` (the hold). Within a sample period of
+        the newest origin ``g`` is cross-faded from the previous origin's forecast.
         """
         times = np.asarray(times, dtype=float)
         current = np.asarray(current, dtype=float)
@@ -224,16 +233,25 @@ class ARForecaster:
         if not self.any_active:
             return out
         active = np.flatnonzero(self.weight)
-        start = self._interpolate(np.array([t]), active)[0]
-        out[:, active] += self.weight[active] * (
-            self._interpolate(times + self.lag, active) - start)
+        read = np.concatenate([[t], times + self.lag])
+        g = self._interpolate(read, active, self.knot_time, self.knots)
+        # The newest origin is knot 1; its forecast takes over linearly over one period.
+        fade = (t - self.knot_time) / self.sample_period - 1.0
+        if self.previous is not None and fade < 1.0:
+            fade = max(fade, 0.0)
+            g = fade * g + (1.0 - fade) * self._interpolate(read, active, *self.previous)
+        out[:, active] += self.weight[active] * (g[1:] - g[0])
         return out
 
-    def _interpolate(self, times: np.ndarray, columns: np.ndarray) -> np.ndarray:
-        """Catmull-Rom cubic through the knots at ``times`` (held beyond the last knot)."""
-        knots = self.knots[:, columns]
+    def _interpolate(self, times: np.ndarray, columns: np.ndarray, knot_time: float,
+                     knots: np.ndarray) -> np.ndarray:
+        """Catmull-Rom cubic through ``knots`` (the first at ``knot_time``) at ``times``.
+
+        Held beyond the last knot.
+        """
+        knots = knots[:, columns]
         last = knots.shape[0] - 1
-        position = np.clip((times - self.knot_time) / self.sample_period, 0.0, last)
+        position = np.clip((times - knot_time) / self.sample_period, 0.0, last)
         i = np.minimum(np.floor(position).astype(int), max(last - 1, 0))
         u = (position - i)[:, None]
         p0 = knots[np.maximum(i - 1, 0)]

@@ -427,7 +427,6 @@ class PredictorController:
         self.committed.reset()
         if self.forecaster is not None:
             self.forecaster.reset()
-        self._identified = False       # the last sample was in the identification phase
         self.omega = None              # omega_2..omega_n
         self.f_filtered = None         # oracle: f(x) through the observer's filter
         self._held = None
@@ -506,12 +505,10 @@ class PredictorController:
             theta = self.rls.theta
         sigma = arrival_time(self.delay, t)
         identifying = s.identification and t < s.identification_time
-        if self.forecaster is not None:
-            if self._identified and not identifying:
-                # The loop closes: the residual's dynamics under the open-loop multisine say
-                # little about the closed loop's, so the forecaster starts again from here.
-                self.forecaster.reset()
-            self._identified = identifying
+        if self.forecaster is not None and not identifying:
+            # The forecaster starts with the closed loop: the residual under the open-loop
+            # multisine says little about the closed loop's, and a forecast in use when the
+            # loop closes would be dropped at once, a jump in the prediction (a command spike).
             self.forecaster.observe(t, delta, sigma - t)
         P, sigma, horizon, steps = self.predict(t, x, theta, delta, model, sigma)
         residual = self.residual_at(t, sigma, delta)
