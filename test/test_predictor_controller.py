@@ -206,8 +206,7 @@ def _run_with_held_samples(applied_input: str, hold_rate: float, seed: int = 1,
                                         make_plant_from_params)
 
     # The configuration this study was made with: the residual held, the generic basis
-    # (the shipped file now forecasts the residual, which diverges at dt = 10 ms:
-    # docs/predictor_results.md).
+    # (the shipped file now forecasts the residual; docs/predictor_results.md).
     params = load_suite_params(CONFIG / "predictor_example2.yaml", {
         "dt": 0.01, "tau.offset": 2.0, "tau.amplitude": 0.0, "duration": 30.0,
         "predictor.applied_input": applied_input, **HELD_RESIDUAL})

@@ -9,7 +9,13 @@ For a strict-feedback plant ``x_i' = x_{i+1} + F_i`` (``i < n``),
 so ``F_hat_i' = l (F_i - F_hat_i)``: ``F_hat`` is ``F`` through the first-order
 filter ``l / (s + l)``. The same filter is applied to the state
 (``x_f' = l (x - x_f)``), so that a model fitted to ``F_hat`` sees regressors
-with the same lag. Forward Euler over each sample, inputs held.
+with the same lag. Forward Euler over each sample, inputs held, except the chain
+term ``x_{i+1}`` of ``xi_i'`` (``i < n``): it moves within the sample, and its
+integral is taken by the trapezoid once the next state is measured. With it held
+at the sample's start, ``F_hat_i`` would absorb ``dt / 2`` times ``x_{i+1}'``,
+which for ``i = n - 1`` holds the applied torque: an estimate that echoes the torque
+into the predictor's model (which amplifies it over the horizon; Example 2
+diverged at dt = 15-20 ms by that echo).
 """
 
 from __future__ import annotations
@@ -51,18 +57,38 @@ class LumpedObserver:
         """Uninitialised: the first :meth:`estimate` sets ``xi = x_f = x``."""
         self.xi = None
         self.x_filtered = None
+        self.pending = None     # (span, x at its start) of the steps since the last state
 
     def estimate(self, x: np.ndarray) -> np.ndarray:
-        """``F_hat`` at the current state ``x`` (initialising on the first call)."""
+        """``F_hat`` at a newly measured state ``x`` (initialising on the first call).
+
+        Completes the trapezoid of the chain terms over the steps since the last
+        measured state: ``xi_i += span / 2 (x_{i+1} - x_{i+1, start})``.
+        """
         if self.xi is None:
             self.xi = np.array(x, dtype=float)
             self.x_filtered = np.array(x, dtype=float)
+        elif self.pending is not None:
+            span, start = self.pending
+            self.xi[:-1] += 0.5 * span * (np.asarray(x[1:], dtype=float) - start[1:])
+        self.pending = None
+        return self.held_estimate(x)
+
+    def held_estimate(self, x: np.ndarray) -> np.ndarray:
+        """``F_hat`` with ``x`` the state held since the last measurement (a sub-step)."""
         return self.gain * (x - self.xi)
 
     def advance(self, x: np.ndarray, f_hat: np.ndarray, u_applied: float, dt: float) -> None:
-        """One Euler step of ``xi`` and ``x_f`` over ``dt`` with ``x`` and ``u_a`` held."""
+        """One Euler step of ``xi`` and ``x_f`` over ``dt`` with ``x`` and ``u_a`` held.
+
+        The chain terms' trapezoid is completed by the next :meth:`estimate`.
+        """
         rate = np.empty(self.n)
         rate[:-1] = x[1:]
         rate[-1] = self.b * u_applied
         self.xi = self.xi + dt * (rate + f_hat)
         self.x_filtered = self.x_filtered + dt * self.gain * (x - self.x_filtered)
+        if self.pending is None:
+            self.pending = (dt, np.array(x, dtype=float))
+        else:
+            self.pending = (self.pending[0] + dt, self.pending[1])

@@ -457,6 +457,18 @@ def _rule_predictor(p):
     if gain is not None and dt is not None and gain * dt >= 1:
         return "predictor.observer_gain", (f"l * dt = {gain * dt:g} must be < 1 (forward "
                                            "Euler of the observer over one sample)")
+    gamma, g0 = p.get("predictor.rls_gamma"), p.get("predictor.rls_initial_covariance")
+    beta = p.get("predictor.rls_forgetting", 0.0)
+    learns = p.get("method") == "predictor"     # the oracle has no least squares
+    if learns and None not in (gamma, g0, dt) and dt * gamma * g0 >= 1 + dt * beta:
+        # Gamma+ = (1 + dt beta) Gamma - dt gamma (Gamma phi)(Gamma phi)^T stays positive
+        # definite only while dt gamma phi^T Gamma phi < 1 + dt beta; at the first sample
+        # phi^T Gamma phi >= g0 in a row with the constant regressor: this much is needed.
+        return "predictor.rls_initial_covariance", (
+            f"dt * rls_gamma * rls_initial_covariance = {dt * gamma * g0:g} must be < 1 + dt * "
+            f"rls_forgetting = {1 + dt * beta:g} (forward Euler of the least squares' "
+            f"covariance over one sample; at dt = {dt:g} s take rls_initial_covariance < "
+            f"{(1 + dt * beta) / (dt * gamma):g})")
     mask, n = p.get("predictor.regressor_mask"), p.get("n")
     if mask is not None and n is not None and list(mask) != [-1.0]:
         values = list(mask)
@@ -477,6 +489,12 @@ def _rule_predictor(p):
             return "predictor.ar_refit_period", (f"must be >= predictor.ar_sample_period "
                                                  f"({period}), got "
                                                  f"{p['predictor.ar_refit_period']!r}")
+        forecasts = p.get("method") in ("predictor", "predictor-true-f")
+        if forecasts and dt is not None and (round(period / dt) < 1 or abs(
+                period / dt - round(period / dt)) > 1e-6 * period / dt):
+            return "predictor.ar_sample_period", (
+                f"must be a whole number of samples of dt = {dt:g} s (the AR model assumes "
+                f"equally spaced samples), got {period!r}")
         if round(p["predictor.ar_window"] / period) < p["predictor.ar_order"] + 2:
             return "predictor.ar_window", (f"must hold at least ar_order + 2 = "
                                            f"{p['predictor.ar_order'] + 2} samples of "

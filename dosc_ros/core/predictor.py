@@ -593,7 +593,7 @@ class PredictorController:
         gain = self.settings.observer_gain
         for step in range(steps):
             if step:
-                f_hat = self.observer.estimate(x)
+                f_hat = self.observer.held_estimate(x)
                 if not self.oracle:
                     phi = self.rls.regressors(self.observer.x_filtered)
             self.observer.advance(x, f_hat, u_applied, h)
