@@ -126,6 +126,25 @@ def test_each_new_origins_forecast_is_cross_faded_in():
     assert faded_steps.max() < 0.01, faded_steps.max()      # the signal moves ~0.0015 / ms
 
 
+def test_the_cross_fade_on_one_grid_equals_the_two_forecasts_mixed():
+    # On the same sample grid the previous origin's knots are mixed into the new ones (one
+    # interpolation); off the grid both forecasts are interpolated and mixed. The same
+    # numbers up to the effect of moving the previous grid by 1e-9 s.
+    forecaster = ARForecaster(3, order=6, lag=0.05)
+    worst = 0.0
+    for t in feed(forecaster, three_channels, 20.0, every=7):
+        if t < 15.0:
+            continue
+        times = t + np.linspace(0.0, 2.0, 50)
+        aligned = forecaster.forecast(t, times, np.zeros(3))
+        knot_time, knots = forecaster.previous
+        forecaster.previous = (knot_time + 1e-9, knots)
+        mixed = forecaster.forecast(t, times, np.zeros(3))
+        forecaster.previous = (knot_time, knots)
+        worst = max(worst, float(np.max(np.abs(aligned - mixed))))
+    assert worst < 1e-7, worst
+
+
 def test_without_enough_origins_every_channel_holds():
     forecaster = ARForecaster(3, order=6, backtest_origins=20)
     list(feed(forecaster, three_channels, 2.5))

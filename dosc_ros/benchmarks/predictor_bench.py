@@ -11,7 +11,9 @@ phase; Example 2 with its disturbances moved; the true-f bound) on at most
 :data:`DISTURBANCE_SETS` at each delay, for one configuration (default
 ``config/predictor_example2.yaml``), and prints the tracking error, the verdict and
 max |v| overall and after t = 2 tau.
-`realtime` runs the predictor as the three ROS node processes in real time
+`noise` gives the forecaster white noise through the observer's lag and prints the
+back-test's figures (forecast, hold and mean squared errors, share of origins using the
+forecast). `realtime` runs the predictor as the three ROS node processes in real time
 (Example 2, identification phase, tau = 2 s) at each of --rates and prints
 the missed / late samples, the controller's skipped samples, the latency and
 the tracking error beside the offline simulator's at the same sample period,
@@ -273,9 +275,52 @@ def forecast_cases(config: str, sets, taus, method: str, duration: float,
             for name in sets for tau in taus]
 
 
+def white_noise_backtest(seed: int, gain: float = 20.0, dt: float = 0.001,
+                         horizon: float = 2.0, duration: float = 600.0) -> dict:
+    """The forecaster on white noise seen through the observer's lag ``l / (s + l)``.
+
+    Unit-intensity white noise is filtered as the observer filters ``F`` (forward Euler
+    at ``dt``) and given to :class:`ARForecaster` with the shipped settings; returns the
+    mean squared errors ``N = ceil(horizon / 0.1)`` samples ahead of its forecast, of the
+    hold and of the signal's mean (0), the variance, the lag-1 correlation of the 0.1 s
+    samples and the share of origins at which the back-test used the forecast.
+    """
+    from ..core.forecaster import ARForecaster
+    rng = np.random.default_rng(seed)
+    steps = int(round(duration / dt))
+    noise = rng.normal(size=steps) / np.sqrt(dt)
+    forecaster = ARForecaster(1, lag=1.0 / gain)
+    every = int(round(forecaster.sample_period / dt))
+    ahead = int(np.ceil(horizon / forecaster.sample_period - 1e-9))
+    value, samples, pending, errors, used = 0.0, [], {}, [], []
+    for k in range(steps):
+        if k % every == 0:
+            forecaster.observe(k * dt, [value], horizon)
+            index = len(samples)
+            samples.append(value)
+            if index in pending:
+                forecast, hold = pending.pop(index)
+                errors.append(((forecast - value) ** 2, (hold - value) ** 2, value ** 2))
+            if forecaster.knots is not None:
+                pending[index + ahead] = (float(forecaster.knots[1 + ahead, 0]), value)
+            if len(forecaster.errors) == forecaster.backtest_origins:
+                used.append(bool(forecaster.active[0]))
+        value += dt * gain * (noise[k] - value)
+    errors = np.array(errors[forecaster.backtest_origins:])
+    series = np.array(samples[100:])
+    return {"seed": seed, "variance": float(series.var()),
+            "lag1_correlation": float(np.corrcoef(series[:-1], series[1:])[0, 1]),
+            "ahead": ahead, "ar_mse": float(errors[:, 0].mean()),
+            "hold_mse": float(errors[:, 1].mean()), "mean_mse": float(errors[:, 2].mean()),
+            "ar_over_hold": float(errors[:, 0].mean() / errors[:, 1].mean()),
+            "forecast_used_share": float(np.mean(used))}
+
+
 def add_arguments(parser) -> None:
-    parser.add_argument("what", choices=("cost", "cases", "realtime", "forecast"),
-                        help="which benchmark (forecast: issue 10's disturbance sets)")
+    parser.add_argument("what", choices=("cost", "cases", "realtime", "forecast", "noise"),
+                        help="which benchmark (forecast: issue 10's disturbance sets; noise: "
+                             "the forecaster's back-test on white noise through the "
+                             "observer's lag)")
     parser.add_argument("--config", type=str, default=None,
                         help="forecast: the configuration (default "
                              "config/predictor_example2.yaml); cost: a configuration to "
@@ -313,6 +358,10 @@ def main(args) -> int:
                                    config=args.config, overrides=overrides)
             figures["config"] = args.config
             print(json.dumps(figures))
+        return 0
+    if args.what == "noise":
+        for seed in (1, 2, 3):
+            print(json.dumps(white_noise_backtest(seed)), flush=True)
         return 0
     if args.what == "realtime":
         out = Path(args.out or "results/predictor_realtime")

@@ -234,12 +234,26 @@ class ARForecaster:
             return out
         active = np.flatnonzero(self.weight)
         read = np.concatenate([[t], times + self.lag])
-        g = self._interpolate(read, active, self.knot_time, self.knots)
+        knots = self.knots
         # The newest origin is knot 1; its forecast takes over linearly over one period.
         fade = (t - self.knot_time) / self.sample_period - 1.0
         if self.previous is not None and fade < 1.0:
             fade = max(fade, 0.0)
-            g = fade * g + (1.0 - fade) * self._interpolate(read, active, *self.previous)
+            before_time, before = self.previous
+            if abs(before_time + self.sample_period - self.knot_time) \
+                    <= 1e-9 * self.sample_period:
+                # The same grid one knot later: the cubic is linear in its knots, so one
+                # interpolation of the mixed knots (the previous held past its last).
+                aligned = before[np.minimum(np.arange(1, knots.shape[0] + 1),
+                                            before.shape[0] - 1)]
+                knots = fade * knots + (1.0 - fade) * aligned
+            else:
+                g = self._interpolate(read, active, before_time, before)
+                fade_g = self._interpolate(read, active, self.knot_time, knots)
+                out[:, active] += self.weight[active] * (
+                    fade * (fade_g[1:] - fade_g[0]) + (1.0 - fade) * (g[1:] - g[0]))
+                return out
+        g = self._interpolate(read, active, self.knot_time, knots)
         out[:, active] += self.weight[active] * (g[1:] - g[0])
         return out
 
