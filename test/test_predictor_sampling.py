@@ -61,7 +61,6 @@ def test_a_gap_is_completed_by_the_next_measured_state():
 
 @pytest.mark.parametrize("override, name, words", [
     ({"dt": 0.015}, "predictor.rls_initial_covariance", "take rls_initial_covariance < 66.7"),
-    ({"dt": 0.02, "predictor.rls_gamma": 0.5}, "predictor.ar_sample_period", None),
     ({"dt": 0.03, "predictor.rls_initial_covariance": 10.0}, "predictor.ar_sample_period",
      "whole number of samples"),
     ({"dt": 0.2, "predictor.observer_gain": 2.0, "predictor.rls_initial_covariance": 1.0},
@@ -69,10 +68,6 @@ def test_a_gap_is_completed_by_the_next_measured_state():
     ({"dt": 0.015, "method": "predictor-true-f"}, "predictor.ar_sample_period", None),
 ])
 def test_a_sample_period_the_predictor_cannot_take_is_refused_naming_it(override, name, words):
-    if name == "predictor.ar_sample_period" and override.get("dt") == 0.02:
-        # dt gamma g0 = 1 < 1 + dt beta: accepted (20 ms is a whole number of 0.1 s samples).
-        assert load_suite_params(CONFIG, override)["dt"] == 0.02
-        return
     with pytest.raises(ConfigError) as info:
         load_suite_params(CONFIG, override)
     assert info.value.name == name
@@ -80,8 +75,9 @@ def test_a_sample_period_the_predictor_cannot_take_is_refused_naming_it(override
         assert words in str(info.value)
 
 
-def test_the_rules_leave_the_other_methods_alone():
-    # The predictor's least-squares and forecaster rules concern the predictor only.
-    params = load_suite_params(CONFIG, {"dt": 0.03, "method": "paper"})
-    assert params["dt"] == 0.03
+def test_the_rules_accept_what_the_steps_can_take_and_leave_other_methods_alone():
+    # dt gamma g0 = 1 < 1 + dt beta at 10 ms and, with gamma = 0.5, at 20 ms (whole numbers
+    # of 0.1 s samples); the predictor's rules do not concern the paper's method.
     assert load_suite_params(CONFIG, {"dt": 0.01})["dt"] == 0.01
+    assert load_suite_params(CONFIG, {"dt": 0.02, "predictor.rls_gamma": 0.5})["dt"] == 0.02
+    assert load_suite_params(CONFIG, {"dt": 0.03, "method": "paper"})["dt"] == 0.03
