@@ -103,10 +103,15 @@ def main(argv=None) -> int:
     finally:
         if argv is None:
             # The process is ending with its status decided and its files whole: a late
-            # signal must not turn that into a traceback or a death by signal.
+            # signal (even while the folder lock is released) must not turn that into a
+            # traceback or a death by signal.
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, signal.SIG_IGN)
-        else:
+        # A command holds its output folder's lock until it ends (commands.outputs).
+        outputs = sys.modules.get("dosc_ros.commands.outputs")
+        if outputs is not None:
+            outputs.release_out_dirs()
+        if argv is not None:
             signal.signal(signal.SIGTERM, previous_sigterm)
 
 
