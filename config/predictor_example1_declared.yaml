@@ -2,7 +2,7 @@
 # docs/predictor.md, section 3): the least squares learns the weights of Example 1's own
 # terms (x1, sin x1 | x1^2, x1 x2, x2 cos x1 | x1 x2 exp(-x3), x3 cos(x1 x2)), the
 # residual is forecast, the prediction integrates the learned nonlinear model. Measured
-# (docs/predictor_results.md): tracks at tau = 0.5 s; diverges at tau = 1 s.
+# (docs/predictor_results.md): tracks at tau = 0.5 s (0.0129); diverges at tau = 0.75, 1 s.
 # The plant escapes open loop (t ~ 2.38 s from x(0)) and is not declared open-loop
 # stable, so the identification phase is off (it would be refused).
 # The paper's own gains below are read only by the paper's methods.
