@@ -59,7 +59,7 @@ def check_bag_against_csv(out, n, deadzone):
         "controller/estimates": np.column_stack([k, t, block("Dhat")]),
         "controller/internals": np.column_stack([k, t, v, data[:, col["yd"]], block("z"),
                                                  block("mu"), block("Dhat"), block("Wnorm")]),
-        "actuator/torque": np.column_stack([k, t, u, v, [deadzone(x) for x in v]]),
+        "actuator/torque": np.column_stack([k, t, u, k, v, [deadzone(x) for x in v]]),
     }
     bag = read_bag(out / "bag")
     for topic in TOPICS:

@@ -37,8 +37,8 @@ from conftest import spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
 from dosc_ros.ros.inprocess import run_in_process  # noqa: E402
-from dosc_ros.ros.messages import (TOPICS, internals_fields, run_tag,  # noqa: E402
-                                   state_fields, truth_fields)
+from dosc_ros.ros.messages import (TOPICS, TORQUE_FIELDS, internals_fields,  # noqa: E402
+                                   run_tag, state_fields, truth_fields)
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, status_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -46,7 +46,7 @@ DT = 0.001
 RUN_ID = "0123456789abcdef"
 OTHER_RUN = "fedcba9876543210"
 #: The array topics the suite subscribes to (the records reach run's recorder by file).
-ARRAY_TOPICS = {"state": len(state_fields(3)), "command": 3, "torque": 5}
+ARRAY_TOPICS = {"state": len(state_fields(3)), "command": 3, "torque": len(TORQUE_FIELDS)}
 STATUS_TOPICS = ("plant_status", "actuator_status", "controller_status")
 #: Which suite node counts what arrives on each topic (lock-step).
 RECEIVER = {"state": "controller", "command": "actuator", "torque": "plant",
@@ -120,7 +120,8 @@ class Forger:
             return
         t, label = k * DT, f"|run={OTHER_RUN}"
         huge = 1e300
-        self.send("torque", array_message([k, t, huge, huge, huge], "k,t,u,v,Dv" + label))
+        self.send("torque", array_message([k, t, huge, k, huge, huge],
+                                           ",".join(TORQUE_FIELDS) + label))
         self.send("command", array_message([k, t, huge], "k,t,v" + label))
         self.send("state", array_message([k + 1, t + DT, 5.0, 5.0, 5.0, huge],
                                          "k,t,x1,x2,x3,u" + label))

@@ -28,6 +28,7 @@ from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
                                     make_plant_from_params)
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
+from dosc_ros.ros.messages import TORQUE_FIELDS  # noqa: E402
 from dosc_ros.ros.qos import (command_qos, loop_qos, record_qos, start_qos,  # noqa: E402
                               status_qos)
 
@@ -84,21 +85,22 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
 
     accepted = [0.7, -0.4, 1.3]          # u of samples 0, 1, 2
     bad = [
-        [0, 0.0, 5.0, 2.5, 0.5, 9.0],     # length (6 values for 5)
+        [0, 0.0, 5.0, 0, 2.5, 0.5, 9.0],  # length (7 values for 6)
         [0, 0.0, 5.0],                    # length (3 values)
-        [0, 0.0, NAN, 2.5, 0.5],          # non-finite u
-        [0, 0.0, 5.0, INF, 0.5],          # non-finite v
-        [0, 0.0005, 5.0, 2.5, 0.5],       # t does not match k
+        [0, 0.0, NAN, 0, 2.5, 0.5],       # non-finite u
+        [0, 0.0, 5.0, 0, INF, 0.5],       # non-finite v
+        [0, 0.0005, 5.0, 0, 2.5, 0.5],    # t does not match k
+        [0, 0.0, 5.0, 0.5, 2.5, 0.5],     # kv is not a sample index
     ]
     for values in bad:
         probe.send(torque, values)
-    probe.send(torque, [0, 0.0, accepted[0], 2.5, 0.5])
+    probe.send(torque, [0, 0.0, accepted[0], 0, 2.5, 0.5])
     assert probe.wait("state", 2)
-    probe.send(torque, [1, DT, accepted[1], -1.0, 0.0])
+    probe.send(torque, [1, DT, accepted[1], 1, -1.0, 0.0])
     assert probe.wait("state", 3)
-    probe.send(torque, [1, DT, 5.0, 9.0, 7.0])    # a duplicate of the last applied sample
-    probe.send(torque, [0, 0.0, 5.0, 9.0, 7.0])   # older than the last accepted one
-    probe.send(torque, [2, 2 * DT, accepted[2], 4.0, 2.0])
+    probe.send(torque, [1, DT, 5.0, 1, 9.0, 7.0])    # a duplicate of the last applied sample
+    probe.send(torque, [0, 0.0, 5.0, 0, 9.0, 7.0])   # older than the last accepted one
+    probe.send(torque, [2, 2 * DT, accepted[2], 2, 4.0, 2.0])
     assert probe.wait("state", 4) and probe.wait("disturbance_truth", 3)
     spin_until(ros_executor, lambda: False, 0.3)   # let any wrongly accepted step show
 
@@ -112,7 +114,7 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
     assert [m.data[-2] for m in probe.got["disturbance_truth"]] == accepted
     assert plant.k == 3
     want = {**plant.counters, "length": 2, "non_finite": 2, "time": 1, "duplicate": 1,
-            "stale": 1}
+            "stale": 1, "index": 1}
     assert counts_published(probe, "plant_status", plant, want), \
         (plant.counters, probe.last_status("plant_status"))
 
@@ -146,7 +148,7 @@ def test_actuator_never_applies_a_rejected_command(ros_context, ros_executor, pa
 
     reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
     deadzone = make_deadzone_from_params(params)
-    rows = [[k, k * DT, reference.apply(k * DT, v), v, deadzone(v)]
+    rows = [[k, k * DT, reference.apply(k * DT, v), k, v, deadzone(v)]
             for k, v in enumerate(accepted)]
     assert [list(m.data) for m in probe.got["torque"]] == [rows[0], rows[1], rows[1], rows[2]]
     assert rows[1][2] != 0.0 and rows[2][2] != 0.0, "the dead-zone must pass these commands"
@@ -288,7 +290,7 @@ def test_rejections_are_logged_throttled(ros_context, params, role):
         assert node.counters["length"] == 50
         assert len(logger.warnings) == 1 and "length, 1 so far" in logger.warnings[0]
         assert "expected" in logger.warnings[0], "the log says what is wrong"
-        size = {"plant": 5, "actuator": 3, "controller": 6}[role]
+        size = {"plant": len(TORQUE_FIELDS), "actuator": 3, "controller": 6}[role]
         msg.data = array.array("d", [NAN] * size)   # another reason: its own throttle
         getattr(node, callback)(msg)
         assert len(logger.warnings) == 2

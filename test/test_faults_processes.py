@@ -35,7 +35,7 @@ from conftest import claim_domain_id, spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.recording import read_csv  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
-from dosc_ros.ros.messages import TOPICS, run_tag  # noqa: E402
+from dosc_ros.ros.messages import LOCKSTEP_WINDOW, TOPICS, run_tag  # noqa: E402
 from dosc_ros.ros.qos import loop_qos, status_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -171,17 +171,19 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     out = tmp_path / "run"
     run, pids, code, _, k_died, t_died = kill_mid_run(
         ros_context, ros_executor,
-        ("--example", "1", "--tau", "0.1", "--duration", "30", "--out", str(out)), role, 100)
+        ("--example", "1", "--tau", "0.1", "--duration", "300", "--out", str(out)), role, 150)
     assert code == 1, run.err
-    assert k_died >= 100 and t_died == pytest.approx(k_died * 0.001)
+    assert k_died >= 150 and t_died == pytest.approx(k_died * 0.001)
     assert_gone(pids)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "died" and summary["finished"] is False
     assert summary["fault"].startswith(f"{role} node died at sample {k_died}")
     assert summary["node_exit_codes"][role] == -signal.SIGKILL
-    # Every row recorded before the death is kept, and it is simulate's row.
+    # Every row recorded before the death is kept, and it is simulate's row. With the
+    # release ahead the plant is up to LOCKSTEP_WINDOW samples ahead of the controller,
+    # and the truth of a sample waits for its command: the rows end that far back at most.
     rows = assert_prefix_of_simulate(out, 0.1, at_least=90)
-    assert rows <= k_died + 1
+    assert k_died - LOCKSTEP_WINDOW - 1 <= rows <= k_died + 1
 
 
 def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
@@ -230,14 +232,15 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         bad_state = Float64MultiArray(data=array.array("d", [1.0, 0.001, 0.5]))
         bad_state.layout.dim = [MultiArrayDimension(label="k,t,x1" + own, size=3, stride=3)]
         bad_torque = Float64MultiArray(data=array.array("d", [1.0, 0.001, float("nan"),
-                                                              0.0, 0.0]))
-        bad_torque.layout.dim = [MultiArrayDimension(label="k,t,u,v,Dv" + own, size=5,
-                                                     stride=5)]
+                                                              1.0, 0.0, 0.0]))
+        bad_torque.layout.dim = [MultiArrayDimension(label="k,t,u,kv,v,Dv" + own, size=6,
+                                                     stride=6)]
         for _ in range(3):
             state.publish(bad_state)
         torque.publish(bad_torque)
         torque.publish(Float64MultiArray(data=array.array("d", [probe.k, probe.k * 0.001,
-                                                                1e300, 1e300, 1e300])))
+                                                                1e300, probe.k, 1e300,
+                                                                1e300])))
         assert spin_until(ros_executor, lambda: probe.counters("controller").get("length") == 3
                           and probe.counters("plant").get("non_finite") == 1
                           and probe.counters("plant").get("foreign") == 1, 10.0), \

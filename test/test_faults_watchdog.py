@@ -274,7 +274,7 @@ def test_real_time_plant_applies_zero_torque_once_the_actuator_is_silent(
         def answer(msg):
             if answering[0]:
                 k, t = msg.data[0], msg.data[1]
-                torque.publish(Float64MultiArray(data=array.array("d", [k, t, 1.5, 3.5, 1.5])))
+                torque.publish(Float64MultiArray(data=array.array("d", [k, t, 1.5, k, 3.5, 1.5])))
 
         probe.create_subscription(Float64MultiArray, TOPICS["state"], answer,
                                   loop_qos("realtime"))

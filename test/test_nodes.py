@@ -51,12 +51,13 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     assert labels(first) == state_fields(3)
     assert list(first.data) == [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]   # x0 and u = 0 (no sample yet)
 
-    probe.send(torque, [1, 0.001, 0.7, 2.0, 0.0])          # a torque for a future sample
-    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5, 9.0])        # wrong length
-    probe.send(torque, [0, 0.0, float("nan"), 2.5, 0.5])   # non-finite
-    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5])             # the right one
+    probe.send(torque, [1, 0.001, 0.7, 0, 2.0, 0.0])        # a torque for a future sample
+    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5, 9.0])     # wrong length
+    probe.send(torque, [0, 0.0, float("nan"), 0, 2.5, 0.5])   # non-finite
+    probe.send(torque, [0, 0.0, 0.7, 1, 2.5, 0.5])          # the command of a later sample
+    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5])          # the right one
     assert spin_until(ros_executor, lambda: len(probe.got["state"]) == 2)
-    probe.send(torque, [0, 0.0, 0.7, 2.5, 0.5])             # the same again: already applied
+    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5])          # the same again: already applied
     assert spin_until(ros_executor, lambda: plant.counters["duplicate"] == 1)
 
     core = make_plant_from_params(params)
@@ -71,12 +72,68 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     assert plant.counters["future"] == 1
     assert plant.counters["length"] == 1
     assert plant.counters["non_finite"] == 1
+    assert plant.counters["index"] == 1
+
+
+def test_lockstep_plant_steps_on_torques_ahead_and_writes_each_truth_with_its_command(
+        ros_context, ros_executor, params):
+    """Release ahead in lock-step: torques 0..2 come with command 0 (kv = 0), so the plant
+    steps three times before command 1 comes (with torque 3); each sample's truth waits
+    for its own command, and the plant says ``finished`` only once the last one is out."""
+    from dosc_ros.nodes.plant_node import PlantNode
+
+    short = {**params, "duration": 0.004}   # samples 0..3
+    plant = PlantNode({**short, "autostart": False, "retry_period": 30.0},
+                      context=ros_context)
+    ros_executor.add_node(plant)
+    probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
+    try:
+        probe.listen("state", loop_qos())
+        probe.listen("disturbance_truth", record_qos())
+        torque = probe.publisher("torque", loop_qos())
+        start = probe.publisher("start", start_qos(), Empty)
+        assert spin_until(ros_executor, lambda: not plant.unmatched_links(), 10)
+        start.publish(Empty())
+        assert probe.wait("state", 1)
+        u = [0.7, -0.2, 0.4, 1.1]
+        v = [2.5, -3.0, 4.0, 0.5]
+        deadzone = make_deadzone_from_params(short)
+        for k in range(3):   # command 0 fixed torques 0, 1 and 2
+            probe.send(torque, [k, k * 0.001, u[k], 0, v[0], deadzone(v[0])])
+        assert probe.wait("state", 4) and probe.wait("disturbance_truth", 1)
+        spin_until(ros_executor, lambda: False, 0.2)
+        assert len(probe.got["disturbance_truth"]) == 1, "truth 1 waits for command 1"
+        probe.send(torque, [3, 0.003, u[3], 1, v[1], deadzone(v[1])])   # torque 3, command 1
+        for kv in (2, 3):    # no torque left to release: torque kv again, with its command
+            probe.send(torque, [kv, kv * 0.001, u[kv], kv, v[kv], deadzone(v[kv])])
+        assert probe.wait("disturbance_truth", 4)
+        assert spin_until(ros_executor, lambda: plant.state == "finished", 5)
+        core = make_plant_from_params(short)
+        x = list(core.x0)
+        for k in range(4):
+            truth = list(probe.got["disturbance_truth"][k].data)
+            assert truth == [k, k * 0.001, *x,
+                             *core.observer_truth(k * 0.001, x, v[k], u[k], deadzone),
+                             u[k], v[k]]
+            x = core.step(k * 0.001, x, u[k], 0.001)
+        assert plant.k == 4 and len(probe.got["state"]) == 4   # no state after the last
+        assert plant.counters == {**plant.counters, "duplicate": 0, "stale": 0, "future": 0}
+    finally:
+        ros_executor.remove_node(plant)
+        plant.destroy_node()
 
 
 def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_executor, params):
+    """Lock-step with tau = 0.1 s (100 samples): command j fixes every torque up to sample
+    j + 100, so the actuator releases ahead up to ``LOCKSTEP_WINDOW`` samples past the
+    newest command, each torque with that command (kv = j): 0..W on command 0, then one a
+    command; past the last sample torque j goes again with command j. Every u
+    is the one ``Actuator.apply`` gives command by command (``simulate``'s)."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
+    from dosc_ros.ros.messages import LOCKSTEP_WINDOW as W
 
-    actuator = ActuatorNode(params, context=ros_context)
+    long_run = {**params, "duration": 0.15}   # samples 0..149
+    actuator = ActuatorNode(long_run, context=ros_context)
     ros_executor.add_node(actuator)
     probe = TopicProbe(ros_context, ros_executor)
     probe.listen("torque", loop_qos())
@@ -84,21 +141,61 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
     assert probe.matched(command)
     assert spin_until(ros_executor, lambda: actuator.torque_pub.get_subscription_count() >= 1,
                       10)
+    assert actuator.window == W
     commands = [3.0 + 0.01 * k for k in range(150)]   # 0.15 s of commands, tau = 0.1 s
-    for k, v in enumerate(commands):   # one in flight at a time, as in lock-step
-        probe.send(command, [k, k * 0.001, v])
-        if k == 10:
+    for j, v in enumerate(commands):   # one in flight at a time, as in lock-step
+        probe.send(command, [j, j * 0.001, v])
+        if j == 10:
             probe.send(command, [3, 0.003, 9.0])             # stale: refused
             probe.send(command, [11, 0.0115, 9.0])           # wrong time stamp: refused
-        assert spin_until(ros_executor, lambda: len(probe.got["torque"]) == k + 1)
+            probe.send(command, [10, 0.010, 9.0])            # a repeat: torque 10 again
+            assert probe.wait("torque", W + 12)
+        assert spin_until(ros_executor,
+                          lambda: len(probe.got["torque"]) == W + j + 1 + (j >= 10))
     reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
     deadzone = make_deadzone_from_params(params)
-    for k, v in enumerate(commands):
-        data = list(probe.got["torque"][k].data)
-        assert data == [k, k * 0.001, reference.apply(k * 0.001, v), v, deadzone(v)]
-    assert list(probe.got["torque"][50].data)[2] == 0.0, "nothing released before t = tau"
-    assert list(probe.got["torque"][149].data)[2] > 0.0
+    u = [reference.apply(k * 0.001, v) for k, v in enumerate(commands)]
+    got = [list(m.data) for m in probe.got["torque"]]
+    repeat = got.pop(W + 11)
+    assert repeat == [10, 0.010, u[10], 10, commands[10], deadzone(commands[10])]
+    newest = [0] * (W + 1) + list(range(1, 150))   # the command each torque came with
+    for i, data in enumerate(got):
+        kv = newest[i]
+        k = i if i < 150 else kv   # past the last sample: torque kv again, with its command
+        assert data == [k, k * 0.001, u[k], kv, commands[kv], deadzone(commands[kv])], i
+    assert u[50] == 0.0, "nothing released before t = tau"
+    assert u[149] > 0.0
     assert actuator.counters["stale"] == 1 and actuator.counters["time"] == 1
+    assert actuator.counters["duplicate"] == 1
+
+
+def test_lockstep_actuator_with_a_delay_below_a_sample_answers_each_command(
+        ros_context, ros_executor, params):
+    """tau = 0: no torque is fixed before its own command, so the loop is the ring: one
+    torque a command, for its own sample (kv = k), ``Actuator.apply``'s value."""
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+
+    ring = {**params, "tau.offset": 0.0}
+    actuator = ActuatorNode(ring, context=ros_context)
+    ros_executor.add_node(actuator)
+    probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
+    try:
+        probe.listen("torque", loop_qos())
+        command = probe.publisher("command", command_qos())
+        assert spin_until(ros_executor, lambda: not actuator.unmatched_links(), 10)
+        reference = Actuator(make_deadzone_from_params(ring), make_delay_from_params(ring))
+        deadzone = make_deadzone_from_params(ring)
+        for k in range(20):
+            v = 3.0 - 0.4 * k
+            probe.send(command, [k, k * 0.001, v])
+            assert probe.wait("torque", k + 1)
+            assert list(probe.got["torque"][k].data) == [
+                k, k * 0.001, reference.apply(k * 0.001, v), k, v, deadzone(v)]
+        spin_until(ros_executor, lambda: False, 0.2)
+        assert len(probe.got["torque"]) == 20
+    finally:
+        ros_executor.remove_node(actuator)
+        actuator.destroy_node()
 
 
 def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_command(
@@ -134,8 +231,8 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
         probe.send(state, [12, 0.12, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.07 (and 0.08 for 13)
         assert probe.wait("torque", 12)
         assert [list(m.data) for m in probe.got["torque"][10:12]] == [
-            [12, 0.12, reference.line.value_at(0.12 - 0.05), v_of(9), deadzone(v_of(9))],
-            [13, 0.13, reference.line.value_at(0.13 - 0.05), v_of(9), deadzone(v_of(9))]]
+            [12, 0.12, reference.line.value_at(0.12 - 0.05), 9, v_of(9), deadzone(v_of(9))],
+            [13, 0.13, reference.line.value_at(0.13 - 0.05), 9, v_of(9), deadzone(v_of(9))]]
         probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.10: not yet covered
         probe.send(command, [10, 0.10, v_of(10)])      # the plant is past 10: recorded only
         assert spin_until(ros_executor, lambda: actuator.late_commands == 1, 5)
@@ -143,11 +240,11 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
         assert probe.wait("torque", 13)
         reference.line.record(0.10, deadzone(v_of(10)))
         assert list(probe.got["torque"][12].data) == [
-            15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(10), deadzone(v_of(10))]
+            15, 0.15, reference.line.value_at(0.15 - 0.05), 10, v_of(10), deadzone(v_of(10))]
         probe.send(command, [15, 0.15, v_of(15)])      # in time: the same u, with v_15
         assert probe.wait("torque", 14)
         assert list(probe.got["torque"][13].data) == [
-            15, 0.15, reference.line.value_at(0.15 - 0.05), v_of(15), deadzone(v_of(15))]
+            15, 0.15, reference.line.value_at(0.15 - 0.05), 15, v_of(15), deadzone(v_of(15))]
         assert actuator.released_ahead == 3 and len(probe.got["torque"]) == 14
     finally:
         ros_executor.remove_node(actuator)

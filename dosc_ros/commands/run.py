@@ -229,7 +229,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
         progress = None if quiet else SimTimeProgress(
             f"run {params['mode']}", params["duration"], params["dt"])
-        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress)
+        supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
+                                on_interrupt=processes.to_default_class)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:
@@ -250,7 +251,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         say("dosc-ros run: interrupted; stopping the nodes")
         if recorder is not None and outcome is None:
             # A node re-publishes its status within COUNTER_PERIOD of a count change: take
-            # what is already on the way, so summary.json has the counts up to the signal.
+            # what is already on the way, so summary.json has the counts up to the signal
+            # (the nodes in the default class first: SCHED_FIFO nodes busy with a loop
+            # would leave this process too little to take them).
+            processes.to_default_class()
             spin_for(executor, 2 * COUNTER_PERIOD)
             outcome = Supervisor(recorder, executor, params)._outcome(
                 "interrupted", "interrupted", 0.0)

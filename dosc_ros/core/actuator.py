@@ -45,14 +45,17 @@ class Actuator:
             The earliest time stamp a command still to come can carry (commands
             arrive in time order).
 
-        The release time ``s = t - tau(t)`` is covered when a command at or after
-        ``s`` is recorded (the interpolation rule then fixes the value), or when
-        nothing is recorded and every command to come is later than ``s`` (the
-        value is 0 before the first record).
+        The release time ``s = t - tau(t)`` is covered when a command after ``s``
+        is recorded (the interpolation between the two recorded commands around
+        ``s`` is then the one every later record gives, operation for operation:
+        at ``s`` equal to the newest record's time the line would return that
+        record, and the full record ``v0 + (v1 - v0) * 0``, which differs in the
+        sign of a zero), or when nothing is recorded and every command to come is
+        later than ``s`` (the value is 0 before the first record).
         """
         s = t - self.delay(t)
         last = self.line.last_time
-        if (s <= last) if last is not None else (s < next_command_time):
+        if (s < last) if last is not None else (s < next_command_time):
             return self.line.release(t)
         return None
 

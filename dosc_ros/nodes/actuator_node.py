@@ -2,11 +2,19 @@
 
 Takes ``controller/command`` (k, t, v), records ``D(v)`` at the command's
 time stamp ``t_k`` and releases ``D(v(t_k - tau(t_k)))`` on
-``actuator/torque`` as (k, t, u, v, D(v)): the torque carries the command
-it answers, so the plant's observer ground truth needs no second topic. In
-lock-step a repeated command is answered from the cache and a command for
-any sample but the next is refused; in real time any newer command is
-taken (release by time stamp).
+``actuator/torque`` as (k, t, u, kv, v, D(v)): the torque of sample k carries
+the newest command (of sample kv <= k), so the plant's observer ground truth
+needs no second topic. In lock-step a repeated command is answered with its
+sample's torque from the cache and a command for any sample but the next is
+refused; in real time any newer command is taken (release by time stamp).
+
+Release ahead (lock-step): command j fixes the torque of every sample whose
+release time lies before t_j, so the actuator releases those up to sample
+j + ``window`` (``LOCKSTEP_WINDOW``, 32) at once, each with command j (kv = j);
+the plant steps on them without waiting for the controller, and writes the
+truth of sample j when command j comes with a later torque. With tau < dt
+no torque is fixed before its command: one torque a command, kv = k (the
+ring).
 
 Release ahead (real time): a torque whose release time ``t_k - tau(t_k)``
 is already covered by the recorded commands cannot change any more, so the
@@ -51,8 +59,8 @@ from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD,
-                            MessageError, sample_index)
+from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
+                            TORQUE_LOOKAHEAD, MessageError, sample_index)
 
 
 class ActuatorNode(SuiteNode):
@@ -87,6 +95,11 @@ class ActuatorNode(SuiteNode):
                                                 self.writer_profile("loop"))
         self.command_sub = self.array_subscription(TOPICS["command"], self.on_command,
                                                    self.profile("command"))
+        # Lock-step: how far ahead of the newest command a torque may go (the reader queues
+        # must hold a window's messages: half their depth at most).
+        depth = min(self.profile("loop").depth, self.profile("command").depth)
+        self.window = 0 if self.mode == "realtime" \
+            else max(0, min(LOCKSTEP_WINDOW, depth // 2 - 1))
         self.state_sub = None
         if self.mode == "realtime":
             self.state_sub = self.array_subscription(TOPICS["state"], self.on_state,
@@ -110,8 +123,7 @@ class ActuatorNode(SuiteNode):
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"], msg)
         if k is None or not self.stamped_at_sample(k, data[1], "command") \
-                or not self.next_in_sequence(
-                    k, "command", self._publish_torque_message):
+                or not self.next_in_sequence(k, "command", self._answer_repeat):
             return
         t = sample_time(k, self.dt)
         v = data[2]
@@ -125,6 +137,9 @@ class ActuatorNode(SuiteNode):
         self.last_k = k
         self.last_v = v
         self.last_command_at = time.monotonic()
+        if self.mode != "realtime":
+            self._lockstep_release(k, t, v)
+            return
         if k <= self.released_k:
             # Real time, its torque is out already (released ahead): keep the command for
             # later releases, and resend that torque with v_k for the plant's truth.
@@ -132,21 +147,59 @@ class ActuatorNode(SuiteNode):
             if k < self.state_k:
                 self.late_commands += 1   # the plant is past it: only its truth can change
             if k in self._released_u:
-                self._publish_torque(k, t, self._released_u[k], v)
+                self._publish_torque(k, t, self._released_u[k], k, v)
             return
-        self._publish_torque(k, t, self.actuator.apply(t, v), v)
+        self._publish_torque(k, t, self.actuator.apply(t, v), k, v)
 
-    def _publish_torque(self, k: int, t: float, u: float, v: float) -> None:
+    def _lockstep_release(self, j: int, t_j: float, v: float) -> None:
+        """Lock-step, command j: record it, then release every torque it fixes, up to
+        sample j + ``window`` (in order; torque j is always fixed by now).
+
+        Each torque carries command j, the plant's input for the truth of sample j; when
+        command j fixes no new torque, torque j goes again with it. The values are
+        ``simulate``'s: a torque released ahead is one no later command can change
+        (:meth:`~dosc_ros.core.actuator.Actuator.release_if_known`).
+        """
+        self.actuator.record(t_j, v)
+        released = self._released_u
+        released.pop(j - 1, None)   # a repeat of command j asks for torque j only
+        sent = False
+        next_time = sample_time(j + 1, self.dt)
+        for k in range(self.released_k + 1, min(j + self.window, self.last_sample) + 1):
+            t = sample_time(k, self.dt)
+            u = self.actuator.release(t) if k == j else self.actuator.release_if_known(
+                t, next_time)
+            if u is None:
+                break   # a later sample's release time is later still
+            released[k] = u
+            self._publish_torque(k, t, u, j, v)
+            sent = True
+        if not sent:   # torque j again (the plant has it by now), with command j
+            self._publish_torque(j, t_j, released[j], j, v)
+
+    def _answer_repeat(self) -> None:
+        """A repeat of the last command: lock-step resends the torque of its sample with
+        it (from the cache); real time the torque message as it stands."""
+        k = self.last_k
+        if self.mode != "realtime" and k in self._released_u:
+            self._publish_torque(k, sample_time(k, self.dt), self._released_u[k], k,
+                                 self.last_v)
+        else:
+            self._publish_torque_message()
+
+    def _publish_torque(self, k: int, t: float, u: float, kv: int, v: float) -> None:
         out = self._torque_msg.data
         out[0] = k
         out[1] = t
         out[2] = u
-        out[3] = v
-        out[4] = self.deadzone(v)
+        out[3] = kv
+        out[4] = v
+        out[5] = self.deadzone(v)
         self.released_k = max(self.released_k, k)
         self._publish_torque_message()
-        if k >= self.last_sample and self.state == "running":
-            self.publish_status("finished", **{**self._status_fields, "k": k})
+        done = k if self.mode == "realtime" else kv   # lock-step: the last command passed on
+        if done >= self.last_sample and self.state == "running":
+            self.publish_status("finished", **{**self._status_fields, "k": done})
 
     def _publish_torque_message(self) -> None:
         """Publish the torque message as it stands (also a repeat's answer, from the cache)."""
@@ -168,7 +221,8 @@ class ActuatorNode(SuiteNode):
         released[k] = u
         for old in [j for j in released if j < k - 2 * TORQUE_LOOKAHEAD]:
             del released[old]
-        self._publish_torque(k, t, u, self.last_v)
+        # The newest command (none yet: v = 0, as the torque is, and kv = k).
+        self._publish_torque(k, t, u, self.last_k if self.last_k >= 0 else k, self.last_v)
         return True
 
     # -- the watchdog (real time) ---------------------------------------------------
@@ -210,8 +264,9 @@ class ActuatorNode(SuiteNode):
         out[0] = k
         out[1] = t
         out[2] = 0.0
-        out[3] = 0.0
+        out[3] = k
         out[4] = 0.0
+        out[5] = 0.0
         self._publish_torque_message()
 
 

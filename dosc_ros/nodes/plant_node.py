@@ -3,13 +3,19 @@
 Lock-step (default): the plant owns time (``t_k = k dt``). It publishes
 ``plant/state`` for sample k and waits for ``actuator/torque`` for the same k;
 with exactly that torque it integrates one RK4 step, publishes the state k+1
-(with that torque, as a measurement of what was applied over sample k),
-then ``plant/disturbance_truth`` for k (with x_k, so a recorder needs no
-reader on the state topic) and ``/clock``. A torque for
-another sample is refused (counted), so no step is lost or applied twice; a
-state whose torque does not come within ``retry_period`` is published again
-(the other nodes answer a repeat from their cache), and after
-``silence_timeout`` the plant stops and reports itself stalled.
+(with that torque, as a measurement of what was applied over sample k) and
+``/clock``. Each torque also brings the actuator's newest command v (of
+sample kv <= k): once sample kv is integrated and its command has come, the
+plant publishes ``plant/disturbance_truth`` for kv (with x_kv, so a recorder
+needs no reader on the state topic). With tau < dt that is torque k itself;
+with a release ahead (the actuator sends torques up to ``LOCKSTEP_WINDOW``
+samples before their command) the truth of sample k comes with a later
+torque, and the plant says ``finished`` once the last truth is out. A torque
+for another sample that brings no new command is refused (counted), so no
+step is lost or applied twice; a state whose torque does not come within
+``retry_period`` is published again (the other nodes answer a repeat from
+their cache), and after ``silence_timeout`` the plant stops and reports
+itself stalled.
 
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
@@ -40,9 +46,9 @@ from std_msgs.msg import Empty, Float64MultiArray
 from ..core.builders import make_deadzone_from_params, make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, doubles,
-                            state_fields, truth_fields)
-from ..ros.records import TRUTH_RECORD, RecordWriter
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, MessageError, doubles,
+                            sample_index, state_fields, truth_fields)
+from ..ros.records import STATE_RECORD, TRUTH_RECORD, RecordWriter
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -80,10 +86,12 @@ class PlantNode(SuiteNode):
         self.truth_pub = self.create_publisher(Float64MultiArray, TOPICS["disturbance_truth"],
                                                self.profile("record"))
         # The record goes to run's recorder through a file (ros/records.py), not over DDS.
-        self.record = None
+        self.record = self.state_record = None
         if p["record_dir"]:
             self.record = RecordWriter(p["record_dir"], TRUTH_RECORD)
             self.record.open(truth_fields(self.n))
+            self.state_record = RecordWriter(p["record_dir"], STATE_RECORD)
+            self.state_record.open(state_fields(self.n))
         self.clock_pub = None
         if p["publish_clock"] and ClockMsg is not None:
             self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
@@ -112,11 +120,20 @@ class PlantNode(SuiteNode):
         self.torque_lost = False      # real time: no torque for silence_timeout
         self._pending = {}    # real time: k -> the torque for sample k, if it has come
         self._recent = {}     # real time: k -> (x_k, u, v) of the last samples integrated
+        # Lock-step: the truth of sample k needs the command v_k, which comes back through
+        # the actuator with a later torque when the actuator released torque k ahead.
+        self.truth_k = 0              # the next sample whose truth is to be written
+        self._untruthed = {}          # k -> (x_k, u) of samples integrated, truth to come
+        self._commanded = {}          # kv -> v of commands whose truth is to come
+        self._closing = None          # the final state, said once every truth is out
         self.truth_corrections = 0   # real time: truths republished with a late v_k
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
         self.publish_status("waiting", k=0, steps=self.steps)
+
+    def record_writers(self) -> list:
+        return super().record_writers() + ([self.state_record] if self.state_record else [])
 
     # -- start ------------------------------------------------------------------
     def own_links(self) -> list:
@@ -164,12 +181,13 @@ class PlantNode(SuiteNode):
         if self.state != "running" or self.mode == "realtime":
             return
         if now - self._last_progress > self.params["silence_timeout"]:
-            self.diagnosis = (f"no torque for sample {self.k} within "
-                              f"{self.params['silence_timeout']:g} s (controller or actuator "
-                              "silent)")
+            awaited = (f"no command for the disturbance truth of sample {self.truth_k}"
+                       if self._closing else f"no torque for sample {self.k}")
+            self.diagnosis = (f"{awaited} within {self.params['silence_timeout']:g} s "
+                              "(controller or actuator silent)")
             self.get_logger().error(self.diagnosis)
             self._stop("stalled")
-        elif now - self._last_publish > self.params["retry_period"]:
+        elif self._closing is None and now - self._last_publish > self.params["retry_period"]:
             self.repeats += 1
             self._publish_state()
 
@@ -185,30 +203,60 @@ class PlantNode(SuiteNode):
         if k in self._pending and math.isnan(self.latency[k]):
             self.latency[k] = 0.0   # its torque came before its state (released ahead)
         self.state_pub.publish(self._state_encoder.encode(msg.data))
+        if self.state_record is not None:
+            self.state_record.write(msg.data)
 
     def _state_values(self):
         """``x_k`` and the torque integrated over sample k - 1 (a torque measurement)."""
         return doubles([*self.x, self.u_applied])
 
     def _parse_torque(self, msg):
-        """``(k, u, v)`` of a valid torque message, or None (rejected and counted)."""
+        """``(k, u, kv, v)`` of a valid torque message, or None (rejected and counted)."""
         data = msg.data
         k = self.read_sample(data, self._torque_size, TOPICS["torque"], msg)
         if k is None or not self.stamped_at_sample(k, data[1], "torque"):
             return None
-        return k, data[2], data[3]
+        try:
+            kv = sample_index(data[3], TOPICS["torque"])
+        except MessageError as exc:
+            self.reject("index", exc)
+            return None
+        if kv > k:
+            self.reject("index", f"torque for sample {k} carries the command of a later "
+                                 f"sample kv = {kv}")
+            return None
+        return k, data[2], kv, data[4]
 
     def on_torque(self, msg) -> None:
         parsed = self._parse_torque(msg)
         if parsed is None:
             return
-        k, u, v = parsed
+        k, u, kv, v = parsed
         if self.state != "running":
             self.reject("after_end", f"torque for sample {k} while {self.state}")
             return
         if self.mode == "realtime":
             self._realtime_torque(k, u, v)
             return
+        # Lock-step: the torque of sample k (applied if it is the next) and the command
+        # v of sample kv (for that sample's truth, once it is integrated). A torque past
+        # the next sample is refused whole while the plant steps (one went missing); once
+        # it has stopped, the torques released ahead still bring the commands it awaits.
+        if self._closing is None and k > self.k:
+            self._reject_torque(k)
+            return
+        new_command = kv >= self.truth_k and kv not in self._commanded
+        if new_command:
+            self._commanded[kv] = v
+        if self._closing is None and k == self.k:
+            self._integrate(u)
+        elif not new_command:
+            self._reject_torque(k)
+            return
+        self._write_truths()
+
+    def _reject_torque(self, k: int) -> None:
+        """Count a lock-step torque that brings neither the next sample nor a new command."""
         if k == self.k - 1:
             self.reject("duplicate", f"torque for sample {k} already applied (now at {self.k})")
             return
@@ -216,16 +264,32 @@ class PlantNode(SuiteNode):
             self.reject("stale", f"torque for sample {k} is older than the last applied one "
                                  f"({self.k - 1})")
             return
-        if k > self.k:
-            self.reject("future", f"torque for sample {k} while waiting for {self.k}")
-            return
-        self._integrate(u, v)
+        self.reject("future", f"torque for sample {k} while waiting for {self.k}")
 
-    def _integrate(self, u: float, v: float) -> None:
+    def _write_truths(self) -> None:
+        """Lock-step: write the truth of each integrated sample whose command has come, in
+        order; once the loop has ended and every truth is out, say the final state."""
+        commanded, untruthed = self._commanded, self._untruthed
+        while self.truth_k in commanded and self.truth_k in untruthed:
+            k = self.truth_k
+            v = commanded.pop(k)
+            x_k, u = untruthed.pop(k)
+            t = sample_time(k, self.dt)
+            self._publish_truth(k, t, x_k, self.plant.observer_truth(t, x_k, v, u,
+                                                                     self.deadzone), u, v)
+            self.truth_k = k + 1
+            self._last_progress = time.monotonic()
+        if self._closing is not None and self.truth_k >= self.k:
+            self._stop(self._closing)
+
+    def _integrate(self, u: float, v: float | None = None) -> None:
         """Apply ``u`` over sample ``self.k`` (the simulator's order), advance k, publish.
 
-        The next state goes out first (it is on the loop's critical path); the
-        truth of sample k (computed then) and the clock follow while the controller works.
+        The next state goes out first (it is on the loop's critical path); the truth
+        of sample k and the clock follow while the controller works. In real time
+        the truth takes ``v`` (the command the torque came with); in lock-step it
+        waits for the command v_k (:meth:`_write_truths`), and the run's end for
+        the last truths.
         """
         k = self.k
         t = sample_time(k, self.dt)
@@ -249,8 +313,11 @@ class PlantNode(SuiteNode):
             self._publish_state()
         # The truth of sample k (x_k, as before the step) only feeds the record: after the
         # state, off the loop's critical path.
-        truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
-        self._publish_truth(k, t, x_k, truth, u, v)
+        if v is None:
+            self._untruthed[k] = (x_k, u)
+        else:
+            truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
+            self._publish_truth(k, t, x_k, truth, u, v)
         if self.mode == "realtime":
             # Kept for a late v_k (its torque came ahead with an older command's v).
             recent = self._recent
@@ -260,7 +327,7 @@ class PlantNode(SuiteNode):
             self.diverged_at = t_next
             self.diagnosis = f"diverged at t = {t_next:g} s: {reason}"
             self.get_logger().error(self.diagnosis)
-            self._stop("diverged")
+            self._end("diverged")
             return
         # A publish to no reader still costs CPU the loop needs; VOLATILE, so a reader
         # that joins later misses nothing it would have received.
@@ -271,7 +338,15 @@ class PlantNode(SuiteNode):
                                                 999_999_999)
             self.clock_pub.publish(self._clock_msg)
         if self.k >= self.steps:
-            self._stop("finished")
+            self._end("finished")
+
+    def _end(self, state: str) -> None:
+        """The loop has ended (``finished`` or ``diverged``): say so now in real time; in
+        lock-step once the truths still waiting for their commands are out."""
+        if self.mode == "realtime":
+            self._stop(state)
+        else:
+            self._closing = state
 
     def _publish_truth(self, k: int, t: float, x_k, truth, u: float, v: float) -> None:
         msg = self._truth_msg

@@ -13,7 +13,8 @@ labels in ``layout.dim[0].label`` (:mod:`dosc_ros.ros.messages`):
 - ``controller/internals`` with the recorded fields (k, t, v, yd, z, mu, Dhat, Wnorm:
   what ``trajectory.csv`` holds; the live topic also carries u_delayed, alpha and a
   method's extras, which the record does not keep);
-- ``actuator/torque`` (k, t, u, v, Dv);
+- ``actuator/torque`` (k, t, u, kv, v, Dv), each sample's torque with its own command
+  (kv = k; a lock-step run with a release ahead sent torque k with an earlier command);
 - ``/clock`` (t_{k+1} after sample k), ``plant/start`` (at t = 0) and, for ``run``,
   each node's last ``<role>/status``.
 
@@ -93,7 +94,7 @@ def sample_tables(trajectory, params: dict, deadzone) -> dict:
         "internals": (recorded_internals_fields(n),
                       np.column_stack([k, t, v, data[:, col["yd"]], block("z"), block("mu"),
                                        block("Dhat"), block("Wnorm")])),
-        "torque": (TORQUE_FIELDS, np.column_stack([k, t, u, v, dv])),
+        "torque": (TORQUE_FIELDS, np.column_stack([k, t, u, k, v, dv])),
     }
     return {key: (fields, np.ascontiguousarray(rows, dtype=np.float64))
             for key, (fields, rows) in tables.items()}

@@ -140,11 +140,15 @@ class SuiteNode(Node):
             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def destroy_node(self):
-        """Close this node's record file (``record_dir``), if it has one, then destroy."""
-        record = getattr(self, "record", None)
-        if record is not None:
+        """Close this node's record files (``record_dir``), if it has any, then destroy."""
+        for record in self.record_writers():
             record.close()
         return super().destroy_node()
+
+    def record_writers(self) -> list:
+        """This node's open :class:`~dosc_ros.ros.records.RecordWriter` objects."""
+        record = getattr(self, "record", None)
+        return [record] if record is not None else []
 
     # -- helpers ---------------------------------------------------------------
     def profile(self, role: str, default=None):

@@ -58,9 +58,17 @@ def state_fields(n: int) -> list[str]:
 #: that its recorded commands already fix; the plant keeps torques that far ahead.
 TORQUE_LOOKAHEAD = 4
 
+#: Lock-step: the actuator releases the torque of sample k once no command to come can
+#: change it and k <= (the newest command) + this, so the plant runs at most this many
+#: samples ahead of the controller (the loop's reader queues, ``LOOP_DEPTH`` = 100, hold
+#: a window's messages with room to spare). 0 where the delay is shorter than a sample.
+LOCKSTEP_WINDOW = 32
+
 COMMAND_FIELDS = ["k", "t", "v"]
-#: The torque for sample k carries the command it answers, so the plant needs one input.
-TORQUE_FIELDS = ["k", "t", "u", "v", "Dv"]
+#: The torque u of sample k and the newest command the actuator has: v of sample kv <= k
+#: and its D(v), for the plant's disturbance truth of sample kv (so the plant needs one
+#: input). In lock-step without a release ahead, kv = k.
+TORQUE_FIELDS = ["k", "t", "u", "kv", "v", "Dv"]
 
 
 def truth_fields(n: int) -> list[str]:

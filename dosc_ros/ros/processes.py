@@ -19,6 +19,8 @@ from pathlib import Path
 
 import yaml
 
+from . import scheduling
+
 ROLES = ("plant", "actuator", "controller")
 
 
@@ -69,6 +71,13 @@ class NodeProcesses:
                 node_command(role, self.params_file, self.namespace, self.extra_ros_args),
                 stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=self.env, start_new_session=True, preexec_fn=_die_with_parent)
+
+    def to_default_class(self) -> None:
+        """Every child's threads back in the default scheduling class (see
+        :func:`dosc_ros.ros.scheduling.to_default_class`)."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                scheduling.to_default_class(proc.pid)
 
     @property
     def pids(self) -> dict[str, int]:

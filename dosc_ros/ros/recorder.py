@@ -38,7 +38,7 @@ from .base import MAX_NAMED_PUBLISHERS, count_and_log, name_foreign_publishers
 from .messages import (TOPICS, ForeignMessage, MessageError, from_run, internals_fields,
                        labels, message_run, parse_status, run_tag, truth_fields)
 from .qos import record_qos, start_qos, status_qos
-from .records import INTERNALS_RECORD, TRUTH_RECORD, RecordReader
+from .records import INTERNALS_RECORD, STATE_RECORD, TRUTH_RECORD, RecordReader
 
 ROLES = ("plant", "actuator", "controller")
 #: What the recorder refuses, by reason.
@@ -92,15 +92,18 @@ class Recorder(Node):
         self.internals = None        # a ChunkedRows as wide as the first message's layout
         self.internal_labels = None
         self.last_k = {"truth": -1, "internals": -1}
+        self.newest_state = -1       # the plant's newest published state (its state record)
         self.received = {"truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
         self.first_gap = None        # the first row trajectory() filled (real time)
         self._truth_size = len(truth_fields(n))
         self.readers = {}
         self.subs = {}
+        self._state_reader = None
         if record_dir is not None:
             self.readers = {"truth": RecordReader(record_dir, TRUTH_RECORD),
                             "internals": RecordReader(record_dir, INTERNALS_RECORD)}
+            self._state_reader = RecordReader(record_dir, STATE_RECORD)
         else:
             self.subs = {
                 "truth": self.create_subscription(
@@ -205,10 +208,15 @@ class Recorder(Node):
     def poll(self) -> int:
         """Take the rows the nodes appended to their record files since the last call.
 
-        Returns how many rows came (0 without ``record_dir``). Each row is taken as the
-        message it mirrors would be, so a later row for a sample replaces an earlier one
-        (a real-time truth correction) exactly as a later message does.
+        Returns how many truth and internals rows came (0 without ``record_dir``). Each
+        row is taken as the message it mirrors would be, so a later row for a sample
+        replaces an earlier one (a real-time truth correction) exactly as a later message
+        does. The plant's state record only moves ``newest_state``.
         """
+        if self._state_reader is not None:
+            states = self._state_reader.poll()
+            if states is not None and len(states):
+                self.newest_state = max(self.newest_state, int(states[:, 0].max()))
         taken = 0
         handlers = {"truth": self.on_truth, "internals": self.on_internals}
         for key, reader in self.readers.items():
@@ -223,8 +231,9 @@ class Recorder(Node):
         return taken
 
     def close_records(self) -> None:
-        for reader in self.readers.values():
-            reader.close()
+        for reader in [*self.readers.values(), self._state_reader]:
+            if reader is not None:
+                reader.close()
 
     def on_status(self, role: str, msg) -> None:
         try:

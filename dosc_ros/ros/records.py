@@ -30,6 +30,10 @@ from ..core.parameters import ConfigError
 #: Record names: the topic each one mirrors.
 TRUTH_RECORD = "disturbance_truth"
 INTERNALS_RECORD = "internals"
+#: The plant's states as it publishes them: run reads only the newest sample from it (in
+#: lock-step with a release ahead the truth of sample k waits for command k, so the
+#: truth record lags the plant by up to ``LOCKSTEP_WINDOW`` samples).
+STATE_RECORD = "state"
 
 
 def record_paths(directory, name: str) -> tuple[Path, Path]:
@@ -46,7 +50,7 @@ class RecordWriter:
     directory : str or Path
         Must exist (``dosc-ros run`` creates it).
     name : str
-        ``disturbance_truth`` or ``internals``.
+        ``disturbance_truth``, ``internals`` or ``state``.
     """
 
     def __init__(self, directory, name: str):

@@ -66,6 +66,37 @@ def _threads() -> list[int]:
         return [0]
 
 
+#: Middleware threads left in the default class (see :func:`tune_process`).
+DEFAULT_CLASS_THREADS = ("dds.asyn",)
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as stream:
+            return stream.read().strip()
+    except OSError:
+        return ""
+
+
+def to_default_class(pid: int) -> None:
+    """Put every thread of process ``pid`` (one of this user's) back in the default class.
+
+    ``SCHED_FIFO`` nodes that are always runnable (a lock-step loop releasing torques
+    ahead keeps both cores busy) leave a default-class process almost nothing (the kernel
+    keeps it 5 %): ``dosc-ros run`` demotes them before it takes their last statuses at a
+    stop request. Lowering one's own processes needs no privilege.
+    """
+    try:
+        tids = [int(tid) for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass   # a thread (or the process) that ended meanwhile
+
+
 def fifo_refusal() -> str | None:
     """Why ``SCHED_FIFO`` is not permitted here, or None when it is (tried and undone)."""
     try:
@@ -84,6 +115,8 @@ def tune_process(role: str, what=None) -> list[str]:
     if "fifo" in what:
         try:
             for tid in _threads():
+                if _thread_name(tid).startswith(DEFAULT_CLASS_THREADS):
+                    continue
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
             lines.append(f"scheduling: SCHED_FIFO priority {FIFO_PRIORITY}")
         except (OSError, AttributeError) as exc:
@@ -114,3 +147,4 @@ def tune_process(role: str, what=None) -> list[str]:
         gc.set_threshold(100_000, 50, 100)
         lines.append("gc: start-up objects frozen, generation-0 threshold 100000")
     return lines
+

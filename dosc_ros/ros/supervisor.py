@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from std_msgs.msg import Empty
 
 from ..core.simulator import RunResult
+from .base import COUNTER_PERIOD
 from .executors import spin_for, spin_until
 from .messages import TOPICS
 
@@ -93,10 +94,16 @@ class Supervisor:
         ``alive() -> (name, message) | None``: a child process that ended (entry script).
     progress : callable, optional
         ``progress(k, steps)``: samples recorded so far (a terminal's progress bar).
+    on_interrupt : callable, optional
+        Called at a stop request, before the nodes' last statuses are taken (the entry
+        script puts its ``SCHED_FIFO`` nodes back in the default class, so that this
+        process gets its share of the cores meanwhile).
     """
 
-    def __init__(self, recorder, executor, params: dict, alive=None, progress=None):
+    def __init__(self, recorder, executor, params: dict, alive=None, progress=None,
+                 on_interrupt=None):
         self.recorder = recorder
+        self.on_interrupt = on_interrupt or (lambda: None)
         self.progress = progress   # progress(k, steps) every check of the run loop
         self.executor = executor
         self.params = params
@@ -184,11 +191,14 @@ class Supervisor:
     def silent_node(self, plant_alive: bool = True) -> str:
         """Which node holds up the loop, from the newest sample each topic reached.
 
-        The plant publishes state k+1 before the truth of sample k, so with
-        internals no newer than the truth the controller has not answered the
-        newest state: the controller. Otherwise (the controller answered a state
-        the plant has not integrated) the actuator if the plant itself reported
-        the stall (it is alive and waits for a torque), else the plant.
+        The plant writes the truth of sample k once it has integrated sample k
+        (its state k + 1 is out then) and command k has come back through the
+        actuator (with torque k, or in lock-step with a later torque when torque
+        k was released ahead). So with internals no newer than the truth, every
+        command the controller made has reached the plant and the plant's newest
+        state is unanswered: the controller. Otherwise (a command of the
+        controller's has not come through) the actuator if the plant itself
+        reported the stall (it is alive and waits for a torque), else the plant.
         """
         last = self.recorder.last_k
         if last["internals"] <= last["truth"]:
@@ -243,7 +253,8 @@ class Supervisor:
                 dead = self.alive()
                 if dead is not None:
                     rec.poll()
-                    k = rec.last_k["truth"] + 1   # the plant's newest state
+                    # The plant's newest state (its record; the truths can lag it).
+                    k = max(rec.newest_state, rec.last_k["truth"] + 1)
                     state, fault = "died", (f"{dead[0]} node died at sample {k} "
                                             f"(t = {k * self.params['dt']:g} s): {dead[1]}")
                     break
@@ -261,6 +272,10 @@ class Supervisor:
                     break
         except KeyboardInterrupt:
             state, fault = "interrupted", "interrupted"
+            # A node re-publishes its status within COUNTER_PERIOD of a count change: take
+            # what is on the way, so the summary has the counts up to the stop request.
+            self.on_interrupt()
+            spin_for(self.executor, 2 * COUNTER_PERIOD)
         wall = time.perf_counter() - wall_start
         return self._outcome(state, fault, wall)
 
