@@ -2,7 +2,8 @@
 
 Reads the running nodes' parameters through their parameter services, records
 the run like `dosc-ros run` does (it never starts the plant: start it with
-`ros2 topic pub --once <ns>/plant/start std_msgs/msg/Empty "{}"` or autostart),
+`ros2 topic pub --once <ns>/plant/start std_msgs/msg/Empty "{}"` or autostart; a plant
+given a `run_id` takes only `<ns>/plant/start_run` with that id, a `std_msgs/String`),
 and when the plant reports its end writes trajectory.csv, summary.json and the
 ROS 2 bag (<out>/bag, rosbag2 with MCAP storage) to --out. A recorder that joins
 a run late gets the samples the nodes' writers still hold (20 s at 1 kHz). Use
@@ -13,9 +14,11 @@ the suite's ROS_DOMAIN_ID and discovery settings. Exit status: 0 finished,
 from __future__ import annotations
 
 import sys
+import tempfile
 
 from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from .common import make_out_dir
+from .outputs import WORK_PREFIX
 
 ROLES = ("plant", "actuator", "controller")
 
@@ -80,6 +83,8 @@ def main(args) -> int:
 
     namespace = "/" + args.namespace.strip("/")
     out_dir = make_out_dir(args.out)
+    # The recorder's tables go to disk here (a few chunks in memory), as in `run`.
+    work = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
@@ -91,7 +96,7 @@ def main(args) -> int:
         steps = sample_count(params["duration"], params["dt"])
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
-                            namespace=namespace, node_name="dosc_record")
+                            namespace=namespace, node_name="dosc_record", spill=work.name)
         executor.add_node(recorder)
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
@@ -102,7 +107,8 @@ def main(args) -> int:
                             outcome=outcome.state, fault=outcome.fault, recorded_by="record")
         write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures)
         bag = write_run_bag(out_dir, result.trajectory, params,
-                            statuses=outcome.recorder_status, namespace=namespace)
+                            statuses=outcome.recorder_status, namespace=namespace,
+                            run_id=params.get("run_id", ""))
         print(f"wrote {out_dir}/trajectory.csv, summary.json, {bag}", file=sys.stderr)
         if outcome.state == "finished":
             print(report_line(summary))
@@ -116,7 +122,11 @@ def main(args) -> int:
         return EXIT_FAILED
     finally:
         executor.shutdown(timeout_sec=1.0)
+        if recorder is not None:
+            recorder.close_records()
+            recorder.close_tables()
         for node in (recorder, helper):
             if node is not None:
                 node.destroy_node()
         rclpy.try_shutdown(context=context)
+        work.cleanup()
