@@ -173,7 +173,8 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     out = tmp_path / "run"
     run, pids, code, _, k_died, t_died = kill_mid_run(
         ros_context, ros_executor,
-        ("--example", "1", "--tau", "0.1", "--duration", "300", "--out", str(out)), role, 150)
+        ("--example", "1", "--tau", "0.1", "--duration", "300", "--no-bag", "--out", str(out)),
+        role, 150)
     assert code == 1, run.err
     assert k_died >= 150 and t_died == pytest.approx(k_died * 0.001)
     assert_gone(pids)

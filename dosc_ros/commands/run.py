@@ -202,8 +202,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     writes = False      # set once the run goes on to write its files (not an early return)
     local = composed or tuple(roles) == ROLES   # every node here: their record files
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
+                              # Across hosts the records go over DDS: a loop released
+                              # ahead would outrun that recorder (release_ahead).
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
-                                              if local else ()),
+                                              if local else ("-p", "release_ahead:=false")),
                               roles=("suite",) if composed else roles)
     try:
         domain = env.get("ROS_DOMAIN_ID", "0")

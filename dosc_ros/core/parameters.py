@@ -166,6 +166,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "published while something reads them)", ("plant", "controller")),
     ParamSpec("publish_clock", "bool", True,
               "publish the simulated time on /clock (rosgraph_msgs/Clock)", ("plant",)),
+    ParamSpec("release_ahead", "bool", True,
+              "lock-step: release each torque once the recorded commands fix it, up to 32 "
+              "samples ahead of the newest command (false: each torque waits for its own "
+              "command, a ring); `dosc-ros run --nodes` sets false, since across hosts the "
+              "records go over DDS to a recorder that must keep up with the loop",
+              ("actuator",)),
     ParamSpec("watchdog_timeout", "double", 0.5,
               "real time: seconds without a controller command (once the plant runs) after "
               "which the actuator releases zero torque for each new plant state, a safe stop, "

@@ -98,7 +98,7 @@ class ActuatorNode(SuiteNode):
         # Lock-step: how far ahead of the newest command a torque may go (the reader queues
         # must hold a window's messages: half their depth at most).
         depth = min(self.profile("loop").depth, self.profile("command").depth)
-        self.window = 0 if self.mode == "realtime" \
+        self.window = 0 if self.mode == "realtime" or not p["release_ahead"] \
             else max(0, min(LOCKSTEP_WINDOW, depth // 2 - 1))
         self.state_sub = None
         if self.mode == "realtime":

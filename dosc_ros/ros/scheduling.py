@@ -78,7 +78,7 @@ def _thread_name(tid: int) -> str:
         return ""
 
 
-def to_default_class(pid: int) -> None:
+def to_default_class(pid="self") -> None:
     """Put every thread of process ``pid`` (one of this user's) back in the default class.
 
     ``SCHED_FIFO`` nodes that are always runnable (a lock-step loop releasing torques
@@ -93,8 +93,8 @@ def to_default_class(pid: int) -> None:
     for tid in tids:
         try:
             os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass   # a thread (or the process) that ended meanwhile
+        except (OSError, AttributeError):
+            pass   # a thread (or the process) that ended meanwhile, or no scheduler call
 
 
 def fifo_refusal() -> str | None:
@@ -110,11 +110,7 @@ def fifo_refusal() -> str | None:
 def reset_fifo() -> None:
     """Every thread of this process back to the default class (undoes ``fifo``; a test
     that ran its in-process loop under the suite's scheduling)."""
-    for tid in _threads():
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except (OSError, AttributeError):
-            pass   # a thread that ended meanwhile, or no scheduler call here
+    to_default_class()
 
 
 def default_class() -> None:
