@@ -163,7 +163,7 @@ def gone(pid: int) -> bool:
 def test_a_run_killed_by_sigkill_leaves_no_node_and_no_traceback(
         ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"
-    run = Run("--example", "1", "--tau", "0.1", "--duration", "30", "--out", str(out))
+    run = Run("--example", "1", "--tau", "0.1", "--duration", "300", "--out", str(out))
     try:
         pids = run.wait_pids()
         probe = Probe(ros_context, ros_executor, namespace="/dosc")
