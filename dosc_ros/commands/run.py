@@ -203,8 +203,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     writes = False      # set once the run goes on to write its files (not an early return)
     local = composed or tuple(roles) == ROLES   # every node here: their record files
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
+                              # Across hosts the records go over DDS: a loop released
+                              # ahead would outrun that recorder (release_ahead).
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
-                                              if local else ()),
+                                              if local else ("-p", "release_ahead:=false")),
                               roles=("suite",) if composed else roles)
     try:
         domain = env.get("ROS_DOMAIN_ID", "0")
@@ -243,7 +245,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         # A host without the plant takes the plant's status as the start: it sends none.
         plant_here = "plant" in roles
         supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
-                                plant_here=plant_here)
+                                plant_here=plant_here, on_interrupt=processes.to_default_class)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:
@@ -269,7 +271,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         say("dosc-ros run: interrupted; stopping the nodes")
         if recorder is not None and outcome is None:
             # A node re-publishes its status within COUNTER_PERIOD of a count change: take
-            # what is already on the way, so summary.json has the counts up to the signal.
+            # what is already on the way, so summary.json has the counts up to the signal
+            # (the nodes in the default class first: SCHED_FIFO nodes busy with a loop
+            # would leave this process too little to take them).
+            processes.to_default_class()
             spin_for(executor, 2 * COUNTER_PERIOD)
             outcome = Supervisor(recorder, executor, params)._outcome(
                 "interrupted", "interrupted", 0.0)
