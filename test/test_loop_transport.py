@@ -22,7 +22,8 @@ from dosc_ros.ros.messages import (COMMAND_FIELDS, TORQUE_FIELDS, ArrayEncoder, 
                                    MessageError, decode_array, make_array_message,
                                    state_fields, truth_fields)
 from dosc_ros.ros.records import RecordReader, RecordWriter  # noqa: E402
-from dosc_ros.ros.scheduling import parse_scheduling, tune_process  # noqa: E402
+from dosc_ros.ros.scheduling import (default_scheduling, parse_scheduling,  # noqa: E402
+                                     tune_process)
 
 
 @pytest.mark.parametrize("fields", [state_fields(3), state_fields(2), COMMAND_FIELDS,
@@ -134,6 +135,14 @@ def test_scheduling_settings_are_checked():
     with pytest.raises(ValueError, match="scheduling: unknown setting 'realtime'"):
         parse_scheduling("fifo,realtime")
     assert tune_process("plant", ()) == []
+
+
+def test_lockstep_runs_in_the_default_class_and_real_time_asks_for_fifo():
+    # Lock-step keeps both cores busy: under SCHED_FIFO it would starve the machine.
+    assert "fifo" not in parse_scheduling(default_scheduling("lockstep"))
+    assert parse_scheduling(default_scheduling("realtime")) == ("fifo", "affinity", "gc")
+    with pytest.raises(ValueError, match="mode: expected one of lockstep, realtime"):
+        default_scheduling("fast")
 
 
 def test_affinity_is_not_set_when_fifo_is_refused():

@@ -39,9 +39,13 @@ def add_arguments(parser) -> None:
                         help="seconds of each real-time run")
     parser.add_argument("--realtime-tau", type=float, default=0.02,
                         help="delay of the real-time runs (s; the paper's method at 1 kHz)")
-    parser.add_argument("--scheduling", default=DEFAULT_SCHEDULING,
-                        help="scheduling of the ring's and the suite's processes (as for "
-                             f"`dosc-ros run`; default {DEFAULT_SCHEDULING})")
+    parser.add_argument("--scheduling", default=None,
+                        help="scheduling of the ring's and the lock-step suite's processes "
+                             "(as for `dosc-ros run`; default lock-step's, "
+                             f"{DEFAULT_SCHEDULING['lockstep']})")
+    parser.add_argument("--realtime-scheduling", default=DEFAULT_SCHEDULING["realtime"],
+                        help="scheduling of the real-time runs (default real time's, "
+                             f"{DEFAULT_SCHEDULING['realtime']})")
     parser.add_argument("--repeats", type=int, default=3,
                         help="ring / lock-step pairs (the medians are printed)")
     parser.add_argument("--long", action="store_true",
@@ -205,18 +209,22 @@ def main(args) -> int:
     if args.repeats < 1:
         raise CommandLineError(f"--repeats: expected an integer >= 1, got {args.repeats}")
     try:
-        args.scheduling = parse_scheduling(args.scheduling)
+        args.scheduling = parse_scheduling(DEFAULT_SCHEDULING["lockstep"]
+                                           if args.scheduling is None else args.scheduling)
+        realtime_scheduling = parse_scheduling(args.realtime_scheduling)
     except ValueError as exc:
         raise CommandLineError(f"--{exc}") from exc
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dosc_ros_bench_"))
     print(f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, outputs in {base}")
     print(f"bare ring: {RING_SETUP}")
-    print("scheduling of the ring's and the suite's processes: "
+    print("scheduling of the ring's and the lock-step suite's processes: "
           + (", ".join(args.scheduling) or "none")
           + ("" if "fifo" not in args.scheduling else
              f" (SCHED_FIFO not permitted here: {fifo_refusal()})" if fifo_refusal() else
              " (SCHED_FIFO permitted here)"))
+    if not args.skip_realtime:
+        print("scheduling of the real-time runs: " + (", ".join(realtime_scheduling) or "none"))
     _print_load("at start")
     cpu_start = _cpu_times()
 
@@ -276,7 +284,7 @@ def main(args) -> int:
             code, summary, total = suite_run(
                 {"tau.offset": args.realtime_tau, "duration": args.realtime_duration, "dt": dt,
                  "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}",
-                args.scheduling)
+                realtime_scheduling)
             steal = _steal_share(cpu_before, _cpu_times())
             if summary is None:
                 print(f"real time {label}: no result (status {code})")

@@ -24,7 +24,8 @@ import time
 
 from ..errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
                       CommandLineError)
-from ..ros.scheduling import DEFAULT_SCHEDULING, SCHEDULING_ENV, parse_scheduling
+from ..ros.scheduling import (DEFAULT_SCHEDULING, SCHEDULING_ENV, default_scheduling,
+                              parse_scheduling)
 from .common import add_run_arguments, finite_positive_option, params_from_args, ros_name
 from .outputs import (WORK_PREFIX, SignalGuard, check_memory, claim_out_dir,
                       csv_size_estimate, disk_needs, working_set_bytes)
@@ -52,10 +53,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--composed", action="store_true",
                         help="the three nodes in one process on one executor (faster, "
                              "no isolation; default: three processes)")
-    parser.add_argument("--scheduling", default=DEFAULT_SCHEDULING,
+    parser.add_argument("--scheduling", default=None,
                         help="the nodes' scheduling: comma-separated fifo (SCHED_FIFO where "
                              "permitted), affinity (a core per node, with fifo), gc, or none "
-                             f"(default {DEFAULT_SCHEDULING}; see docs/ros.md)")
+                             f"(default {DEFAULT_SCHEDULING['lockstep']} in lock-step, "
+                             f"{DEFAULT_SCHEDULING['realtime']} in real time; see docs/ros.md)")
 
 
 #: Seconds `run` watches the graph for another suite before it starts its nodes.
@@ -96,7 +98,7 @@ def main(args) -> int:
         overrides["silence_timeout"] = finite_positive_option("--silence-timeout",
                                                               args.silence_timeout)
     try:
-        scheduling = parse_scheduling(args.scheduling)
+        scheduling = None if args.scheduling is None else parse_scheduling(args.scheduling)
     except ValueError as exc:
         raise CommandLineError(f"--{exc}") from exc
     params = validate({**params_from_args(args), **overrides})
@@ -147,13 +149,14 @@ def parse_nodes(text: str) -> tuple:
 
 def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout: float = 30.0,
               figures: bool = True, example=None, quiet: bool = False,
-              scheduling=DEFAULT_SCHEDULING, composed: bool = False, bag: bool = False,
+              scheduling=None, composed: bool = False, bag: bool = False,
               roles=("plant", "actuator", "controller"), run_id=None):
     """Run the three node processes on ``params``; write the outputs; return (status, summary).
 
     The summary is None when the run was interrupted before anything was recorded.
     ``scheduling``: the settings of :mod:`dosc_ros.ros.scheduling` for the node processes
-    (a comma-separated string or a sequence; empty: none). ``composed``: the three nodes
+    (a comma-separated string or a sequence; empty: none; None: the mode's default,
+    :data:`~dosc_ros.ros.scheduling.DEFAULT_SCHEDULING`). ``composed``: the three nodes
     in one process (``dosc_ros.nodes.suite_node``) instead of three.
     ``bag`` writes ``<out>/bag`` too (the command line's default; the benchmarks skip it).
     ``roles``: the nodes started here; with some of them on another host the recorder
@@ -187,6 +190,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if scheduling is None:
+        scheduling = default_scheduling(params["mode"])
     if isinstance(scheduling, str):
         scheduling = parse_scheduling(scheduling)
     env[SCHEDULING_ENV] = ",".join(scheduling) or "none"

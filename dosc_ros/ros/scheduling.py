@@ -3,7 +3,8 @@
 :func:`tune_process` is called by :func:`dosc_ros.ros.base.run_node` once a node is built,
 before it spins, with the settings named in the environment variable ``DOSC_ROS_SCHEDULING``
 (a comma-separated list; ``dosc-ros run --scheduling`` sets it for its nodes, default
-``fifo,affinity,gc``; a node started by hand without it keeps the default scheduling):
+:data:`DEFAULT_SCHEDULING` by mode; a node started by hand without it keeps the default
+scheduling):
 
 - ``fifo``: ``SCHED_FIFO`` at priority ``FIFO_PRIORITY`` for every thread of the process
   (the executor's and the middleware's receive threads) where the user has the right
@@ -20,7 +21,7 @@ before it spins, with the settings named in the environment variable ``DOSC_ROS_
 ``docs/ros.md`` gives what each one measured: ``fifo`` and ``affinity`` together paid
 on a loaded 2-core machine; ``gc`` left lock-step's rate as it was and took real time's
 slips from 7 and 17 to 5 and 5 of 30 000 in two pairs of runs. All three are the default
-of ``dosc-ros run``.
+of ``dosc-ros run`` in real time; lock-step takes ``gc`` only (see :data:`DEFAULT_SCHEDULING`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,12 @@ import os
 
 SCHEDULING_ENV = "DOSC_ROS_SCHEDULING"
 SETTINGS = ("fifo", "affinity", "gc")
-DEFAULT_SCHEDULING = "fifo,affinity,gc"
+#: The default settings by mode. Real time sleeps between samples and needs its deadlines.
+#: Lock-step, released ahead, is a pipeline that keeps both cores busy for the whole run:
+#: under SCHED_FIFO it would leave every other program on the machine (a user's ``ros2 topic
+#: echo``, an editor) the kernel's real-time throttling share, about 5 % of the CPU, so it
+#: runs in the default class (``--scheduling fifo,affinity,gc`` asks for the faster loop).
+DEFAULT_SCHEDULING = {"lockstep": "gc", "realtime": "fifo,affinity,gc"}
 FIFO_PRIORITY = 10
 ROLE_INDEX = {"plant": 0, "actuator": 1, "controller": 2}
 
@@ -51,6 +57,15 @@ def parse_scheduling(text: str) -> tuple[str, ...]:
             raise ValueError(f"scheduling: unknown setting {item!r}; expected a "
                              f"comma-separated list of {', '.join(SETTINGS)}, or none")
     return tuple(dict.fromkeys(items))
+
+
+def default_scheduling(mode: str) -> str:
+    """The default settings of ``mode`` (``lockstep`` or ``realtime``)."""
+    try:
+        return DEFAULT_SCHEDULING[mode]
+    except KeyError:
+        raise ValueError(f"mode: expected one of {', '.join(DEFAULT_SCHEDULING)}, "
+                         f"got {mode!r}") from None
 
 
 def requested(env=None) -> tuple[str, ...]:
