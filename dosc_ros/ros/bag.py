@@ -13,7 +13,8 @@ labels in ``layout.dim[0].label`` (:mod:`dosc_ros.ros.messages`):
 - ``controller/internals`` with the recorded fields (k, t, v, yd, z, mu, Dhat, Wnorm:
   what ``trajectory.csv`` holds; the live topic also carries u_delayed, alpha and a
   method's extras, which the record does not keep);
-- ``actuator/torque`` (k, t, u, v, Dv);
+- ``actuator/torque`` (k, t, u, kv, v, Dv), each sample's torque with its own command
+  (kv = k; a lock-step run with a release ahead sent torque k with an earlier command);
 - ``/clock`` (t_{k+1} after sample k), the start at t = 0 (``plant/start``, an Empty, for
   ``simulate``; ``plant/start_run`` with the run id for ``run``, as its supervisor sent it)
   and, for ``run``, each node's last ``<role>/status``.
@@ -100,7 +101,7 @@ def sample_tables(columns: list[str], n: int, start: int, block: np.ndarray,
         "estimates": np.column_stack([k, t, part("Dhat")]),
         "internals": np.column_stack([k, t, v, block[:, col["yd"]], part("z"), part("mu"),
                                       part("Dhat"), part("Wnorm")]),
-        "torque": np.column_stack([k, t, u, v, dv]),
+        "torque": np.column_stack([k, t, u, k, v, dv]),
     }
     return {key: np.ascontiguousarray(table, dtype=np.float64)
             for key, table in tables.items()}

@@ -3,7 +3,8 @@
 :func:`tune_process` is called by :func:`dosc_ros.ros.base.run_node` once a node is built,
 before it spins, with the settings named in the environment variable ``DOSC_ROS_SCHEDULING``
 (a comma-separated list; ``dosc-ros run --scheduling`` sets it for its nodes, default
-``fifo,affinity,gc``; a node started by hand without it keeps the default scheduling):
+:data:`DEFAULT_SCHEDULING` by mode; a node started by hand without it keeps the default
+scheduling):
 
 - ``fifo``: ``SCHED_FIFO`` at priority ``FIFO_PRIORITY`` for every thread of the process
   (the executor's and the middleware's receive threads) where the user has the right
@@ -20,7 +21,7 @@ before it spins, with the settings named in the environment variable ``DOSC_ROS_
 ``docs/ros.md`` gives what each one measured: ``fifo`` and ``affinity`` together paid
 on a loaded 2-core machine; ``gc`` left lock-step's rate as it was and took real time's
 slips from 7 and 17 to 5 and 5 of 30 000 in two pairs of runs. All three are the default
-of ``dosc-ros run``.
+of ``dosc-ros run`` in real time; lock-step takes ``gc`` only (see :data:`DEFAULT_SCHEDULING`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,12 @@ import os
 
 SCHEDULING_ENV = "DOSC_ROS_SCHEDULING"
 SETTINGS = ("fifo", "affinity", "gc")
-DEFAULT_SCHEDULING = "fifo,affinity,gc"
+#: The default settings by mode. Real time sleeps between samples and needs its deadlines.
+#: Lock-step, released ahead, is a pipeline that keeps both cores busy for the whole run:
+#: under SCHED_FIFO it would leave every other program on the machine (a user's ``ros2 topic
+#: echo``, an editor) the kernel's real-time throttling share, about 5 % of the CPU, so it
+#: runs in the default class (``--scheduling fifo,affinity,gc`` asks for the faster loop).
+DEFAULT_SCHEDULING = {"lockstep": "gc", "realtime": "fifo,affinity,gc"}
 FIFO_PRIORITY = 10
 ROLE_INDEX = {"plant": 0, "actuator": 1, "controller": 2}
 
@@ -53,6 +59,15 @@ def parse_scheduling(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(items))
 
 
+def default_scheduling(mode: str) -> str:
+    """The default settings of ``mode`` (``lockstep`` or ``realtime``)."""
+    try:
+        return DEFAULT_SCHEDULING[mode]
+    except KeyError:
+        raise ValueError(f"mode: expected one of {', '.join(DEFAULT_SCHEDULING)}, "
+                         f"got {mode!r}") from None
+
+
 def requested(env=None) -> tuple[str, ...]:
     """The settings asked for in ``DOSC_ROS_SCHEDULING`` (none when it is unset)."""
     return parse_scheduling((env if env is not None else os.environ).get(SCHEDULING_ENV, ""))
@@ -64,6 +79,37 @@ def _threads() -> list[int]:
         return [int(tid) for tid in os.listdir("/proc/self/task")]
     except OSError:
         return [0]
+
+
+#: Middleware threads left in the default class (see :func:`tune_process`).
+DEFAULT_CLASS_THREADS = ("dds.asyn",)
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as stream:
+            return stream.read().strip()
+    except OSError:
+        return ""
+
+
+def to_default_class(pid="self") -> None:
+    """Put every thread of process ``pid`` (one of this user's) back in the default class.
+
+    ``SCHED_FIFO`` nodes that are always runnable (a lock-step loop releasing torques
+    ahead keeps both cores busy) leave a default-class process almost nothing (the kernel
+    keeps it 5 %): ``dosc-ros run`` demotes them before it takes their last statuses at a
+    stop request. Lowering one's own processes needs no privilege.
+    """
+    try:
+        tids = [int(tid) for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError):
+            pass   # a thread (or the process) that ended meanwhile, or no scheduler call
 
 
 def fifo_refusal() -> str | None:
@@ -79,11 +125,7 @@ def fifo_refusal() -> str | None:
 def reset_fifo() -> None:
     """Every thread of this process back to the default class (undoes ``fifo``; a test
     that ran its in-process loop under the suite's scheduling)."""
-    for tid in _threads():
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except (OSError, AttributeError):
-            pass   # a thread that ended meanwhile, or no scheduler call here
+    to_default_class()
 
 
 def default_class() -> None:
@@ -104,6 +146,8 @@ def tune_process(role: str, what=None) -> list[str]:
     if "fifo" in what:
         try:
             for tid in _threads():
+                if _thread_name(tid).startswith(DEFAULT_CLASS_THREADS):
+                    continue
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
             lines.append(f"scheduling: SCHED_FIFO priority {FIFO_PRIORITY}")
         except (OSError, AttributeError) as exc:
@@ -134,3 +178,4 @@ def tune_process(role: str, what=None) -> list[str]:
         gc.set_threshold(100_000, 50, 100)
         lines.append("gc: start-up objects frozen, generation-0 threshold 100000")
     return lines
+

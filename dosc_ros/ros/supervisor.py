@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass
 
 from ..core.simulator import RunResult
+from .base import COUNTER_PERIOD
 from .executors import spin_for, spin_until
 from .messages import TOPICS
 
@@ -99,13 +100,18 @@ class Supervisor:
         the plant's status of its own run, once it says running or later, as the start
         (the loop was matched, since the plant started) and its final one as the end, so
         a short loop that ended before this host saw every link matched is still recorded.
+    on_interrupt : callable, optional
+        Called at a stop request, before the nodes' last statuses are taken (the entry
+        script puts its ``SCHED_FIFO`` nodes back in the default class, so that this
+        process gets its share of the cores meanwhile).
     """
 
     def __init__(self, recorder, executor, params: dict, alive=None, progress=None,
-                 plant_here: bool = True):
+                 plant_here: bool = True, on_interrupt=None):
         self.recorder = recorder
         self.plant_here = plant_here
         self.joined_at = None   # a host without the plant: the plant's state when it joined
+        self.on_interrupt = on_interrupt or (lambda: None)
         self.progress = progress   # progress(k, steps) every check of the run loop
         self.executor = executor
         self.params = params
@@ -215,11 +221,14 @@ class Supervisor:
     def silent_node(self, plant_alive: bool = True) -> str:
         """Which node holds up the loop, from the newest sample each topic reached.
 
-        The plant publishes state k+1 before the truth of sample k, so with
-        internals no newer than the truth the controller has not answered the
-        newest state: the controller. Otherwise (the controller answered a state
-        the plant has not integrated) the actuator if the plant itself reported
-        the stall (it is alive and waits for a torque), else the plant.
+        The plant writes the truth of sample k once it has integrated sample k
+        (its state k + 1 is out then) and command k has come back through the
+        actuator (with torque k, or in lock-step with a later torque when torque
+        k was released ahead). So with internals no newer than the truth, every
+        command the controller made has reached the plant and the plant's newest
+        state is unanswered: the controller. Otherwise (a command of the
+        controller's has not come through) the actuator if the plant itself
+        reported the stall (it is alive and waits for a torque), else the plant.
         """
         last = self.recorder.last_k
         if last["internals"] <= last["truth"]:
@@ -274,7 +283,8 @@ class Supervisor:
                 dead = self.alive()
                 if dead is not None:
                     rec.poll()
-                    k = rec.last_k["truth"] + 1   # the plant's newest state
+                    # The plant's newest state (its record; the truths can lag it).
+                    k = max(rec.newest_state, rec.last_k["truth"] + 1)
                     state, fault = "died", (f"{dead[0]} node died at sample {k} "
                                             f"(t = {k * self.params['dt']:g} s): {dead[1]}")
                     break
@@ -292,6 +302,10 @@ class Supervisor:
                     break
         except KeyboardInterrupt:
             state, fault = "interrupted", "interrupted"
+            # A node re-publishes its status within COUNTER_PERIOD of a count change: take
+            # what is on the way, so the summary has the counts up to the stop request.
+            self.on_interrupt()
+            spin_for(self.executor, 2 * COUNTER_PERIOD)
         wall = time.perf_counter() - wall_start
         return self._outcome(state, fault, wall)
 
