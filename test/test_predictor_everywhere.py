@@ -53,17 +53,21 @@ def test_sweep_and_margin_take_the_predictor(tmp_path):
     assert "predictor" in json.dumps(report)
 
 
-@pytest.mark.ros
-def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executor):
+def lockstep_difference(params, ros_context, ros_executor, samples: int) -> float:
+    """The largest difference between a lock-step run of the nodes and ``simulate``."""
     pytest.importorskip("rclpy")
     from dosc_ros.ros.inprocess import run_in_process
 
-    params = predictor_params()
     outcome = run_in_process(params, ros_context, executor=ros_executor)
     assert outcome.state == "finished", outcome.fault
     got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
-    assert got.shape == want.shape == (200, len(outcome.result.trajectory.columns))
-    assert np.max(np.abs(got - want)) <= TOLERANCE
+    assert got.shape == want.shape == (samples, len(outcome.result.trajectory.columns))
+    return float(np.max(np.abs(got - want)))
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executor):
+    assert lockstep_difference(predictor_params(), ros_context, ros_executor, 200) <= TOLERANCE
 
 
 @pytest.mark.ros
@@ -137,14 +141,14 @@ FORECASTING = {
     "disturbance.channels": [1, 2, 3]}
 
 
-def forecasting_config(tmp_path):
-    """``config/example2.yaml`` with :data:`FORECASTING` written into it."""
+def forecasting_config(tmp_path, settings=None, base="example2.yaml"):
+    """``config/<base>`` with ``settings`` (default :data:`FORECASTING`) written into it."""
     import yaml
 
     from dosc_ros.core.config import config_dir
-    tree = yaml.safe_load((config_dir() / "example2.yaml").read_text())
+    tree = yaml.safe_load((config_dir() / base).read_text())
     blocks = {"plant": "/**/plant", "disturbance": "/**/plant"}
-    for name, value in FORECASTING.items():
+    for name, value in (FORECASTING if settings is None else settings).items():
         head, _, leaf = name.partition(".")
         block = tree[blocks.get(head, "/**/controller" if head == "predictor" else "/**")]
         target = block["ros__parameters"]
@@ -171,37 +175,76 @@ def test_the_forecast_branch_runs_in_simulate_and_uses_the_configured_disturbanc
     assert np.max(np.abs(hold - result.trajectory.data)) > 1e-6
 
 
-def test_sweep_and_margin_take_the_forecaster_from_a_config_file(tmp_path):
-    config = forecasting_config(tmp_path)
+def sweep_and_margin_agree_with_simulate(tmp_path, config, params, margin_start: float):
+    """``sweep`` at ``params``' tau gives simulate's rms; ``margin`` from ``margin_start`` runs."""
+    example, tau, duration = str(2 if params["plant"].startswith("example2") else 1), \
+        str(params["tau.offset"]), str(params["duration"])
     out = tmp_path / "sweep"
-    code = cli_main(["sweep", "--example", "2", "--config", str(config), "--taus", "0.3",
-                     "--methods", "predictor", "--duration", "1.6", "--jobs", "1",
+    code = cli_main(["sweep", "--example", example, "--config", str(config), "--taus", tau,
+                     "--methods", "predictor", "--duration", duration, "--jobs", "1",
                      "--out", str(out)])
     assert code == 0
     import csv
     with open(out / "runs.csv", newline="", encoding="utf-8") as stream:
         (row,) = list(csv.DictReader(stream))
     from dosc_ros.core.simulator import summarise
-    params = predictor_params(**FORECASTING)
     want = summarise(simulate(params), params)["rms_error_last10s"]
     assert float(row["rms_error_last10s"]) == pytest.approx(want, rel=1e-12)
     out = tmp_path / "margin"
-    code = cli_main(["margin", "--example", "2", "--config", str(config), "--methods",
-                     "predictor", "--start", "0.3", "--max-tau", "0.6", "--resolution", "0.3",
-                     "--duration", "1.6", "--jobs", "1", "--out", str(out)])
+    code = cli_main(["margin", "--example", example, "--config", str(config), "--methods",
+                     "predictor", "--start", str(margin_start), "--max-tau", tau,
+                     "--resolution", "0.2", "--duration", duration, "--jobs", "1",
+                     "--out", str(out)])
     assert code == 0
     report = json.loads((out / "margin.json").read_text())
     assert "predictor" in json.dumps(report)
+    return want
+
+
+def test_sweep_and_margin_take_the_forecaster_from_a_config_file(tmp_path):
+    sweep_and_margin_agree_with_simulate(tmp_path, forecasting_config(tmp_path),
+                                         predictor_params(**FORECASTING), 0.1)
 
 
 @pytest.mark.ros
 def test_lockstep_nodes_run_the_forecaster_like_simulate(ros_context, ros_executor):
-    pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
-
     params = predictor_params(**FORECASTING)
-    outcome = run_in_process(params, ros_context, executor=ros_executor)
-    assert outcome.state == "finished", outcome.fault
-    got, want = outcome.result.trajectory.data, simulate(params).trajectory.data
-    assert got.shape == want.shape == (1600, len(outcome.result.trajectory.columns))
-    assert np.max(np.abs(got - want)) == 0.0
+    assert lockstep_difference(params, ros_context, ros_executor, 1600) == 0.0
+
+
+# --- the declared basis (predictor.basis: declared) on Example 1, everywhere ------------------
+# Example 1's declared terms (core/plants.py, EXAMPLE1_BASIS), the nonlinear prediction, the
+# model clamped to the states seen, the forecaster; short runs at tau = 0.3 s.
+DECLARED = {"tau.offset": 0.3, "tau.amplitude": 0.0, "duration": 0.4,
+            "predictor.basis": "declared", "predictor.model_input_clamp": True,
+            "predictor.disturbance_model": "ar", "predictor.max_step": 0.002}
+
+
+def declared_params(**overrides):
+    return load_suite_params(example_config_path(1), {"method": "predictor", **DECLARED,
+                                                      **overrides})
+
+
+def test_sweep_and_margin_take_the_declared_basis_from_a_config_file(tmp_path):
+    config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
+    want = sweep_and_margin_agree_with_simulate(tmp_path, config, declared_params(), 0.1)
+    # Not the generic basis's number: the sweep ran the declared one.
+    generic = declared_params(**{"predictor.basis": "generic",
+                                 "predictor.model_input_clamp": False})
+    from dosc_ros.core.simulator import summarise
+    assert want != summarise(simulate(generic), generic)["rms_error_last10s"]
+
+
+def test_simulate_command_runs_the_declared_basis(tmp_path):
+    config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
+    out = tmp_path / "sim"
+    code = cli_main(["simulate", "--config", str(config), "--method", "predictor",
+                     "--duration", "0.2", "--no-figures", "--no-bag", "--out", str(out)])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] is True and summary["steps"] == 200
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_declared_basis_like_simulate(ros_context, ros_executor):
+    assert lockstep_difference(declared_params(), ros_context, ros_executor, 400) == 0.0
