@@ -60,7 +60,7 @@ def state_fields(n: int) -> list[str]:
 
 #: Real time: on plant state k the actuator releases the torques of samples k .. k + this
 #: that its recorded commands already fix; the plant keeps torques that far ahead.
-TORQUE_LOOKAHEAD = 4
+TORQUE_LOOKAHEAD = 16
 
 #: Lock-step: the actuator releases the torque of sample k once no command to come can
 #: change it and k <= (the newest command) + this, so the plant runs at most this many
