@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,6 +75,21 @@ class Run:
         self.out += out
         self.err += rest
         return self.proc.returncode
+
+    def report(self, out_dir=None) -> str:
+        """What the run said, for a failing assertion: it is stopped (SIGINT), its whole
+        stderr taken, and the last lines of its node logs in ``out_dir``/logs added."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.finish(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.cleanup()
+        text = self.err
+        for log in sorted(Path(out_dir).glob("logs/*.log")) if out_dir is not None else ():
+            lines = log.read_text(errors="replace").splitlines()[-15:]
+            text += f"\n--- {log.name}\n" + "\n".join(lines)
+        return text
 
     def cleanup(self) -> None:
         """Kill whatever is left (the entry script and, failing it, its nodes)."""

@@ -68,7 +68,7 @@ def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
         first.wait_pids()
         watch = StatusWatch(ros_context, ros_executor, "plant")   # outside /dosc
         assert spin_until(ros_executor, lambda: (watch.status or {}).get("state")
-                          == "running", 60.0), first.err
+                          == "running", 60.0), first.report(tmp_path / "first")
         second = Run("--example", "1", "--tau", "0.05", "--duration", "0.3",
                      "--out", str(tmp_path / "second"))
         started = time.monotonic()
