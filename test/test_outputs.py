@@ -295,18 +295,23 @@ def test_write_run_outputs_removes_a_partial_trajectory(tmp_path):
 
 # ------------------------------------------------------------------ signals
 
-def _read_until(proc, selector, needle: str, deadline: float) -> str:
+def read_until(proc, needle: str, timeout: float) -> str:
+    """``proc``'s stderr lines until one holds ``needle`` (or ``timeout`` s, or its end)."""
+    selector = selectors.DefaultSelector()
+    selector.register(proc.stderr, selectors.EVENT_READ)
     seen = ""
+    deadline = time.monotonic() + timeout
     while needle not in seen and time.monotonic() < deadline and proc.poll() is None:
         if selector.select(timeout=0.5):
             line = proc.stderr.readline()
             if not line:
                 break
             seen += line
+    selector.close()
     return seen
 
 
-def _hammer(proc, signals, period=0.02, limit=120.0):
+def hammer(proc, signals=(signal.SIGINT, signal.SIGTERM), period=0.05, limit=120.0):
     """Send ``signals`` in turn every ``period`` s until ``proc`` exits; the count sent."""
     sent = 0
     deadline = time.monotonic() + limit
@@ -333,10 +338,8 @@ def test_signals_while_simulate_writes_leave_whole_files_and_exit_130(tmp_path, 
             time.sleep(0.05)
         time.sleep(1.0)
         proc.send_signal(first)
-        selector = selectors.DefaultSelector()
-        selector.register(proc.stderr, selectors.EVENT_READ)
-        said = _read_until(proc, selector, "received", time.monotonic() + 30)
-        sent = _hammer(proc, [signal.SIGINT, signal.SIGTERM])   # all through the writing
+        said = read_until(proc, "received", 30)
+        sent = hammer(proc, period=0.02)   # SIGINT and SIGTERM all through the writing
         rest = proc.stderr.read()
         proc.wait(timeout=60)
     finally:

@@ -5,11 +5,9 @@ no `.tmp`); an early Ctrl-C leaves no null `rejected` count."""
 from __future__ import annotations
 
 import ast
-import contextlib
 import json
 import os
 import re
-import selectors
 import signal
 import subprocess
 import sys
@@ -23,6 +21,7 @@ pytest.importorskip("rclpy")
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.recording import read_csv  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
+from test_outputs import hammer, leftovers, read_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -33,33 +32,6 @@ def start_run(out, duration=30):
          "--duration", str(duration), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "MPLBACKEND": "Agg"})
-
-
-def read_until(proc, needle, timeout):
-    selector = selectors.DefaultSelector()
-    selector.register(proc.stderr, selectors.EVENT_READ)
-    seen = ""
-    deadline = time.monotonic() + timeout
-    while needle not in seen and time.monotonic() < deadline and proc.poll() is None:
-        if selector.select(timeout=0.5):
-            line = proc.stderr.readline()
-            if not line:
-                break
-            seen += line
-    return seen
-
-
-def hammer(proc, period=0.05, limit=120.0):
-    """SIGINT and SIGTERM in turn every ``period`` s until ``proc`` exits; the count sent."""
-    sent = 0
-    deadline = time.monotonic() + limit
-    while proc.poll() is None and time.monotonic() < deadline:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal((signal.SIGINT, signal.SIGTERM)[sent % 2])
-        sent += 1
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout=period)
-    return sent
 
 
 def children_gone(stderr_text):
@@ -92,7 +64,7 @@ def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, 
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and sent > 5, (sent, stderr)
     children_gone(first)
-    assert sorted(p.name for p in out.rglob("*.tmp")) == []
+    assert leftovers(out) == []
     summary = json.loads((out / "summary.json").read_text())
     header, data = read_csv(out / "trajectory.csv")
     assert summary["outcome"] == "interrupted"
