@@ -212,9 +212,9 @@ def test_the_composed_suite_stopped_by_a_signal_exits_0_without_traceback(
         assert sign not in text, text
 
 
-def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_log(
-        ros_context, ros_executor, tmp_path):
-    out = tmp_path / "run"
+def composed_run_past_sample_50(ros_context, ros_executor, out):
+    """A `run --composed` whose plant is past sample 50: (the run, its pids); the run is
+    cleaned up here if it does not get there."""
     # 300 s: the composed loop does 30 s in about 5 s; the signal must come before the end
     run = Run("--composed", "--example", "1", "--tau", "0.1", "--duration", "300",
               "--out", str(out))
@@ -222,6 +222,17 @@ def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_l
         pids = run.wait_pids()
         assert list(pids) == ["suite"], pids
         Probe(ros_context, ros_executor, namespace="/dosc").wait_sample(50, run)
+    except BaseException:
+        run.cleanup()
+        raise
+    return run, pids
+
+
+def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_log(
+        ros_context, ros_executor, tmp_path):
+    out = tmp_path / "run"
+    run, pids = composed_run_past_sample_50(ros_context, ros_executor, out)
+    try:
         run.proc.send_signal(signal.SIGTERM)
         code = run.finish()
     finally:
@@ -237,13 +248,8 @@ def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_l
 def test_a_composed_run_killed_by_sigkill_leaves_no_node_and_no_traceback(
         ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"
-    # 300 s: the composed loop does 30 s in about 5 s; the signal must come before the end
-    run = Run("--composed", "--example", "1", "--tau", "0.1", "--duration", "300",
-              "--out", str(out))
+    run, pids = composed_run_past_sample_50(ros_context, ros_executor, out)
     try:
-        pids = run.wait_pids()
-        assert list(pids) == ["suite"], pids
-        Probe(ros_context, ros_executor, namespace="/dosc").wait_sample(50, run)
         run.proc.kill()
         run.proc.wait(timeout=10)
         killed_at = time.monotonic()
