@@ -49,17 +49,19 @@ def test_a_gap_of_four_samples_is_stable_only_with_sub_steps():
     assert gapped_run(4, 0.01) < 2 * every_sample   # four 10 ms sub-steps: as without gaps
 
 
-def test_sub_steps_converge_to_a_finer_integration():
-    """advance(4 dt) in 4 sub-steps is within 1 % of the same in 40; one step is not."""
-    params = load_suite_params(example_config_path(2), {"dt": 0.01})
+def gap_errors(params, x, extra=lambda controller: ()) -> tuple[float, float]:
+    """A 0.04 s gap (4 periods at dt = 0.01) after one command: the relative errors of 4
+    sub-steps and of one step against 40 sub-steps, over z, mu, D_hat, the weight norms, v
+    and ``extra(controller)`` (a method's own states)."""
     states = {}
     for max_step in (0.001, 0.01, None):
         controller = make_controller_from_params(params)
         controller.max_step = max_step
-        controller.command(0.0, [0.3, -0.2, 0.1])
+        controller.command(0.0, x)
         controller.advance(0.04)
-        out = controller.command(0.04, [0.3, -0.2, 0.1])
-        states[max_step] = np.array([*out.z, *out.mu, *out.d_hat, *out.w_norm, out.v])
+        out = controller.command(0.04, x)
+        states[max_step] = np.array([*out.z, *out.mu, *out.d_hat, *out.w_norm, out.v,
+                                     *extra(controller)])
     fine = states[0.001]
 
     def error(max_step):
@@ -67,8 +69,15 @@ def test_sub_steps_converge_to_a_finer_integration():
 
     print(f"relative error against 40 sub-steps: 4 sub-steps {error(0.01):.3g}, "
           f"one step {error(None):.3g}")
-    assert error(0.01) < 1e-2
-    assert error(None) > 10 * error(0.01)
+    return error(0.01), error(None)
+
+
+def test_sub_steps_converge_to_a_finer_integration():
+    """advance(4 dt) in 4 sub-steps is within 1 % of the same in 40; one step is not."""
+    params = load_suite_params(example_config_path(2), {"dt": 0.01})
+    sub_steps, one_step = gap_errors(params, [0.3, -0.2, 0.1])
+    assert sub_steps < 1e-2
+    assert one_step > 10 * sub_steps
 
 
 def test_one_period_is_one_step():

@@ -19,6 +19,7 @@ from dosc_ros.core.pade import PadeController, pade_gains_from_params, pade_stat
 from dosc_ros.core.parameters import ConfigError, validate
 from dosc_ros.core.plants import StrictFeedbackPlant
 from dosc_ros.core.simulator import simulate, summarise
+from test_controller_gaps import gap_errors
 
 
 def pade_params(example=1, **overrides):
@@ -287,25 +288,10 @@ def test_one_period_is_one_step_and_a_gap_is_split_into_sub_steps():
     over it is not (as the paper's controller, test_controller_gaps.py)."""
     params = pade_params(2, **{"dt": 0.01})
     x = [0.3, -0.2, 0.1]
-    states = {}
-    for max_step in (0.001, 0.01, None):
-        controller = make_controller_from_params(params)
-        assert controller.max_step == params["dt"]
-        controller.max_step = max_step
-        controller.command(0.0, x)
-        controller.advance(0.04)
-        out = controller.command(0.04, x)
-        states[max_step] = np.array([*out.z, *out.mu, *out.d_hat, *out.w_norm, out.v,
-                                     controller.x_pade])
-    fine = states[0.001]
-
-    def error(max_step):
-        return float(np.max(np.abs(states[max_step] - fine) / (np.abs(fine) + 1e-3)))
-
-    print(f"relative error against 40 sub-steps: 4 sub-steps {error(0.01):.3g}, "
-          f"one step {error(None):.3g}")
-    assert error(0.01) < 1e-2
-    assert error(None) > 10 * error(0.01)
+    assert make_controller_from_params(params).max_step == params["dt"]
+    sub_steps, one_step = gap_errors(params, x, extra=lambda controller: [controller.x_pade])
+    assert sub_steps < 1e-2
+    assert one_step > 10 * sub_steps
     outs = []
     for max_step in (0.01, None):
         controller = make_controller_from_params(params)
