@@ -29,10 +29,13 @@ def make_reference_from_params(params: dict) -> SinusoidReference:
 
 def make_plant_from_params(params: dict):
     """The registered plant ``plant`` (with ``x0``); with ``disturbance.source: parameters``
-    its disturbance is the sum of sinusoids in ``disturbance.*`` instead of its own."""
+    its disturbance is the sum of sinusoids in ``disturbance.*`` instead of its own; with
+    ``plant_substeps`` m > 1 it integrates each sample in m RK4 steps."""
     plant = make_plant(params["plant"], params.get("x0"), params.get("plant_coefficients"))
     if params.get("disturbance.source", "plant") == "parameters":
         plant = plant.with_disturbance(make_disturbance_from_params(params, plant.n))
+    if params.get("plant_substeps", 1) != 1:
+        plant = plant.with_substeps(params["plant_substeps"])
     return plant
 
 

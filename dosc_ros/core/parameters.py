@@ -109,6 +109,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               ("plant", "controller")),
     ParamSpec("x0", "double_array", [0.5, 0.0, 0.0], "initial plant state", ("plant",),
               length="n"),
+    ParamSpec("plant_substeps", "integer", 1,
+              "RK4 steps of the simulated plant per sample (a fidelity option of the plant, "
+              "for a plant driven where it is stiff; 1: one step of dt)", ("plant",),
+              minimum=1),
     ParamSpec("divergence_bound", "double", 1000.0,
               "a run stops as diverged when any |x_i| exceeds this", ("plant",), positive=True),
     # The plant's disturbances d_i(t) as configuration (the controller never reads them).
@@ -263,6 +267,22 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("predictor.recovery_time", "double", 0.0,
               "predictor: time constant T (s) of a recovery reference that starts at the "
               "predicted output and rate and reaches y_d smoothly; 0: off", _C, minimum=0.0),
+    ParamSpec("predictor.prediction_integrator", "string", "rk4",
+              "predictor: integrator of a nonlinear model's prediction (the oracle's true f, "
+              "basis: declared): rk4 or rosenbrock (ROS2, L-stable, for a stiff model)", _C,
+              choices=("rk4", "rosenbrock")),
+    ParamSpec("predictor.recovery_torque_bound", "double", 0.0,
+              "predictor: U > 0 turns on the recovery mode (a cascade that aims the predicted "
+              "x_n at the level that stops the chain, its torque bounded by U) while the "
+              "prediction is outside recovery_region; 0: off", _C, minimum=0.0),
+    ParamSpec("predictor.recovery_region", "double", 1.0,
+              "predictor: r > 0: the recovery mode is active while |P_i - a_{i-1}| > r for "
+              "some i < n (its cascade's targets) and hands back to the DSC inside", _C,
+              positive=True),
+    ParamSpec("predictor.oracle_disturbance", "string", "estimate",
+              "predictor-true-f only: the disturbance over the horizon: estimate (the "
+              "observer's residual, held or forecast) or plant (the plant's own d(t): a "
+              "perfect prediction, a further oracle)", _C, choices=("estimate", "plant")),
     ParamSpec("predictor.ar_blend_time", "double", 0.0,
               "predictor: seconds over which a channel blends between hold and forecast when "
               "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),

@@ -38,10 +38,17 @@ class StrictFeedbackPlant:
     basis : RegressorBasis, optional
         Regressor functions the plant declares for a model of ``f``
         (``predictor.basis: declared``): its structure, not its coefficients.
+    substeps : int
+        RK4 steps per :meth:`step` (the ``plant_substeps`` parameter), >= 1: a fidelity
+        option of the simulated plant, not of any controller. 1 (the default) is one RK4
+        step over the sample; m > 1 integrates the same sample in m equal steps, for a
+        plant driven where it is stiff (Example 1's ``0.1 x1 x2 exp(-x3)`` below
+        ``x3 ~ -8``, whose rate RK4 at 1 ms no longer integrates stably).
     """
 
     def __init__(self, f, d, b: float, x0, name: str = "generic",
-                 open_loop_stable: bool = False, basis: RegressorBasis | None = None):
+                 open_loop_stable: bool = False, basis: RegressorBasis | None = None,
+                 substeps: int = 1):
         x0 = [float(v) for v in x0]
         n = len(x0)
         if n < 2:
@@ -58,6 +65,9 @@ class StrictFeedbackPlant:
         if basis is not None and basis.n != n:
             raise ValueError(f"plant basis has {basis.n} channels, expected {n}")
         self.basis = basis
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"plant substeps must be an integer >= 1, got {substeps!r}")
+        self.substeps = int(substeps)
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
         self._rk4 = _compile_plant_rk4(n)
@@ -65,7 +75,14 @@ class StrictFeedbackPlant:
     def with_disturbance(self, d) -> "StrictFeedbackPlant":
         """The same plant (``f``, ``b``, ``x0``, name) with the disturbance ``d`` instead."""
         return StrictFeedbackPlant(self._f, d, self.b, self.x0, name=self.name,
-                                   open_loop_stable=self.open_loop_stable, basis=self.basis)
+                                   open_loop_stable=self.open_loop_stable, basis=self.basis,
+                                   substeps=self.substeps)
+
+    def with_substeps(self, substeps: int) -> "StrictFeedbackPlant":
+        """The same plant integrated in ``substeps`` RK4 steps per :meth:`step`."""
+        return StrictFeedbackPlant(self._f, self._d, self.b, self.x0, name=self.name,
+                                   open_loop_stable=self.open_loop_stable, basis=self.basis,
+                                   substeps=substeps)
 
     def f(self, x) -> list[float]:
         """The unknown nonlinearities ``f_1..f_n`` at state ``x``."""
@@ -92,9 +109,16 @@ class StrictFeedbackPlant:
         ``d`` is evaluated once per distinct time (t, t + dt/2, t + dt): the two
         midpoint stages share ``d(t + dt/2)``. The step runs as straight-line code made
         for this n (:func:`_compile_plant_rk4`); :meth:`_step_reference` is the same step
-        written as loops.
+        written as loops. With ``substeps = m > 1`` the interval is split into ``m``
+        equal RK4 steps of ``dt / m`` (step ``j`` starting at ``t + j dt / m``).
         """
-        return self._rk4(self._f, self._d, self.b * u, t, x, dt)
+        if self.substeps == 1:
+            return self._rk4(self._f, self._d, self.b * u, t, x, dt)
+        rk4, f, d, bu, m = self._rk4, self._f, self._d, self.b * u, self.substeps
+        h = dt / m
+        for j in range(m):
+            x = rk4(f, d, bu, t + j * h, x, h)
+        return x
 
     def _step_reference(self, t: float, x, u: float, dt: float) -> list[float]:
         """:meth:`step` over :meth:`_rates` in loop form (tests check they agree exactly)."""

@@ -41,6 +41,7 @@ from .arrival import CommittedInput, arrival_rate, arrival_time
 from .controller import ControlOutput, sub_step_count
 from .forecaster import ARForecaster
 from .lumped_observer import LumpedObserver
+from .plants import make_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -115,6 +116,19 @@ class PredictorSettings:
         sample's ``s0 = sigma``, ``a``, ``b`` chosen so that ``y_d + w`` starts at the
         predicted output and its predicted rate (``P_1``, ``P_2 + M_1(P)``): the surfaces
         start at 0 and the reference reaches ``y_d`` smoothly. 0: off.
+    prediction_integrator : str
+        ``rk4`` (the step loop, or its closed form for the affine model) or ``rosenbrock``:
+        the two-stage L-stable linearly implicit method ROS2 with a finite-difference
+        Jacobian (:func:`predict_rosenbrock`), for a nonlinear model (the oracle's true f,
+        ``basis: declared``) predicted where it is stiff.
+    recovery_torque_bound : float
+        ``U > 0``: the recovery mode (:meth:`PredictorController._recovery_command`) replaces
+        the DSC while the predicted state is outside the region, with its torque bounded by
+        ``U``; 0: off.
+    recovery_region : float
+        ``r > 0``: the recovery mode is active while ``|P_i - a_{i-1}| > r`` for some
+        ``i < n`` (``a_0 = y_d``, ``a_i`` its cascade's targets), and hands back to the DSC
+        once the prediction is inside ``r / 2`` (hysteresis).
     """
 
     k: tuple = (3.0, 3.0, 3.0)
@@ -145,6 +159,9 @@ class PredictorSettings:
     basis: str = "generic"
     model_input_clamp: bool = False
     recovery_time: float = 0.0
+    prediction_integrator: str = "rk4"
+    recovery_torque_bound: float = 0.0
+    recovery_region: float = 1.0
 
     @property
     def n(self) -> int:
@@ -192,7 +209,7 @@ class PredictorSettings:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"predictor: {name} must be > 0, got {value!r}")
         for name in ("rls_forgetting", "identification_time", "identification_amplitude",
-                     "recovery_time"):
+                     "recovery_time", "recovery_torque_bound"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"predictor: {name} must be >= 0, got {value!r}")
@@ -212,6 +229,12 @@ class PredictorSettings:
         if self.basis == "declared" and self.regressor_mask:
             raise ValueError("predictor: regressor_mask applies to the generic basis only "
                              "(basis: declared takes the plant's own regressors)")
+        if not (math.isfinite(self.recovery_region) and self.recovery_region > 0):
+            raise ValueError(f"predictor: recovery_region must be > 0, "
+                             f"got {self.recovery_region!r}")
+        if self.prediction_integrator not in ("rk4", "rosenbrock"):
+            raise ValueError(f"predictor: prediction_integrator must be 'rk4' or "
+                             f"'rosenbrock', got {self.prediction_integrator!r}")
         if self.disturbance_model not in ("hold", "ar"):
             raise ValueError(f"predictor: disturbance_model must be 'hold' or 'ar', "
                              f"got {self.disturbance_model!r}")
@@ -368,6 +391,137 @@ def predict_rk4(model, b: float, x0, h: float, u_steps, forcing_steps=None) -> n
     return np.array(x)
 
 
+#: ROS2's gamma (Verwer, Spee, Blom and Hundsdorfer 1999): L-stable, order 2.
+ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+#: :func:`predict_rosenbrock`'s tolerance on its local error estimate (absolute and relative
+#: to the state), and the most halvings of one prediction step.
+ROS2_TOLERANCE = 1e-3
+ROS2_MAX_HALVINGS = 16
+
+
+def predict_rosenbrock(model, b: float, x0, h: float, u_steps, forcing_steps=None) -> np.ndarray:
+    """:func:`predict_rk4`'s system integrated by ROS2, a linearly implicit two-stage method.
+
+    Per sub-step of length ``g``, with ``F`` the right-hand side (input and forcing held
+    over the step) and ``J`` its Jacobian by forward differences at the sub-step's start,
+    ``W = I - gamma g J``, ``W k1 = F(x)``, ``W k2 = F(x + g k1) - 2 k1``,
+    ``x+ = x + g (3 k1 + k2) / 2``, ``gamma = 1 + 1/sqrt(2)``: L-stable, so a stiff
+    model term (Example 1's ``0.1 x1 x2 exp(-x3)`` below ``x3 ~ -8``, rates of 10^4 1/s)
+    is damped at steps of milliseconds where RK4 needs ``g |rate| < 2.8``; second order
+    where it is not stiff. ``J`` is taken at the sub-step's start, so a step that enters
+    the stiff region from outside it would overshoot (a linearisation of ``exp`` far from
+    where it holds): each of the ``len(u_steps)`` steps of ``h`` is split, by halving, into
+    sub-steps whose error estimate ``g |k1 + k2| / 2`` (the difference from the embedded
+    linearly implicit Euler step) is at most ``ROS2_TOLERANCE (1 + |x|)`` per component,
+    or at most ``ROS2_MAX_HALVINGS`` times; a sub-step that overflows is halved too. Where
+    nothing is stiff the steps of ``h`` are taken whole. Each sub-step costs ``n + 2``
+    model evaluations and one ``n x n`` inversion.
+
+    Raises
+    ------
+    ArithmeticError
+        If a sub-step still overflows or is not finite at the smallest length.
+    """
+    x = [float(v) for v in x0]
+    n = len(x)
+    forcing = None if forcing_steps is None else np.asarray(forcing_steps, dtype=float).tolist()
+    sqrt_eps = math.sqrt(np.finfo(float).eps)
+    smallest = h / 2 ** ROS2_MAX_HALVINGS
+    isfinite = math.isfinite
+
+    def rhs(state, u, r):
+        m = model(state)
+        if r is not None:
+            m = [a + c for a, c in zip(m, r)]
+        out = [state[i + 1] + m[i] for i in range(n - 1)]
+        out.append(m[n - 1] + b * u)
+        return out
+
+    def sub_step(state, u, r, g):
+        f0 = rhs(state, u, r)
+        # W = I - gamma g J, J by forward differences, column by column.
+        scale = -ROS2_GAMMA * g
+        w = [[0.0] * n for _ in range(n)]
+        for col in range(n):
+            delta = sqrt_eps * max(1.0, abs(state[col]))
+            shifted = list(state)
+            shifted[col] += delta
+            f1 = rhs(shifted, u, r)
+            for row in range(n):
+                w[row][col] = scale * (f1[row] - f0[row]) / delta
+            w[col][col] += 1.0
+        lu = _lu_factor(w)
+        k1 = _lu_solve(lu, f0)
+        f2 = rhs([a + g * c for a, c in zip(state, k1)], u, r)
+        k2 = _lu_solve(lu, [a - 2.0 * c for a, c in zip(f2, k1)])
+        half = 0.5 * g
+        new = [a + half * (3.0 * p + q) for a, p, q in zip(state, k1, k2)]
+        return new, [half * abs(p + q) for p, q in zip(k1, k2)]
+
+    g = h
+    for j, u in enumerate(u_steps):
+        r = None if forcing is None else forcing[j]
+        left = h
+        while left > 0:
+            g = min(g, left)
+            try:
+                new, error = sub_step(x, u, r, g)
+                ok = all(isfinite(v) for v in new) and all(
+                    e <= ROS2_TOLERANCE * (1.0 + abs(v)) for e, v in zip(error, new))
+            except (ArithmeticError, ValueError):
+                new, ok = None, False
+            if not ok and g > smallest * 1.5:
+                g *= 0.5
+                continue
+            if new is None or not all(isfinite(v) for v in new):
+                raise ArithmeticError("the Rosenbrock prediction overflowed at its "
+                                      "smallest sub-step")
+            x = new
+            left = 0.0 if g >= left * (1 - 1e-12) else left - g
+            g = min(h, 2.0 * g)
+    return np.array(x)
+
+
+def _lu_factor(w):
+    """LU factors of the small square matrix ``w`` (lists), partial pivoting, in place.
+
+    Returns ``(w, pivots)``; raises ArithmeticError on a zero pivot.
+    """
+    n = len(w)
+    pivots = list(range(n))
+    for c in range(n):
+        p = max(range(c, n), key=lambda i: abs(w[i][c]))
+        if not abs(w[p][c]) > 0.0:
+            raise ArithmeticError("singular matrix in the Rosenbrock step")
+        if p != c:
+            w[c], w[p] = w[p], w[c]
+            pivots[c], pivots[p] = pivots[p], pivots[c]
+        inv = 1.0 / w[c][c]
+        for i in range(c + 1, n):
+            factor = w[i][c] * inv
+            if factor:
+                w[i][c] = factor
+                row, top = w[i], w[c]
+                for k in range(c + 1, n):
+                    row[k] -= factor * top[k]
+            else:
+                w[i][c] = 0.0
+    return w, pivots
+
+
+def _lu_solve(lu, rhs):
+    """Solve ``w y = rhs`` with :func:`_lu_factor`'s factors."""
+    w, pivots = lu
+    n = len(w)
+    y = [rhs[p] for p in pivots]
+    for i in range(n):
+        y[i] -= sum(w[i][k] * y[k] for k in range(i))
+    for i in range(n - 1, -1, -1):
+        y[i] = (y[i] - sum(w[i][k] * y[k] for k in range(i + 1, n))) / w[i][i]
+    return y
+
+
 def prediction_steps(horizon: float, max_step: float) -> int:
     """Equal RK4 steps over ``horizon``: the fewest with a step ``<= max_step``."""
     return 0 if horizon <= 0 else sub_step_count(horizon, max_step)
@@ -394,10 +548,15 @@ class PredictorController:
         an admissible controller). Without it the model is learned.
     regressor_basis : RegressorBasis, optional
         The plant's declared regressors, required by ``basis: declared``.
+    true_d : callable, optional
+        With ``true_f``: the plant's true ``d(t)``, used over the horizon instead of the
+        observer's residual (``predictor.oracle_disturbance: plant``): a perfect
+        prediction, a further oracle that isolates the feedback law from the
+        prediction's error.
     """
 
     def __init__(self, settings: PredictorSettings, deadzone, delay, reference, dt: float,
-                 true_f=None, regressor_basis=None):
+                 true_f=None, regressor_basis=None, true_d=None):
         settings.check()
         self.settings = settings
         self.n = settings.n
@@ -407,6 +566,9 @@ class PredictorController:
         self.dt = float(dt)
         self.true_f = true_f
         self.oracle = true_f is not None
+        if true_d is not None and not self.oracle:
+            raise ValueError("predictor: the true d is for the oracle (given the true f) only")
+        self.true_d = true_d
         self.observer = LumpedObserver(self.n, settings.observer_gain, settings.b)
         self.declared = settings.basis == "declared"
         if self.declared:
@@ -419,6 +581,10 @@ class PredictorController:
         else:
             self.rls = StateLinearRLS(self.n, settings.rls_gamma, settings.rls_forgetting,
                                       settings.rls_initial_covariance, mask=settings.mask())
+        if settings.prediction_integrator == "rosenbrock" and not (self.oracle or self.declared):
+            raise ValueError("predictor: prediction_integrator: rosenbrock applies to a "
+                             "nonlinear model (the oracle's true f or basis: declared); the "
+                             "generic basis's affine prediction is computed in closed form")
         self.committed = CommittedInput(delay, dt)
         self.forecaster = settings.make_forecaster()
         self.reset()
@@ -468,6 +634,7 @@ class PredictorController:
         self.phi_filtered = None       # declared basis: phi(x) through the observer's filter
         self._seen = None              # model_input_clamp: (lowest, highest) state seen
         self._recovery = None          # recovery_time: (s0, a, b) of the recovery reference
+        self.recovering = False        # recovery_torque_bound: the last sample's mode
         self._held = None
         self.time = None
 
@@ -498,14 +665,19 @@ class PredictorController:
         h = horizon / steps
         u_steps = self.committed.step_averages(t, horizon, steps)
         forcing = None
-        if self.forecaster is not None and self.forecaster.any_active:
+        if self.true_d is not None:
+            d = self.true_d
+            forcing = np.array([d(float(m)) for m in t + h * (np.arange(steps) + 0.5)])
+        elif self.forecaster is not None and self.forecaster.any_active:
             forcing = self.forecaster.forecast(t, t + h * (np.arange(steps) + 0.5), delta)
         if model is not None:
+            integrate = predict_rosenbrock if s.prediction_integrator == "rosenbrock" \
+                else predict_rk4
             if forcing is None:
-                P = predict_rk4(lambda zeta: [a + d for a, d in zip(model(zeta), delta)],
-                                s.b, x, h, u_steps)
+                P = integrate(lambda zeta: [a + d for a, d in zip(model(zeta), delta)],
+                              s.b, x, h, u_steps)
             else:
-                P = predict_rk4(model, s.b, x, h, u_steps, forcing)
+                P = integrate(model, s.b, x, h, u_steps, forcing)
         else:
             integrate = predict_affine_fast if s.fast_prediction else predict_affine_loop
             if forcing is None:
@@ -517,7 +689,10 @@ class PredictorController:
         return P, sigma, horizon, steps
 
     def residual_at(self, t: float, when: float, delta) -> np.ndarray:
-        """The residual the model uses at time ``when``: forecast, or ``delta`` held."""
+        """The residual the model uses at time ``when``: forecast, or ``delta`` held (the
+        plant's own ``d(when)`` with ``oracle_disturbance: plant``)."""
+        if self.true_d is not None:
+            return np.asarray(self.true_d(when), dtype=float)
         if self.forecaster is not None and self.forecaster.any_active:
             return self.forecaster.forecast(t, [when], delta)[0]
         return np.asarray(delta, dtype=float)
@@ -572,6 +747,9 @@ class PredictorController:
                 m_p = np.asarray([a + d for a, d in zip(model(P), residual)])
             else:
                 m_p = np.asarray(self.rls.evaluate(P) + residual)
+        except np.linalg.LinAlgError as exc:
+            # The Rosenbrock step's matrix on a non-finite Jacobian (a diverging prediction).
+            raise ArithmeticError(f"the prediction diverged ({exc})") from exc
         except ValueError as exc:
             # A nonlinear model on a diverging prediction: cos(inf) is a domain error where
             # exp overflows; both are the controller diverging (an ArithmeticError).
@@ -580,13 +758,25 @@ class PredictorController:
             raise ArithmeticError(f"the prediction left the model's domain ({exc})") from exc
         rate = arrival_rate(self.delay, sigma)
         z, alpha, u_c = self._surfaces(P, m_p, sigma)
+        recovering = False
+        if s.recovery_torque_bound > 0 and not identifying:
+            if model is not None:
+                def lumped(zeta):
+                    return np.asarray(model(zeta), dtype=float) + residual
+            else:
+                def lumped(zeta):
+                    return np.asarray(self.rls.evaluate(np.asarray(zeta)), dtype=float) + residual
+            recovering, u_recovery = self._recovery_command(P, m_p, sigma, lumped)
+            if recovering:
+                u_c = u_recovery
+        self.recovering = recovering
         if identifying:
             u_c = s.identification_amplitude * sum(
                 math.sin(w * t) for w in s.identification_frequencies)
         v = self.deadzone.inverse(u_c)
         self.committed.record(t, self.deadzone(v))
         u_applied = self.committed.released(t)
-        self._held = (x, f_hat, phi, f_now, u_applied, alpha, rate, identifying)
+        self._held = (x, f_hat, phi, f_now, u_applied, alpha, rate, identifying or recovering)
         self.time = t
         row_norms = np.sqrt(np.einsum("ij,ij->i", theta, theta))
         extras = {
@@ -595,6 +785,8 @@ class PredictorController:
             "F_hat": f_hat.tolist(), "delta_hat": np.asarray(delta).tolist(),
             "u_c": float(u_c), "identifying": float(identifying), "oracle": float(self.oracle),
         }
+        if s.recovery_torque_bound > 0:
+            extras["recovering"] = float(recovering)
         if self.forecaster is not None:
             extras["forecast_weight"] = self.forecaster.weight.tolist()
             extras["r_at_sigma"] = residual.tolist()
@@ -619,6 +811,63 @@ class PredictorController:
                 self.omega[i - 1] = self._chain(P, m_p, yd, yd_rate, k, eps, upto=i)[1][i - 1]
         z, alpha, u_c = self._chain(P, m_p, yd, yd_rate, k, eps, upto=n)
         return z, alpha, u_c
+
+    def _recovery_command(self, P, m_p, sigma, lumped):
+        """``(active, u)``: the recovery mode's torque on the prediction, if it is active.
+
+        A cascade aims each predicted state at the level that makes the one before it
+        converge: ``a_0 = y_d``, ``a_1 = -k_1 (P_1 - y_d) - M_1(P) + y_d'``,
+        ``a_i = -k_i (P_i - a_{i-1}) - M_i(P)`` for ``1 < i < n`` (the target of
+        ``x_{i+1}``). It becomes active when ``|P_i - a_{i-1}| > r`` for some ``i < n``
+        (``r = recovery_region``) and stays active until every one is within ``r / 2``.
+        The torque holds ``x_n`` at its target ``xi``: the model's ``M_n`` is evaluated
+        at the target, not at the predicted ``x_n``,
+        ``u = (-M_n(P_1..P_{n-1}, xi) + k_n (xi - P_n)) / b``. ``xi = a_{n-1}`` if that
+        torque is within ``U = recovery_torque_bound``; otherwise ``xi`` is moved from
+        ``a_{n-1}`` towards ``P_n`` (bisection, 40 halvings) to the last level whose
+        torque is within ``U`` (a model value that overflows counts as beyond it). The
+        torque is then clipped to ``[-U, U]``. On Example 1 this keeps the commands from
+        following ``exp(-x3)`` of a predicted ``x3`` that overshoots far below the level
+        that stops ``x2``.
+        """
+        s = self.settings
+        n, k, bound = self.n, s.k, s.recovery_torque_bound
+        yd = self.reference(sigma)
+        targets = [yd, -k[0] * (P[0] - yd) - m_p[0] + self.reference.derivative(sigma)]
+        for i in range(1, n - 1):
+            targets.append(-k[i] * (P[i] - targets[i]) - m_p[i])
+        # Hysteresis: it enters outside r and leaves inside r / 2 (no switching every sample
+        # on the region's edge).
+        region = s.recovery_region * (0.5 if self.recovering else 1.0)
+        if all(abs(P[i] - targets[i]) <= region for i in range(n - 1)):
+            return False, math.nan
+
+        def torque(level):
+            zeta = list(P[:-1]) + [level]
+            try:
+                value = (-float(lumped(zeta)[-1]) + k[-1] * (level - P[-1])) / s.b
+            except (ArithmeticError, ValueError):
+                return math.inf
+            return value if math.isfinite(value) else math.inf
+
+        aim = targets[-1]
+        u = torque(aim)
+        if abs(u) > bound:
+            inside, outside = float(P[-1]), aim
+            u_inside = torque(inside)
+            if abs(u_inside) <= bound:
+                for _ in range(40):
+                    middle = 0.5 * (inside + outside)
+                    u_middle = torque(middle)
+                    if abs(u_middle) <= bound:
+                        inside, u_inside = middle, u_middle
+                    else:
+                        outside = middle
+            u = u_inside
+        if not math.isfinite(u):
+            u = math.copysign(bound, -float(lumped(list(P))[-1])) if math.isfinite(
+                float(lumped(list(P))[-1])) else -bound
+        return True, min(bound, max(-bound, u))
 
     def _recovery_reference(self, P, m_p, sigma, yd, yd_rate):
         """``y_d + w`` and its rate at ``sigma`` (``recovery_time``; set up at sample one)."""
@@ -719,7 +968,10 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         regressor_mask=() if list(params[p + "regressor_mask"]) == [-1.0]
         else tuple(params[p + "regressor_mask"]),
         basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"],
-        recovery_time=params[p + "recovery_time"])
+        recovery_time=params[p + "recovery_time"],
+        prediction_integrator=params[p + "prediction_integrator"],
+        recovery_torque_bound=params[p + "recovery_torque_bound"],
+        recovery_region=params[p + "recovery_region"])
 
 
 def check_identification_allowed(params: dict) -> None:
@@ -755,12 +1007,24 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
                            make_plant_from_params, make_reference_from_params)
     check_identification_allowed(params)
     from .parameters import ConfigError
-    true_f = regressor_basis = None
+    true_f = regressor_basis = true_d = None
+    if params.get("predictor.oracle_disturbance", "estimate") == "plant" and not oracle:
+        raise ConfigError("predictor.oracle_disturbance",
+                          "plant (the plant's own d over the horizon) is for the oracle "
+                          "predictor-true-f only")
     if oracle:
         if "plant" not in params:
             raise ConfigError("plant", "predictor-true-f is given the true f of the plant this "
                                        "parameter names, and it is not set for the controller")
         true_f = make_plant_from_params(params).f
+        if params.get("predictor.oracle_disturbance", "estimate") == "plant":
+            # The registered plant's own d (the controller node does not declare the
+            # disturbance.* terms, so it could not follow them).
+            if params.get("disturbance.source", "plant") != "plant":
+                raise ConfigError("predictor.oracle_disturbance",
+                                  "plant takes the registered plant's own d(t); it is refused "
+                                  "with disturbance.source: parameters")
+            true_d = make_plant(params["plant"], None, params.get("plant_coefficients")).d
     if params["predictor.basis"] == "declared":
         if "plant" not in params:
             raise ConfigError("predictor.basis", "declared takes the regressors of the plant "
@@ -770,4 +1034,5 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
     return PredictorController(predictor_settings_from_params(params),
                                make_deadzone_from_params(params), make_delay_from_params(params),
                                make_reference_from_params(params), params["dt"], true_f=true_f,
+                               true_d=true_d,
                                regressor_basis=regressor_basis)

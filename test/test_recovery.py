@@ -1,0 +1,199 @@
+"""Example 1 from the state a long delay leaves it in: the plant's integration sub-steps
+(``plant_substeps``, a fidelity option of the simulated plant), the stiff-stable prediction
+(``predictor.prediction_integrator: rosenbrock``) and the predictor's recovery mode
+(``predictor.recovery_torque_bound``, ``predictor.recovery_region``)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dosc_ros.analysis.escape import held_input_outcome, open_loop_state
+from dosc_ros.core.builders import make_controller_from_params, make_plant_from_params
+from dosc_ros.core.config import example_config_path, load_suite_params
+from dosc_ros.core.parameters import ConfigError
+from dosc_ros.core.plants import StrictFeedbackPlant, example1_plant
+from dosc_ros.core.predictor import PredictorSettings, predict_rk4, predict_rosenbrock
+
+
+def test_one_substep_is_the_plain_step_and_m_substeps_are_m_plain_steps_exactly():
+    plant = example1_plant()
+    x, t, u = [0.3, -0.7, 0.2], 1.3, 2.0
+    assert plant.substeps == 1
+    assert plant.with_substeps(1).step(t, x, u, 1e-3) == plant.step(t, x, u, 1e-3)
+    fine = plant.with_substeps(4)
+    by_hand = list(x)
+    for j in range(4):
+        by_hand = plant.step(t + j * 2.5e-4, by_hand, u, 2.5e-4)
+    assert fine.step(t, x, u, 1e-3) == by_hand
+    # with_disturbance keeps the sub-steps
+    assert fine.with_disturbance(lambda s: [0.0, 0.0, 0.0]).substeps == 4
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5])
+def test_bad_substeps_refused(bad):
+    with pytest.raises(ValueError, match="substeps must be an integer >= 1"):
+        StrictFeedbackPlant(lambda x: [0.0, 0.0], None, 1.0, [0.0, 0.0], substeps=bad)
+
+
+def test_plant_substeps_is_a_validated_plant_parameter():
+    params = load_suite_params(example_config_path(1), {"plant_substeps": 10})
+    assert make_plant_from_params(params).substeps == 10
+    assert make_plant_from_params(load_suite_params(example_config_path(1), {})).substeps == 1
+    with pytest.raises(ConfigError, match="plant_substeps"):
+        load_suite_params(example_config_path(1), {"plant_substeps": 0})
+
+
+def test_substeps_give_the_fine_step_result_where_the_1_ms_step_is_unstable():
+    """From x(1.5) a torque of -2e4 held for 1 s: at the plant's 1 ms step it blows up
+    (RK4 unstable where exp(-x3) is stiff); with 10 sub-steps per 1 ms sample it is the
+    0.1 ms result (x2 held below 5, x3 near -10), to round-off."""
+    plant = example1_plant()
+    x = open_loop_state(plant, 1.5, 1e-4)
+    assert not held_input_outcome(plant, x, 1.5, -2e4, 1e-3, 1.0)["bounded"]
+    sub = held_input_outcome(plant.with_substeps(10), x, 1.5, -2e4, 1e-3, 1.0)
+    fine = held_input_outcome(plant, x, 1.5, -2e4, 1e-4, 1.0)
+    assert sub["bounded"] and abs(sub["state"][1]) < 5.0 and -11.0 < sub["state"][2] < -9.0
+    assert sub["state"] == pytest.approx(fine["state"], abs=1e-9)
+
+
+def _held_model(plant, t):
+    d = plant.d(t)
+    return lambda z: [a + b for a, b in zip(plant.f(z), d)]
+
+
+def test_rosenbrock_prediction_agrees_with_rk4_where_the_model_is_not_stiff():
+    plant = example1_plant()
+    model = _held_model(plant, 0.0)
+    u = [math.sin(0.01 * j) for j in range(500)]
+    exact = predict_rk4(model, 1.0, plant.x0, 0.002, u)
+    got = predict_rosenbrock(model, 1.0, plant.x0, 0.002, u)
+    assert np.max(np.abs(got - exact)) < 1e-4, (got, exact)
+
+
+def test_rosenbrock_prediction_follows_the_stiff_plant_where_rk4_cannot():
+    """-4e4 held from x(1.5) for 0.3 s: x3 falls to about -11.1 within a millisecond and
+    exp(-x3) makes the rate ~4e4 1/s. ROS2 at 2 ms steps (halved where it enters the
+    stiff region) matches the plant integrated at 2e-5 s (d held in both) to 2e-3; RK4
+    at 2 ms does not stay finite."""
+    plant = example1_plant()
+    x = open_loop_state(plant, 1.5, 1e-4)
+    d = plant.d(1.5)
+    held = StrictFeedbackPlant(plant.f, lambda t: d, 1.0, x, substeps=100)
+    truth = list(x)
+    for _ in range(150):
+        truth = held.step(0.0, truth, -4e4, 0.002)
+    got = predict_rosenbrock(_held_model(plant, 1.5), 1.0, x, 0.002, [-4e4] * 150)
+    assert truth[2] == pytest.approx(-11.14, abs=0.05)
+    assert np.max(np.abs(got - np.array(truth))) < 2e-3, (got, truth)
+    with np.errstate(all="ignore"):
+        try:
+            coarse = predict_rk4(_held_model(plant, 1.5), 1.0, x, 0.002, [-4e4] * 150)
+            finite = bool(np.all(np.isfinite(coarse))) and np.max(np.abs(coarse)) < 1e3
+        except (ArithmeticError, ValueError):
+            finite = False
+    assert not finite
+
+
+def test_rosenbrock_prediction_that_overflows_is_an_arithmetic_error():
+    plant = example1_plant()
+    x = open_loop_state(plant, 1.5, 1e-4)
+    # A torque held long after x2 has stopped drives x3 to -inf (x1 x2 -> 0): overflow.
+    with pytest.raises(ArithmeticError):
+        predict_rosenbrock(_held_model(plant, 1.5), 1.0, x, 0.002, [-1e5] * 1000)
+
+
+def _oracle(overrides):
+    params = load_suite_params(example_config_path(1), {
+        "method": "predictor-true-f", "tau.offset": 1.5, **overrides})
+    return make_controller_from_params(params)
+
+
+def test_recovery_settings_are_validated():
+    for bad, match in (({"prediction_integrator": "euler"}, "prediction_integrator"),
+                       ({"recovery_region": 0.0}, "recovery_region"),
+                       ({"recovery_torque_bound": -1.0}, "recovery_torque_bound")):
+        with pytest.raises(ValueError, match=match):
+            PredictorSettings(**bad).check()
+    with pytest.raises(ConfigError, match="predictor.recovery_torque_bound"):
+        load_suite_params(example_config_path(1), {"predictor.recovery_torque_bound": -1.0})
+    params = load_suite_params(example_config_path(1), {
+        "method": "predictor", "predictor.prediction_integrator": "rosenbrock"})
+    with pytest.raises(ValueError, match="rosenbrock applies to a nonlinear model"):
+        make_controller_from_params(params)
+
+
+def test_recovery_mode_is_off_by_default_and_inside_its_region():
+    controller = _oracle({})
+    assert controller.settings.recovery_torque_bound == 0.0
+    assert "recovering" not in controller.command(0.0, [0.5, 0.0, 0.0]).extras
+    # At t = 0 the observer has not yet seen f: the prediction is x0, near y_d, inside.
+    on = _oracle({"predictor.recovery_torque_bound": 1e4})
+    out = on.command(0.0, [0.5, 0.0, 0.0])
+    assert out.extras["recovering"] == 0.0
+    off = _oracle({}).command(0.0, [0.5, 0.0, 0.0])
+    assert out.v == off.v
+
+
+def _recovery_of(controller, P):
+    """The recovery command on the predicted state P with the true f and no residual."""
+    f = controller.true_f
+    m_p = np.asarray(f(P))
+    return controller._recovery_command(np.asarray(P), m_p, 1.5,
+                                        lambda zeta: np.asarray(f(zeta), dtype=float))
+
+
+def test_recovery_torque_holds_the_target_level_within_its_bound():
+    """From x(1.5) the cascade's target for x3 is far below -8; the torque is the one that
+    holds x3 at the lowest level its bound U allows, so it equals -U to round-off; with a
+    larger U the level it aims at is lower (about one unit of x3 per factor e of U)."""
+    controller = _oracle({"predictor.recovery_torque_bound": 4e4})
+    P = [1.1427, 4.3001, 1.1367]
+    active, u = _recovery_of(controller, P)
+    assert active and u == pytest.approx(-4e4, rel=1e-9)
+    # Below the held level (x3 = -20, exp(20) ~ 5e8) the torque is not exp(-x3)'s: it is
+    # still within the bound, the level it holds being where that torque balances f3.
+    active, u = _recovery_of(controller, [1.1427, 4.3001, -20.0])
+    assert active and abs(u) <= 4e4 + 1e-6
+    # Inside the region (on the reference, x2 at its target) the DSC keeps the command.
+    yd = controller.reference(1.5)
+    rate = controller.reference.derivative(1.5)
+    x1 = yd
+    x2 = rate + x1 + math.sin(x1) - 0.0   # a_1 with z1 = 0 and no residual
+    active, _ = _recovery_of(controller, [x1, x2, 0.0])
+    assert not active
+
+
+def test_recovery_torque_below_the_bound_is_the_hold_at_the_target():
+    """A mild state: the target a_2 is reachable, and the torque is exactly
+    -f3(P1, P2, a_2) + k3 (a_2 - P3)."""
+    controller = _oracle({"predictor.recovery_torque_bound": 1e6,
+                          "predictor.recovery_region": 0.1})
+    P = [0.9, 1.2, 0.4]
+    f = controller.true_f
+    k = controller.settings.k
+    yd, rate = controller.reference(1.5), controller.reference.derivative(1.5)
+    a1 = -k[0] * (P[0] - yd) - f(P)[0] + rate
+    a2 = -k[1] * (P[1] - a1) - f(P)[1]
+    expected = -f([P[0], P[1], a2])[2] + k[2] * (a2 - P[2])
+    active, u = _recovery_of(controller, P)
+    assert active and u == pytest.approx(expected, rel=1e-12)
+
+
+def test_true_disturbance_oracle_predicts_the_plant_and_is_refused_elsewhere():
+    """``predictor.oracle_disturbance: plant``: with the true f and d the first prediction
+    is the plant's x(tau) (the open-loop drift, u = 0 until tau), to the prediction's
+    accuracy; with the observer's estimate it is x0 (the observer has seen nothing yet)."""
+    plant = example1_plant()
+    drift = open_loop_state(plant, 1.3, 1e-4)
+    perfect = _oracle({"tau.offset": 1.3, "predictor.oracle_disturbance": "plant",
+                       "predictor.max_step": 0.002})
+    got = perfect.command(0.0, list(plant.x0)).extras["P"]
+    assert got == pytest.approx(drift, abs=1e-5)   # d at step midpoints, 2 ms steps
+    estimate = _oracle({"tau.offset": 1.3}).command(0.0, list(plant.x0)).extras["P"]
+    assert estimate == pytest.approx(plant.x0, abs=1e-12)
+    for overrides in ({"method": "predictor"}, {"disturbance.source": "parameters"}):
+        params = load_suite_params(example_config_path(1), {
+            "method": "predictor-true-f", "predictor.oracle_disturbance": "plant", **overrides})
+        with pytest.raises(ConfigError, match="predictor.oracle_disturbance"):
+            make_controller_from_params(params)
