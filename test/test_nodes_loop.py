@@ -8,6 +8,9 @@ messages unchanged, so the records agree to far better than the issue's
 
 from __future__ import annotations
 
+import time
+import types
+
 import numpy as np
 import pytest
 
@@ -15,6 +18,7 @@ pytest.importorskip("rclpy")
 
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
+from dosc_ros.nodes.plant_node import MAX_SLIP_WINDOWS, PlantNode  # noqa: E402
 from dosc_ros.ros.inprocess import run_in_process  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -81,12 +85,32 @@ def test_realtime_mode_runs_on_the_wall_clock_and_reports_latency(ros_context, r
         assert plant["latency_samples"] >= 1 and plant["latency_median_s"] > 0
     assert plant["latency_p99_s"] >= plant["latency_median_s"]
     assert 0 <= plant["missed"] <= outcome.result.steps and plant["late"] >= 0
+    # The runs of held-torque samples add up to the missed count and start at the first.
+    windows = plant["slip_windows"]
+    assert plant["slip_windows_dropped"] == 0
+    assert sum(k1 - k0 + 1 for k0, k1 in windows) == plant["missed"]
+    assert all(k0 <= k1 and k1 + 1 < nxt for (k0, k1), (nxt, _) in zip(windows, windows[1:]))
+    assert (windows[0][0] if windows else None) == plant["first_missed"]
+    assert 0 < plant["loop_start_monotonic"] < time.monotonic()
     # Exact up to the first held torque or skipped state (a later command then differs).
     exact = min(k for k in (plant["first_missed"], outcome.result.extras["first_gap"],
                             outcome.result.steps) if k is not None)
     reference = simulate({**params, "mode": "lockstep"}).trajectory.data[:exact]
     got = outcome.result.trajectory.data[:exact]
     assert np.max(np.abs(got - reference), initial=0.0) <= TOLERANCE
+
+
+def test_the_plant_keeps_runs_of_missed_samples_up_to_its_cap():
+    plant = types.SimpleNamespace(missed=0, first_missed=None, slip_windows=[],
+                                  slip_windows_dropped=0)
+    for k in (3, 4, 5, 9, 11, 12):
+        PlantNode._count_missed(plant, k)
+    assert plant.slip_windows == [[3, 5], [9, 9], [11, 12]]
+    assert (plant.missed, plant.first_missed) == (6, 3)
+    for k in range(20, 20 + 2 * (MAX_SLIP_WINDOWS + 5), 2):   # isolated misses
+        PlantNode._count_missed(plant, k)
+    assert len(plant.slip_windows) == MAX_SLIP_WINDOWS
+    assert plant.slip_windows_dropped == 3 + MAX_SLIP_WINDOWS + 5 - MAX_SLIP_WINDOWS
 
 
 def test_overflow_inside_a_plant_step_is_a_divergence_like_simulate(ros_context, ros_executor):

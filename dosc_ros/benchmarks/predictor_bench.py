@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .machine import StallProbes, attribute_slips, cpu_times, load_average, steal_share
+
 PAPER_TAU = "paper"
 IDENTIFY = {"predictor.identification": True, "predictor.plant_open_loop_stable": True}
 
@@ -140,14 +142,15 @@ def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool 
             "cpu_p50_us": float(cpu50), "cpu_p99_us": float(cpu99),
             "max_rate_hz_p99_half_period": float(0.5e6 / p99),
             "max_rate_hz_cpu_p99_half_period": float(0.5e6 / cpu99),
-            "load_average_1min": _load_average()}
+            "load_average_1min": load_average()}
 
 
 #: A rate is sustained when missed + late samples are at most this share of all samples.
 SUSTAINED_MISS_SHARE = 0.01
 
 
-def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> list[dict]:
+def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
+                   stall_probe: bool = True) -> list[dict]:
     """One real-time ROS run of the predictor per rate (Hz); a summary row for each."""
     import os
 
@@ -165,14 +168,20 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> l
         offline_params = load_suite_params(config, base)
         offline = summarise(simulate(offline_params), offline_params)
         params = load_suite_params(config, {**base, "mode": "realtime"})
-        cpu_before = _cpu_times()
+        cpu_before = cpu_times()
         run_dir = out_dir / f"realtime_{rate:g}hz"
         run_dir.mkdir(parents=True, exist_ok=True)
-        code, summary = run_suite(params, run_dir, figures=False, quiet=True)
-        steal = _steal_share(cpu_before, _cpu_times())
+        with StallProbes(enabled=stall_probe) as probes:
+            code, summary = run_suite(params, run_dir, figures=False, quiet=True)
+        steal = steal_share(cpu_before, cpu_times())
         summary = summary or {}
         steps = summary.get("steps") or 0
-        slips = (summary.get("missed") or 0) + (summary.get("late") or 0)
+        slips = summary.get("missed") or 0   # held-torque samples; late ones are among them
+        explained = None
+        if probes.report.cpus and summary.get("slip_windows") is not None \
+                and summary.get("loop_start_monotonic") is not None:
+            explained = attribute_slips(summary["slip_windows"], summary["loop_start_monotonic"],
+                                        dt, tau, probes.report.stalls())[0]
         rms = summary.get("rms_error_last10s")
         sustained = bool(summary.get("finished") and steps
                          and slips <= SUSTAINED_MISS_SHARE * steps
@@ -186,44 +195,17 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0) -> l
                      "latency_p99_ms": _ms(summary.get("latency_p99_s")),
                      "rms_error_last10s": rms, "diverged_at": summary.get("diverged_at"),
                      "offline_rms_error_last10s": offline.get("rms_error_last10s"),
-                     "sustained": sustained, "load_average_1min": _load_average(),
+                     "slipped": slips, "slipped_within_tau_of_a_machine_stall": explained,
+                     "machine_stalls_5ms": len(probes.report.stalls()) if probes.report.cpus
+                     else None,
+                     "sustained": sustained, "load_average_1min": load_average(),
                      "cpu_steal_share": steal})
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
-def _cpu_times() -> list[int] | None:
-    """The machine's cumulative CPU times (``/proc/stat``, Linux), or None elsewhere."""
-    try:
-        with open("/proc/stat", encoding="ascii") as stream:
-            return [int(v) for v in stream.readline().split()[1:]]
-    except (OSError, ValueError):
-        return None
-
-
-def _steal_share(before, after) -> float | None:
-    """Share of CPU time the hypervisor gave to other guests between two readings.
-
-    On a virtual machine a real-time loop misses deadlines when its vCPUs are not
-    running at all; the load average does not show it, the steal time does.
-    """
-    if not before or not after or len(before) < 8:
-        return None
-    delta = [b - a for a, b in zip(before, after)]
-    total = sum(delta[:8])
-    return delta[7] / total if total > 0 else None
-
-
 def _ms(seconds):
     return None if seconds is None else 1e3 * seconds
-
-
-def _load_average() -> float | None:
-    try:
-        import os
-        return float(os.getloadavg()[0])
-    except (OSError, AttributeError):
-        return None
 
 
 #: Example 2's disturbance sets of issue 10 (amplitudes 0.3, 0.2, 0.3 as the paper's):
@@ -264,7 +246,7 @@ def forecast_case(case: dict) -> dict:
         "tracked": bool(summary.get("finished") and summary.get("rms_error_last10s") is not None
                         and summary["rms_error_last10s"] <= 0.05),
         "max_abs_v_after_2tau": float(np.max(np.abs(v[late]))) if late.any() else None,
-        "load_average": _load_average()}
+        "load_average": load_average()}
 
 
 def forecast_cases(config: str, sets, taus, method: str, duration: float,
@@ -340,6 +322,8 @@ def add_arguments(parser) -> None:
                         help="simulated seconds (cost: 10, cases and realtime: 30)")
     parser.add_argument("--jobs", type=int, default=2, help="cases: processes (at most 2)")
     parser.add_argument("--no-oracle", action="store_true", help="cases: skip the true-f bound")
+    parser.add_argument("--no-stall-probe", action="store_true",
+                        help="realtime: do not watch the machine's own stalls beside the runs")
     parser.add_argument("--only", type=str, default=None,
                         help="cases: comma-separated methods to keep")
     parser.add_argument("--out", type=str, default=None,
@@ -366,11 +350,11 @@ def main(args) -> int:
     if args.what == "realtime":
         out = Path(args.out or "results/predictor_realtime")
         rows = realtime_rates([float(r) for r in args.rates.split(",")],
-                              args.duration or 30.0, out)
+                              args.duration or 30.0, out, stall_probe=not args.no_stall_probe)
         (out / "realtime.json").write_text(json.dumps(rows, indent=1))
         done = [row["rate_hz"] for row in rows if row["sustained"]]
-        print(f"sustained (finished, <= {100 * SUSTAINED_MISS_SHARE:g} % of samples missed or "
-              f"late, rms error last 10 s <= 0.05): "
+        print(f"sustained (finished, <= {100 * SUSTAINED_MISS_SHARE:g} % of samples integrated "
+              f"with a held torque, rms error last 10 s <= 0.05): "
               f"{', '.join(f'{r:g} Hz' for r in done) or 'none'}")
         return 0
     jobs = max(1, min(2, args.jobs))

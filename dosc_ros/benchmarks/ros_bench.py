@@ -10,8 +10,10 @@ with the load average and the hypervisor's steal time (``/proc/stat``);
 (3) optionally (--long) the full 30 s Example 1 run at dt = 1 ms (target
 < 25 s of wall time with start-up); (4) real-time runs at 1 kHz and 500 Hz
 (Example 1, tau = ``--realtime-tau``, 0.02 s) report the state-to-torque
-latency (median, p99) and the late / missed counts (target <= 0.1 %).
-Figures are printed, never asserted: the machine is shared and noisy.
+latency (median, p99) and the slipped samples (target <= 0.1 %), beside a
+stall probe per CPU (:mod:`dosc_ros.benchmarks.machine`) that says how many of
+them fall where the machine itself stopped. Figures are printed, never
+asserted: the machine is shared and noisy.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 
 from ..errors import CommandLineError
 from ..ros.scheduling import DEFAULT_SCHEDULING, fifo_refusal, parse_scheduling
+from .machine import StallProbes, attribute_slips, cpu_times, steal_share
 
 RING_QOS_DEPTH = 100
 
@@ -51,6 +54,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--long", action="store_true",
                         help="also time the full 30 s Example 1 lock-step run")
     parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--no-stall-probe", action="store_true",
+                        help="do not watch the machine's own stalls beside the real-time runs "
+                             "(see `bench machine`)")
     parser.add_argument("--composed", action="store_true",
                         help="also `run --composed` (the three nodes in one process)")
     parser.add_argument("--out", default=None, help="keep the runs' outputs here")
@@ -204,8 +210,6 @@ def composed_rate(args, out_dir: Path) -> float | None:
 
 
 def main(args) -> int:
-    from .predictor_bench import _cpu_times, _steal_share
-
     if args.repeats < 1:
         raise CommandLineError(f"--repeats: expected an integer >= 1, got {args.repeats}")
     try:
@@ -226,16 +230,16 @@ def main(args) -> int:
     if not args.skip_realtime:
         print("scheduling of the real-time runs: " + (", ".join(realtime_scheduling) or "none"))
     _print_load("at start")
-    cpu_start = _cpu_times()
+    cpu_start = cpu_times()
 
     # The ring and the suite alternate, so a change of the machine's load falls on both;
     # each pair gives a ratio, and the medians are printed.
     rings, rates, ratios, totals = [], [], [], []
     for repeat in range(args.repeats):
-        cpu_before = _cpu_times()
+        cpu_before = cpu_times()
         ring = bare_ring_rate(args.rounds, scheduling=args.scheduling)
         rate, total = lockstep_rate(args, base / f"lockstep_{repeat}")
-        steal = _steal_share(cpu_before, _cpu_times())
+        steal = steal_share(cpu_before, cpu_times())
         rings.append(ring)
         rates.append(rate)
         totals.append(total)
@@ -280,32 +284,54 @@ def main(args) -> int:
 
     if not args.skip_realtime:
         for dt, label in ((0.001, "1 kHz"), (0.002, "500 Hz")):
-            cpu_before = _cpu_times()
-            code, summary, total = suite_run(
-                {"tau.offset": args.realtime_tau, "duration": args.realtime_duration, "dt": dt,
-                 "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}",
-                realtime_scheduling)
-            steal = _steal_share(cpu_before, _cpu_times())
+            cpu_before = cpu_times()
+            with StallProbes(enabled=not args.no_stall_probe) as probes:
+                code, summary, total = suite_run(
+                    {"tau.offset": args.realtime_tau, "duration": args.realtime_duration,
+                     "dt": dt, "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}",
+                    realtime_scheduling)
+            steal = steal_share(cpu_before, cpu_times())
             if summary is None:
                 print(f"real time {label}: no result (status {code})")
                 continue
-            med, p99 = summary.get("latency_median_s"), summary.get("latency_p99_s")
-            slips = (summary.get("late") or 0) + (summary.get("missed") or 0)
-            steps = summary.get("steps") or 0
-            print(f"real time {label}, Example 1, tau = {args.realtime_tau:g} s, {steps} samples: "
-                  f"state-to-torque latency median {1e3 * med:.3f} ms, p99 {1e3 * p99:.3f} ms; "
-                  f"late {summary.get('late')}, missed {summary.get('missed')} "
-                  f"({100 * slips / max(steps, 1):.2f} %; target <= 0.1 %), controller skipped "
-                  f"{summary.get('controller_gaps')}, torques released ahead "
-                  f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}"
-                  + (f"; steal {100 * steal:.1f} %" if steal is not None else "")
-                  if med is not None else
-                  f"real time {label}: no latency figures (outcome {summary.get('outcome')})")
-    steal = _steal_share(cpu_start, _cpu_times())
+            print(f"real time {label}, Example 1, tau = {args.realtime_tau:g} s: "
+                  + realtime_line(summary, dt, args.realtime_tau, probes.report)
+                  + (f"; steal {100 * steal:.1f} %" if steal is not None else ""))
+            if probes.report.cpus:
+                print("  " + probes.report.describe().replace("\n", "\n  "))
+    steal = steal_share(cpu_start, cpu_times())
     if steal is not None:
         print(f"hypervisor steal time over the whole benchmark: {100 * steal:.1f} % of CPU time")
     _print_load("at the end")
     return 0
+
+
+def realtime_line(summary: dict, dt: float, tau: float, report) -> str:
+    """A real-time run's figures: latency, slipped samples, and how many a stall explains.
+
+    A slipped sample is one the plant integrated with the held torque (``missed``);
+    ``late`` counts those whose torque came after all, so it is a part of ``missed``,
+    not added to it.
+    """
+    med, p99 = summary.get("latency_median_s"), summary.get("latency_p99_s")
+    if med is None:
+        return f"no latency figures (outcome {summary.get('outcome')})"
+    steps = summary.get("steps") or 0
+    missed = summary.get("missed") or 0
+    line = (f"{steps} samples: state-to-torque latency median {1e3 * med:.3f} ms, p99 "
+            f"{1e3 * p99:.3f} ms; slipped (integrated with the held torque) {missed} "
+            f"({100 * missed / max(steps, 1):.3f} %; target <= 0.1 %), of which the torque "
+            f"came late {summary.get('late')}; controller skipped "
+            f"{summary.get('controller_gaps')}, torques released ahead "
+            f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}")
+    windows, start = summary.get("slip_windows"), summary.get("loop_start_monotonic")
+    if report.cpus and windows is not None and start is not None:
+        explained, total = attribute_slips(windows, start, dt, tau, report.stalls())
+        line += (f"; {explained} of {total} slipped samples within tau of a machine stall "
+                 f">= 5 ms seen by the stall probe")
+        if summary.get("slip_windows_dropped"):
+            line += f" ({summary['slip_windows_dropped']} more runs of slips not kept)"
+    return line
 
 
 def _print_load(when: str) -> None:

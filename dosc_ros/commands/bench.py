@@ -12,6 +12,7 @@ SUITES = {
     "predictor": "dosc_ros.benchmarks.predictor_bench",
     "soak": "dosc_ros.benchmarks.soak_bench",
     "study": "dosc_ros.benchmarks.study_bench",
+    "machine": "dosc_ros.benchmarks.machine",
 }
 
 

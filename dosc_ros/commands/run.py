@@ -392,7 +392,8 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
     fields["live_changes"] = controller.get("live_changes", [])
     if params["mode"] == "realtime":
         for key in ("latency_median_s", "latency_p99_s", "latency_samples", "late", "missed",
-                    "truth_corrections"):
+                    "truth_corrections", "slip_windows", "slip_windows_dropped",
+                    "loop_start_monotonic"):
             fields[key] = plant.get(key)
         fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")
         actuator = (outcome.recorder_status or {}).get("actuator") or {}

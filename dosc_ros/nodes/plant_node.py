@@ -56,6 +56,11 @@ except ImportError:  # pragma: no cover
     ClockMsg = None
 
 
+#: Runs of missed samples kept for the status (a benchmark sets them against machine
+#: stalls); a run that misses more often only counts the rest.
+MAX_SLIP_WINDOWS = 200
+
+
 class PlantNode(SuiteNode):
     """The plant simulator node (see the module docstring)."""
 
@@ -120,6 +125,8 @@ class PlantNode(SuiteNode):
         self.late = 0
         self.missed = 0
         self.first_missed = None   # the first sample integrated with a held torque
+        self.slip_windows = []     # [k0, k1]: runs of samples integrated with a held torque
+        self.slip_windows_dropped = 0   # runs past MAX_SLIP_WINDOWS (counted, not kept)
         self._last_torque_at = None   # real time: monotonic time of the newest torque
         self.torque_lost = False      # real time: no torque for silence_timeout
         self._pending = {}    # real time: k -> the torque for sample k, if it has come
@@ -448,10 +455,20 @@ class PlantNode(SuiteNode):
             if got is not None:
                 self.u_held, self.v_held = got
             else:
-                self.missed += 1
-                if self.first_missed is None:
-                    self.first_missed = self.k
+                self._count_missed(self.k)
             self._integrate(self.u_held, self.v_held)   # publishes each new state
+
+    def _count_missed(self, k: int) -> None:
+        """Sample k is integrated with the held torque: count it, extend its run of misses."""
+        self.missed += 1
+        if self.first_missed is None:
+            self.first_missed = k
+        if self.slip_windows and self.slip_windows[-1][1] == k - 1:
+            self.slip_windows[-1][1] = k
+        elif len(self.slip_windows) < MAX_SLIP_WINDOWS:
+            self.slip_windows.append([k, k])
+        else:
+            self.slip_windows_dropped += 1
 
     def realtime_figures(self) -> dict:
         """Latency median / p99 (s) and late / missed counts (real time only)."""
@@ -466,6 +483,9 @@ class PlantNode(SuiteNode):
             "missed": self.missed,
             "truth_corrections": self.truth_corrections,
             "first_missed": self.first_missed,
+            "slip_windows": self.slip_windows,
+            "slip_windows_dropped": self.slip_windows_dropped,
+            "loop_start_monotonic": self._t0,
         }
 
 

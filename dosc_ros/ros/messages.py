@@ -256,6 +256,9 @@ STATUS_SCHEMA = {
         "latency_median_s": _NUMBER, "latency_p99_s": _NUMBER,
         "latency_samples": _COUNT, "late": _COUNT, "missed": _COUNT,
         "truth_corrections": _COUNT, "first_missed": _COUNT, "torque_lost_at": _COUNT,
+        "slip_windows": {"type": "array", "items": {"type": "array", "items": _COUNT,
+                                                    "minItems": 2, "maxItems": 2}},
+        "slip_windows_dropped": _COUNT, "loop_start_monotonic": _NUMBER,
         "released_ahead": _COUNT, "late_commands": _COUNT, "safe_stops": _COUNT,
     },
 }

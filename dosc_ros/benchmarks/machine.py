@@ -1,0 +1,286 @@
+"""The machine under a benchmark: load, steal time, and how late it wakes a sleeper.
+
+A real-time loop can only be as punctual as the machine. ``bench machine`` (and
+``bench ros`` / ``bench predictor realtime`` beside their real-time runs) start
+one stall probe per CPU: a process pinned to that CPU, in SCHED_FIFO at the
+highest priority where permitted (else in the default class, said so), that
+sleeps 1 ms at a time and logs every wake-up later than ``threshold``. At that
+priority nothing in the guest's user space can delay it; a wake-up tens of
+milliseconds late on every CPU at once is the machine itself stopping (on a
+virtual machine, the hypervisor not running the vCPUs). The late samples of a
+real-time run are then set against those stalls (:func:`attribute_slips`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import CommandLineError
+
+#: The probe's sleep (s) and the lateness (s) from which a wake-up is logged as a stall.
+PROBE_PERIOD = 0.001
+STALL_THRESHOLD = 0.002
+#: A stall this long (s) or longer can delay a torque of the loop (see attribute_slips).
+ATTRIBUTION_STALL = 0.005
+
+
+def cpu_times() -> list[int] | None:
+    """The machine's cumulative CPU times (``/proc/stat``, Linux), or None elsewhere."""
+    try:
+        with open("/proc/stat", encoding="ascii") as stream:
+            return [int(v) for v in stream.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+
+
+def steal_share(before, after) -> float | None:
+    """Share of CPU time the hypervisor gave to other guests between two readings.
+
+    On a virtual machine a real-time loop misses deadlines when its vCPUs are not
+    running at all; the load average does not show it, the steal time does (in part:
+    a stall shorter than the kernel's tick is not always counted).
+    """
+    if not before or not after or len(before) < 8:
+        return None
+    delta = [b - a for a, b in zip(before, after)]
+    total = sum(delta[:8])
+    return delta[7] / total if total > 0 else None
+
+
+def load_average() -> float | None:
+    """The 1-minute load average, or None where the platform has none."""
+    try:
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return None
+
+
+# -- the probe process ---------------------------------------------------------------
+def probe(cpu: int, out: Path, threshold: float = STALL_THRESHOLD,
+          period: float = PROBE_PERIOD) -> int:
+    """Sleep ``period`` at a time on ``cpu`` until SIGTERM; write what was late to ``out``.
+
+    The record (JSON): ``cpu``, ``fifo`` (whether SCHED_FIFO was granted) and
+    ``fifo_refusal``, ``wakeups``, ``lateness_max_s``, ``lateness_p99_s`` (from a
+    histogram in 0.1 ms bins) and ``stalls``: ``[start, length]`` pairs in
+    CLOCK_MONOTONIC seconds (system-wide, so comparable with the nodes' clocks) of
+    each wake-up later than ``threshold``: when it was due and how late it came.
+    """
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    refusal = None
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, AttributeError) as exc:
+        refusal = f"affinity: {exc}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(
+            os.SCHED_FIFO)))
+        fifo = True
+    except (OSError, AttributeError) as exc:
+        fifo, refusal = False, (refusal + "; " if refusal else "") + f"SCHED_FIFO: {exc}"
+    parent = os.getppid()
+    bins = [0] * 1001   # lateness in 0.1 ms bins, the last one >= 100 ms
+    stalls, wakeups, worst = [], 0, 0.0
+    before = time.monotonic()
+    while not stop and os.getppid() == parent:
+        time.sleep(period)
+        now = time.monotonic()
+        late = now - before - period
+        wakeups += 1
+        bins[min(max(int(late * 1e4), 0), 1000)] += 1
+        worst = max(worst, late)
+        if late > threshold:
+            stalls.append([before + period, late])
+        before = now
+    seen, p99 = 0, None
+    for index, count in enumerate(bins):
+        seen += count
+        if p99 is None and seen >= 0.99 * wakeups:
+            p99 = (index + 1) * 1e-4
+    out.write_text(json.dumps({"cpu": cpu, "fifo": fifo, "fifo_refusal": refusal,
+                               "wakeups": wakeups, "lateness_max_s": worst,
+                               "lateness_p99_s": p99, "stalls": stalls}))
+    return 0
+
+
+# -- the probes around a run -----------------------------------------------------------
+@dataclass
+class ProbeReport:
+    """What the stall probes saw, one record per CPU (see :func:`probe`)."""
+
+    cpus: list[dict] = field(default_factory=list)
+
+    def stalls(self, at_least: float = ATTRIBUTION_STALL) -> list[tuple[float, float, int]]:
+        """``(start, length, cpu)`` of every stall of ``at_least`` seconds, by start time."""
+        return sorted((s, length, rec["cpu"]) for rec in self.cpus
+                      for s, length in rec["stalls"] if length >= at_least)
+
+    def joint_stalls(self, at_least: float = ATTRIBUTION_STALL) -> int:
+        """Stalls of ``at_least`` s that overlap a stall of another CPU (the machine stopping)."""
+        found = self.stalls(at_least)
+        return sum(1 for s, length, cpu in found
+                   if any(c != cpu and s2 < s + length and s < s2 + l2
+                          for s2, l2, c in found))
+
+    def describe(self) -> str:
+        """One line per CPU: wake-ups, lateness p99 / max, stalls >= 5 / 20 ms."""
+        if not self.cpus:
+            return "stall probe: no record (the probes did not report)"
+        lines = []
+        for rec in self.cpus:
+            lengths = [length for _, length in rec["stalls"]]
+            lines.append(
+                f"stall probe CPU {rec['cpu']} ("
+                + ("SCHED_FIFO, highest priority" if rec["fifo"] else
+                   f"default class: {rec['fifo_refusal']}")
+                + f"): {rec['wakeups']} wake-ups of {1e3 * PROBE_PERIOD:g} ms, lateness p99 "
+                f"{_ms(rec['lateness_p99_s'])}, max {_ms(rec['lateness_max_s'])}; "
+                f"stalls >= 5 ms: {sum(1 for x in lengths if x >= 0.005)}, >= 20 ms: "
+                f"{sum(1 for x in lengths if x >= 0.02)}")
+        lines.append(f"stalls >= 5 ms that overlap one on another CPU (the whole machine "
+                     f"stopped): {self.joint_stalls()}")
+        return "\n".join(lines)
+
+
+def _load() -> str:
+    load = load_average()
+    return "not available" if load is None else f"{load:.2f}"
+
+
+def _ms(seconds) -> str:
+    return "none" if seconds is None else f"{1e3 * seconds:.2f} ms"
+
+
+class StallProbes:
+    """Context manager: one :func:`probe` process per CPU while the block runs.
+
+    ``with StallProbes() as probes: ...`` then ``probes.report`` (a
+    :class:`ProbeReport`). With ``enabled=False`` nothing is started and the report
+    is empty.
+    """
+
+    def __init__(self, enabled: bool = True, threshold: float = STALL_THRESHOLD):
+        if not 0 < threshold < 1:
+            raise ValueError(f"threshold: expected 0 < threshold < 1 s, got {threshold!r}")
+        self.enabled = enabled
+        self.threshold = threshold
+        self.report = ProbeReport()
+        self._procs = []
+        self._dir = None
+
+    def __enter__(self) -> "StallProbes":
+        if not self.enabled:
+            return self
+        self._dir = tempfile.TemporaryDirectory(prefix="dosc_ros_stalls_")
+        try:
+            cpus = sorted(os.sched_getaffinity(0))
+        except AttributeError:
+            cpus = list(range(os.cpu_count() or 1))
+        for cpu in cpus:
+            out = Path(self._dir.name) / f"cpu{cpu}.json"
+            self._procs.append((out, subprocess.Popen(
+                [sys.executable, "-m", __name__, "probe", str(cpu), str(out),
+                 repr(self.threshold)])))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for _, proc in self._procs:
+            proc.terminate()
+        for out, proc in self._procs:
+            try:
+                proc.wait(timeout=10)
+                self.report.cpus.append(json.loads(out.read_text()))
+            except (subprocess.TimeoutExpired, OSError, ValueError):
+                proc.kill()
+                proc.wait()
+        if self._dir is not None:
+            self._dir.cleanup()
+
+
+# -- slips against stalls ---------------------------------------------------------------
+def attribute_slips(windows, loop_start: float, dt: float, tau: float,
+                    stalls) -> tuple[int, int]:
+    """How many slipped samples fall where a machine stall can explain them.
+
+    Parameters
+    ----------
+    windows : sequence of (k0, k1)
+        Runs of consecutive samples k0..k1 (inclusive) the plant integrated with a
+        held torque (its status's ``slip_windows``).
+    loop_start : float
+        CLOCK_MONOTONIC time (s) of the plant's sample 0 (``loop_start_monotonic``).
+    dt, tau : float
+        The sample period and the delay (s): the torque of sample k answers a state
+        of about ``tau`` earlier, so a stall up to ``tau`` before a sample can make
+        it miss.
+    stalls : sequence of (start, length, ...)
+        The probes' stalls (:meth:`ProbeReport.stalls`).
+
+    Returns
+    -------
+    (explained, total) : tuple of int
+        Slipped samples in windows that overlap ``[stall start, stall end + tau + 2 dt]``
+        of some stall, and all slipped samples.
+    """
+    if dt <= 0 or tau < 0:
+        raise ValueError(f"dt, tau: expected dt > 0 and tau >= 0, got {dt!r}, {tau!r}")
+    explained = total = 0
+    for k0, k1 in windows:
+        if k1 < k0:
+            raise ValueError(f"windows: expected k0 <= k1, got ({k0}, {k1})")
+        count = k1 - k0 + 1
+        total += count
+        # Sample k is integrated at loop_start + (k + 1) dt (its deadline).
+        first, last = loop_start + k0 * dt, loop_start + (k1 + 1) * dt
+        if any(start <= last and first <= start + length + tau + 2 * dt
+               for start, length, *_ in stalls):
+            explained += count
+    return explained, total
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--duration", type=float, default=60.0,
+                        help="seconds to watch the machine (default 60)")
+    parser.add_argument("--threshold-ms", type=float, default=1e3 * STALL_THRESHOLD,
+                        help="log wake-ups later than this (ms; default 2)")
+
+
+def main(args) -> int:
+    """``bench machine``: how punctually this machine wakes a 1 ms sleeper, per CPU."""
+    if not 0 < args.duration <= 86400:
+        raise CommandLineError(f"--duration: expected 0 < seconds <= 86400, got {args.duration}")
+    if not 0 < args.threshold_ms < 1000:
+        raise CommandLineError(f"--threshold-ms: expected 0 < ms < 1000, got "
+                               f"{args.threshold_ms}")
+    before = cpu_times()
+    print(f"watching the machine for {args.duration:g} s (load average {_load()})", flush=True)
+    with StallProbes(threshold=1e-3 * args.threshold_ms) as probes:
+        deadline = time.monotonic() + args.duration
+        while time.monotonic() < deadline:
+            time.sleep(min(0.5, max(deadline - time.monotonic(), 0.0)))
+    print(probes.report.describe())
+    for start, length, cpu in probes.report.stalls(0.02):
+        offset = start - (deadline - args.duration)
+        print(f"  stall of {1e3 * length:.1f} ms on CPU {cpu} at {offset:.3f} s")
+    steal = steal_share(before, cpu_times())
+    print(f"hypervisor steal time: {100 * steal:.2f} % of CPU time" if steal is not None
+          else "hypervisor steal time: not available")
+    print(f"load average (1 min) at the end: {_load()}")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "probe":
+        sys.exit(probe(int(sys.argv[2]), Path(sys.argv[3]),
+                       *([float(sys.argv[4])] if len(sys.argv) == 5 else [])))
+    sys.exit("usage: python -m dosc_ros.benchmarks.machine probe CPU OUT [THRESHOLD_S]")

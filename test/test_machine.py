@@ -1,0 +1,80 @@
+"""The machine probe of the benchmarks: stalls against slipped samples, and the probe itself."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from dosc_ros.benchmarks.machine import (ProbeReport, StallProbes, attribute_slips,
+                                         steal_share)
+
+
+def record(cpu, stalls, fifo=True):
+    return {"cpu": cpu, "fifo": fifo, "fifo_refusal": None if fifo else "SCHED_FIFO: denied",
+            "wakeups": 1000, "lateness_max_s": max([s[1] for s in stalls], default=0.0),
+            "lateness_p99_s": 1e-4, "stalls": stalls}
+
+
+def test_a_slip_is_explained_by_a_stall_up_to_tau_before_it_and_not_by_a_later_one():
+    # Loop from t = 100 s at 1 ms, tau = 20 ms: samples 500..509 span 100.500 .. 100.510 s,
+    # and their torques answer states of about 20 ms earlier.
+    windows = [(500, 509)]
+    def explained(start, length):
+        return attribute_slips(windows, 100.0, 0.001, 0.02, [(start, length, 0)])[0]
+    assert explained(100.505, 0.030) == 10          # during the stall
+    assert explained(100.474, 0.005) == 10          # ended 21 ms before: within tau + 2 dt
+    assert explained(100.470, 0.002) == 0           # ended 28 ms before: too early
+    assert explained(100.520, 0.030) == 0           # after the slips: explains nothing
+    assert attribute_slips([(1, 1), (500, 509)], 100.0, 0.001, 0.02,
+                           [(100.505, 0.03, 1)]) == (10, 11)
+    assert attribute_slips([], 0.0, 0.001, 0.02, []) == (0, 0)
+
+
+def test_attribute_slips_refuses_bad_arguments():
+    with pytest.raises(ValueError, match="dt"):
+        attribute_slips([], 0.0, 0.0, 0.02, [])
+    with pytest.raises(ValueError, match="k0 <= k1"):
+        attribute_slips([(5, 4)], 0.0, 0.001, 0.02, [])
+
+
+def test_the_report_counts_stalls_that_overlap_across_cpus():
+    report = ProbeReport([record(0, [[10.0, 0.030], [20.0, 0.006], [30.0, 0.003]]),
+                          record(1, [[10.01, 0.040], [25.0, 0.010]])])
+    assert report.stalls() == [(10.0, 0.030, 0), (10.01, 0.040, 1), (20.0, 0.006, 0),
+                               (25.0, 0.010, 1)]
+    assert report.stalls(0.02) == [(10.0, 0.030, 0), (10.01, 0.040, 1)]
+    assert report.joint_stalls() == 2     # the two at 10 s overlap; 20 s and 25 s do not
+    text = report.describe()
+    assert "CPU 0 (SCHED_FIFO" in text and ">= 20 ms: 1" in text
+    assert "(the whole machine stopped): 2" in text
+    fallback = ProbeReport([record(0, [], fifo=False)]).describe()
+    assert "default class: SCHED_FIFO: denied" in fallback
+    assert "no record" in ProbeReport().describe()
+
+
+def test_the_probes_run_one_per_cpu_and_report_their_wakeups():
+    with StallProbes() as probes:
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+    cpus = probes.report.cpus
+    assert len(cpus) >= 1
+    for rec in cpus:
+        # At most one wake-up per 1 ms; at least a few in 0.5 s even on a loaded machine.
+        assert 5 <= rec["wakeups"] <= 600
+        assert rec["lateness_max_s"] >= 0 and rec["lateness_p99_s"] is not None
+        assert rec["fifo"] or rec["fifo_refusal"]
+        assert all(length > 0.002 for _, length in rec["stalls"])
+    with StallProbes(enabled=False) as probes:
+        pass
+    assert probes.report.cpus == []
+    with pytest.raises(ValueError, match="threshold"):
+        StallProbes(threshold=0.0)
+
+
+def test_steal_share_is_the_steal_column_over_the_total():
+    before = [0] * 10
+    after = [50, 0, 30, 900, 0, 0, 0, 20, 0, 0]
+    assert steal_share(before, after) == pytest.approx(0.02, abs=1e-12)
+    assert steal_share(None, after) is None
