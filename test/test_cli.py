@@ -167,7 +167,33 @@ def test_bench_core_quick_prints_figures_and_targets():
     assert "tau = 0.02 s" in out and "finished" in out
 
 
+def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path):
+    pytest.importorskip("rclpy")
+    proc = dosc_ros("bench", "ros", "--skip-lockstep", "--realtime-rates", "500",
+                    "--realtime-duration", 1, "--out", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "bare three-process ring" not in out   # --skip-lockstep
+    # (whether it finishes depends on the machine's load: only the report is asserted)
+    assert "real time 500 Hz, Example 1, tau = 0.02 s: " in out, out
+    assert "samples: state-to-torque latency median" in out
+    assert "slipped (integrated with the held torque)" in out
+    assert "slipped samples within tau of a machine stall >= 5 ms" in out
+    assert "stall probe CPU 0" in out
+    stalls = json.loads((tmp_path / "realtime_500" / "machine_stalls.json").read_text())
+    assert stalls["probe_period_s"] == 0.001 and len(stalls["cpus"]) >= 1
+
+
+def test_bench_machine_prints_each_cpu():
+    proc = dosc_ros("bench", "machine", "--duration", 0.5)
+    assert proc.returncode == 0, proc.stderr
+    assert "stall probe CPU 0" in proc.stdout and "wake-ups of 1 ms" in proc.stdout
+
+
 @pytest.mark.parametrize("args, says", [
+    (["bench", "ros", "--realtime-rates", "0"], "--realtime-rates"),
+    (["bench", "ros", "--realtime-repeats", 0], "--realtime-repeats"),
+    (["bench", "machine", "--duration", -1], "--duration"),
     (["run", "--example", 1, "--namespace", "a b!"], "not a valid ROS 2 namespace"),
     (["run", "--example", 1, "--namespace", "/a//b"], "must not contain repeated '/'"),
     (["run", "--example", 1, "--namespace", "/1abc"], "token that starts with a number"),

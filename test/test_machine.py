@@ -73,6 +73,17 @@ def test_the_probes_run_one_per_cpu_and_report_their_wakeups():
         StallProbes(threshold=0.0)
 
 
+def test_the_periodic_share_finds_stalls_that_keep_one_phase_of_a_period():
+    # Three stalls at 7 ms past a 100 ms boundary, one at 52 ms; one too short to count.
+    report = ProbeReport([record(0, [[10.107, 0.005], [12.4071, 0.006], [13.052, 0.008]]),
+                          record(1, [[20.3072, 0.004], [21.5, 0.003]])])
+    assert report.periodic_share() == (3, 4)
+    assert "one 5 ms phase of a 100 ms period: 3 of 4" in report.describe()
+    assert ProbeReport().periodic_share() == (0, 0)
+    with pytest.raises(ValueError, match="width"):
+        report.periodic_share(period=0.1, width=0.2)
+
+
 def test_steal_share_is_the_steal_column_over_the_total():
     before = [0] * 10
     after = [50, 0, 30, 900, 0, 0, 0, 20, 0, 0]

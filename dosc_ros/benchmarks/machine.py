@@ -132,6 +132,25 @@ class ProbeReport:
                    if any(c != cpu and s2 < s + length and s < s2 + l2
                           for s2, l2, c in found))
 
+    def periodic_share(self, period: float = 0.1, width: float = 0.005,
+                       at_least: float = 0.004) -> tuple[int, int]:
+        """Stalls of ``at_least`` s starting in the commonest ``width`` bin of ``period``.
+
+        Returns ``(in the commonest phase bin, all)``. Stalls that keep one phase of a
+        period are an event of the host on that period, not of this guest's programs.
+        """
+        if not 0 < width < period:
+            raise ValueError(f"width: expected 0 < width < period, got {width!r}, {period!r}")
+        starts = [s for s, _, _ in self.stalls(at_least)]
+        bins = [int((s % period) / width) for s in starts]
+        best = max((bins.count(b) for b in set(bins)), default=0)
+        return best, len(starts)
+
+    def save(self, path: Path) -> None:
+        """Write the per-CPU records as JSON (beside a run's outputs)."""
+        Path(path).write_text(json.dumps({"probe_period_s": PROBE_PERIOD, "cpus": self.cpus},
+                                         indent=1))
+
     def describe(self) -> str:
         """One line per CPU: wake-ups, lateness p99 / max, stalls >= 5 / 20 ms."""
         if not self.cpus:
@@ -149,6 +168,10 @@ class ProbeReport:
                 f"{sum(1 for x in lengths if x >= 0.02)}")
         lines.append(f"stalls >= 5 ms that overlap one on another CPU (the whole machine "
                      f"stopped): {self.joint_stalls()}")
+        same, total = self.periodic_share()
+        if total:
+            lines.append(f"stalls >= 4 ms that start in one 5 ms phase of a 100 ms period: "
+                         f"{same} of {total}")
         return "\n".join(lines)
 
 

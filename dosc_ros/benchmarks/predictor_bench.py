@@ -173,6 +173,8 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
         run_dir.mkdir(parents=True, exist_ok=True)
         with StallProbes(enabled=stall_probe) as probes:
             code, summary = run_suite(params, run_dir, figures=False, quiet=True)
+        if probes.report.cpus:
+            probes.report.save(run_dir / "machine_stalls.json")
         steal = steal_share(cpu_before, cpu_times())
         summary = summary or {}
         steps = summary.get("steps") or 0

@@ -18,6 +18,7 @@ asserted: the machine is shared and noisy.
 
 from __future__ import annotations
 
+import argparse
 import array
 import os
 import subprocess
@@ -54,12 +55,30 @@ def add_arguments(parser) -> None:
     parser.add_argument("--long", action="store_true",
                         help="also time the full 30 s Example 1 lock-step run")
     parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--skip-lockstep", action="store_true",
+                        help="skip the ring / lock-step pairs (real-time runs only)")
+    parser.add_argument("--realtime-rates", type=_rates, default=(1000.0, 500.0),
+                        help="comma-separated rates (Hz) of the real-time runs (default "
+                             "1000,500)")
+    parser.add_argument("--realtime-repeats", type=int, default=1,
+                        help="real-time runs per rate (default 1)")
     parser.add_argument("--no-stall-probe", action="store_true",
                         help="do not watch the machine's own stalls beside the real-time runs "
                              "(see `bench machine`)")
     parser.add_argument("--composed", action="store_true",
                         help="also `run --composed` (the three nodes in one process)")
     parser.add_argument("--out", default=None, help="keep the runs' outputs here")
+
+
+def _rates(text: str) -> tuple[float, ...]:
+    try:
+        rates = tuple(float(item) for item in text.split(","))
+    except ValueError:
+        rates = ()
+    if not rates or not all(0 < rate <= 10000 for rate in rates):
+        raise argparse.ArgumentTypeError(f"expected comma-separated rates in (0, 10000] Hz, "
+                                         f"got {text!r}")
+    return rates
 
 
 # -- the bare ring ---------------------------------------------------------------
@@ -212,6 +231,9 @@ def composed_rate(args, out_dir: Path) -> float | None:
 def main(args) -> int:
     if args.repeats < 1:
         raise CommandLineError(f"--repeats: expected an integer >= 1, got {args.repeats}")
+    if args.realtime_repeats < 1:
+        raise CommandLineError(f"--realtime-repeats: expected an integer >= 1, got "
+                               f"{args.realtime_repeats}")
     try:
         args.scheduling = parse_scheduling(DEFAULT_SCHEDULING["lockstep"]
                                            if args.scheduling is None else args.scheduling)
@@ -232,6 +254,38 @@ def main(args) -> int:
     _print_load("at start")
     cpu_start = cpu_times()
 
+    rate = None if args.skip_lockstep else lockstep_section(args, base)
+
+    if args.composed:
+        composed = [composed_rate(args, base / f"composed_{repeat}")
+                    for repeat in range(args.repeats)]
+        rate_c = _median(composed)
+        print("composed (`run --composed`: the three nodes in one process on one executor), "
+              f"median of {args.repeats}: "
+              + (f"{rate_c:.0f} steps/s ({1e3 / rate_c:.3f} ms a step)" if rate_c else "none")
+              + (f"; separate processes (the default) {rate:.0f} steps/s" if rate else ""))
+
+    if args.long:
+        code, summary, total = suite_run({"tau.offset": args.tau, "duration": 30.0,
+                                          "dt": 0.001}, base / "lockstep30",
+                                         args.scheduling)
+        if summary and summary.get("finished"):
+            print(f"30 s Example 1 lock-step at dt = 1 ms: loop {summary['wall_s']:.1f} s, "
+                  f"total {total:.1f} s wall (target < 25 s with start-up)")
+        else:
+            print(f"30 s lock-step run did not finish (status {code})")
+
+    if not args.skip_realtime:
+        realtime_section(args, base, realtime_scheduling)
+    steal = steal_share(cpu_start, cpu_times())
+    if steal is not None:
+        print(f"hypervisor steal time over the whole benchmark: {100 * steal:.1f} % of CPU time")
+    _print_load("at the end")
+    return 0
+
+
+def lockstep_section(args, base: Path):
+    """Ring / lock-step pairs; prints the medians and returns lock-step's steps/s (or None)."""
     # The ring and the suite alternate, so a change of the machine's load falls on both;
     # each pair gives a ratio, and the medians are printed.
     rings, rates, ratios, totals = [], [], [], []
@@ -262,48 +316,32 @@ def main(args) -> int:
         print(f"lock-step / bare ring, median of {len(ratios)} paired ratios: "
               f"{100 * ratio:.0f} % (range {100 * min(ratios):.0f}-{100 * max(ratios):.0f} %; "
               "target >= 80 % on a quiet machine)")
+    return rate
 
-    if args.composed:
-        composed = [composed_rate(args, base / f"composed_{repeat}")
-                    for repeat in range(args.repeats)]
-        rate_c = _median(composed)
-        print("composed (`run --composed`: the three nodes in one process on one executor), "
-              f"median of {args.repeats}: "
-              + (f"{rate_c:.0f} steps/s ({1e3 / rate_c:.3f} ms a step)" if rate_c else "none")
-              + (f"; separate processes (the default) {rate:.0f} steps/s" if rate else ""))
 
-    if args.long:
-        code, summary, total = suite_run({"tau.offset": args.tau, "duration": 30.0,
-                                          "dt": 0.001}, base / "lockstep30",
-                                         args.scheduling)
-        if summary and summary.get("finished"):
-            print(f"30 s Example 1 lock-step at dt = 1 ms: loop {summary['wall_s']:.1f} s, "
-                  f"total {total:.1f} s wall (target < 25 s with start-up)")
-        else:
-            print(f"30 s lock-step run did not finish (status {code})")
-
-    if not args.skip_realtime:
-        for dt, label in ((0.001, "1 kHz"), (0.002, "500 Hz")):
+def realtime_section(args, base: Path, scheduling) -> None:
+    """Real-time runs at each rate of ``--realtime-rates``, ``--realtime-repeats`` times."""
+    for repeat in range(args.realtime_repeats):
+        for rate in args.realtime_rates:
+            dt = 1.0 / rate
+            label = f"{rate / 1000:g} kHz" if rate >= 1000 else f"{rate:g} Hz"
             cpu_before = cpu_times()
+            run_dir = base / (f"realtime_{rate:g}" + (f"_{repeat}" if repeat else ""))
             with StallProbes(enabled=not args.no_stall_probe) as probes:
-                code, summary, total = suite_run(
+                code, summary, _ = suite_run(
                     {"tau.offset": args.realtime_tau, "duration": args.realtime_duration,
-                     "dt": dt, "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}",
-                    realtime_scheduling)
+                     "dt": dt, "mode": "realtime"}, run_dir, scheduling)
+            if probes.report.cpus:
+                probes.report.save(run_dir / "machine_stalls.json")
             steal = steal_share(cpu_before, cpu_times())
             if summary is None:
                 print(f"real time {label}: no result (status {code})")
                 continue
             print(f"real time {label}, Example 1, tau = {args.realtime_tau:g} s: "
                   + realtime_line(summary, dt, args.realtime_tau, probes.report)
-                  + (f"; steal {100 * steal:.1f} %" if steal is not None else ""))
+                  + (f"; steal {100 * steal:.1f} %" if steal is not None else ""), flush=True)
             if probes.report.cpus:
-                print("  " + probes.report.describe().replace("\n", "\n  "))
-    steal = steal_share(cpu_start, cpu_times())
-    if steal is not None:
-        print(f"hypervisor steal time over the whole benchmark: {100 * steal:.1f} % of CPU time")
-    _print_load("at the end")
-    return 0
+                print("  " + probes.report.describe().replace("\n", "\n  "), flush=True)
 
 
 def realtime_line(summary: dict, dt: float, tau: float, report) -> str:

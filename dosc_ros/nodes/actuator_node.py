@@ -19,7 +19,7 @@ ring).
 Release ahead (real time): a torque whose release time ``t_k - tau(t_k)``
 is already covered by the recorded commands cannot change any more, so the
 actuator releases it without waiting for command k: on ``plant/state`` k it
-releases the torques of samples k .. k + ``TORQUE_LOOKAHEAD`` (16) that are
+releases the torques of samples k .. k + ``TORQUE_LOOKAHEAD`` (64) that are
 covered. With a delay
 longer than the loop's latency the plant then holds its next torque before
 it publishes the next state, so its deadline waits neither for the

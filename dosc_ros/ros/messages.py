@@ -59,8 +59,10 @@ def state_fields(n: int) -> list[str]:
 
 
 #: Real time: on plant state k the actuator releases the torques of samples k .. k + this
-#: that its recorded commands already fix; the plant keeps torques that far ahead.
-TORQUE_LOOKAHEAD = 16
+#: that its recorded commands already fix; the plant keeps torques that far ahead. Torques
+#: are fixed about tau / dt samples ahead, so a stall of the machine shorter than that is
+#: ridden out; the bound only caps what is queued (64: tau up to 64 ms at 1 kHz).
+TORQUE_LOOKAHEAD = 64
 
 #: Lock-step: the actuator releases the torque of sample k once no command to come can
 #: change it and k <= (the newest command) + this, so the plant runs at most this many
