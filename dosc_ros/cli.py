@@ -37,6 +37,7 @@ SUBCOMMANDS = {
     "bench": "dosc_ros.commands.bench",
     "echo": "dosc_ros.commands.echo",
     "param": "dosc_ros.commands.param",
+    "clean-shm": "dosc_ros.commands.clean_shm",
 }
 
 class _Parser(argparse.ArgumentParser):

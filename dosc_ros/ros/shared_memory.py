@@ -1,0 +1,102 @@
+"""Fast DDS's shared-memory files left behind by processes that were killed.
+
+Fast DDS (the default middleware of the wheels) gives every participant segments in
+``/dev/shm`` (``fastdds_<id>``, ``fastdds_<id>_el``) and every port a segment and a named
+semaphore (``fastdds_port<N>``, ``sem.fastdds_port<N>_mutex``). A participant that is
+SIGKILLed (a crash, a test of one, ``kill -9``) cannot remove them: they stay in memory
+(``/dev/shm`` is RAM) and a stale port file of a domain has been seen to stop the nodes of
+that domain from hearing each other on one machine while other domains worked. With a
+full ROS 2 installation ``fastdds shm clean`` removes them; the wheels do not ship it.
+
+A file here is stale when no process maps it or holds it open (``/proc/<pid>/maps`` and
+``/proc/<pid>/fd``) and it has not changed for ``min_age`` seconds (a participant that is
+starting may have created a file and not mapped it yet).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+SHM_DIR = Path("/dev/shm")
+PREFIXES = ("fastdds_", "sem.fastdds_")
+#: A file younger than this (s) is never taken for stale.
+MIN_AGE = 60.0
+
+
+@dataclass(frozen=True)
+class StaleFiles:
+    """The stale files found (paths) and their total size in bytes."""
+
+    paths: tuple[Path, ...]
+    size: int
+
+
+def files_in_use(proc: Path = Path("/proc")) -> set[str]:
+    """Every path any process of this machine maps or holds open (those it may read)."""
+    used = set()
+    for pid in (entry for entry in _listdir(proc) if entry.isdigit()):
+        try:
+            with open(proc / pid / "maps", encoding="utf-8", errors="replace") as maps:
+                for line in maps:
+                    fields = line.split(None, 5)
+                    if len(fields) == 6:
+                        used.add(fields[5].strip().removesuffix(" (deleted)"))
+        except OSError:
+            pass   # a process that ended, or one we may not read
+        for fd in _listdir(proc / pid / "fd"):
+            try:
+                used.add(os.readlink(proc / pid / "fd" / fd))
+            except OSError:
+                pass
+    return used
+
+
+def stale_files(directory: Path = SHM_DIR, min_age: float = MIN_AGE,
+                in_use: set[str] | None = None, now: float | None = None) -> StaleFiles:
+    """Fast DDS files in ``directory`` that no process uses and that are ``min_age`` s old.
+
+    Raises
+    ------
+    ValueError
+        ``min_age`` negative or not finite.
+    """
+    if not (min_age >= 0 and min_age != float("inf")):
+        raise ValueError(f"min_age: expected a finite number of seconds >= 0, got {min_age!r}")
+    in_use = files_in_use() if in_use is None else in_use
+    now = time.time() if now is None else now
+    found, size = [], 0
+    for name in sorted(_listdir(directory)):
+        if not name.startswith(PREFIXES):
+            continue
+        path = directory / name
+        try:
+            info = path.stat()
+        except OSError:
+            continue
+        if str(path) in in_use or now - info.st_mtime < min_age:
+            continue
+        found.append(path)
+        size += info.st_size
+    return StaleFiles(tuple(found), size)
+
+
+def remove(stale: StaleFiles) -> int:
+    """Remove the files of ``stale``; the number removed (one already gone is skipped)."""
+    removed = 0
+    for path in stale.paths:
+        try:
+            path.unlink()
+            removed += 1
+        except FileNotFoundError:
+            pass
+    return removed
+
+
+def _listdir(path: Path) -> list[str]:
+    try:
+        return os.listdir(path)
+    except OSError:
+        return []

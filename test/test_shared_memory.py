@@ -1,0 +1,71 @@
+"""Stale Fast DDS shared-memory files: found only when unused and old, removed on request."""
+
+from __future__ import annotations
+
+import mmap
+import os
+import subprocess
+import sys
+
+import pytest
+
+from dosc_ros.ros.shared_memory import files_in_use, remove, stale_files
+
+OLD = 3600.0
+
+
+def make(directory, name, age=OLD, size=16):
+    path = directory / name
+    path.write_bytes(b"\0" * size)
+    when = path.stat().st_mtime - age
+    os.utime(path, (when, when))
+    return path
+
+
+def test_only_old_fast_dds_files_that_no_process_uses_are_stale(tmp_path):
+    stale = make(tmp_path, "fastdds_0011aabb", size=100)
+    stale_el = make(tmp_path, "fastdds_0011aabb_el", size=4)
+    make(tmp_path, "fastdds_young", age=0.0)                 # a participant starting up
+    opened = make(tmp_path, "sem.fastdds_port7411_mutex")    # held open below
+    mapped = make(tmp_path, "fastdds_port7413", size=4096)   # mapped below
+    make(tmp_path, "other_program_segment")                  # not Fast DDS's
+    with open(opened, "rb"), open(mapped, "r+b") as stream:
+        view = mmap.mmap(stream.fileno(), 4096)
+        try:
+            in_use = files_in_use()
+            assert str(opened) in in_use and str(mapped) in in_use
+            found = stale_files(tmp_path, min_age=60.0)
+        finally:
+            view.close()
+    assert found.paths == (stale, stale_el)
+    assert found.size == 104
+    assert remove(found) == 2
+    assert not stale.exists() and not stale_el.exists()
+    assert remove(found) == 0      # already gone: skipped
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fastdds_port7413", "fastdds_young", "other_program_segment",
+        "sem.fastdds_port7411_mutex"]
+
+
+def test_min_age_is_checked():
+    with pytest.raises(ValueError, match="min_age"):
+        stale_files(min_age=-1.0)
+    with pytest.raises(ValueError, match="min_age"):
+        stale_files(min_age=float("nan"))
+
+
+def test_the_command_lists_then_removes(tmp_path):
+    make(tmp_path, "fastdds_dead")
+    command = [sys.executable, "-m", "dosc_ros.cli", "clean-shm", "--dir", str(tmp_path)]
+    listed = subprocess.run(command + ["--dry-run"], capture_output=True, text=True,
+                            timeout=60)
+    assert listed.returncode == 0, listed.stderr
+    assert str(tmp_path / "fastdds_dead") in listed.stdout
+    assert "1 stale Fast DDS files" in listed.stdout and "nothing removed" in listed.stdout
+    assert (tmp_path / "fastdds_dead").exists()
+    done = subprocess.run(command, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "removed 1 stale Fast DDS files" in done.stdout
+    assert not (tmp_path / "fastdds_dead").exists()
+    bad = subprocess.run(command + ["--min-age", "-5"], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "--min-age" in bad.stderr
