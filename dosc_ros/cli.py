@@ -22,8 +22,8 @@ if __name__ == "__main__" or sys.argv[0].rsplit("/", 1)[-1] == "dosc-ros":
     signal.signal(signal.SIGTERM, _note_early)
 
 import argparse  # noqa: E402 - after the early signal handler, on purpose
-import importlib  # noqa: E402
 
+from .commands.subcommands import add_module_subcommands  # noqa: E402
 from .errors import EXIT_INTERRUPTED, EXIT_USAGE, CommandLineError  # noqa: E402
 
 #: Subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int``.
@@ -43,26 +43,6 @@ SUBCOMMANDS = {
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
-
-
-def add_module_subcommands(sub, modules: dict, handler: str) -> None:
-    """Add one sub-parser per module of ``modules`` (name -> module path).
-
-    Each module gives its help (docstring), ``add_arguments(parser)`` and
-    ``main(args)``, stored on the parsed arguments as ``handler``. A module
-    that does not exist is not offered.
-    """
-    for name, module_name in modules.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            continue
-        command = sub.add_parser(name, help=module.__doc__.splitlines()[0],
-                                 description=module.__doc__)
-        module.add_arguments(command)
-        command.set_defaults(**{handler: module.main})
 
 
 def build_parser() -> argparse.ArgumentParser:

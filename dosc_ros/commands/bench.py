@@ -1,9 +1,11 @@
-"""Benchmarks that print their figures: `bench core` (the numerical core), `bench ros` (the nodes).
+"""Benchmarks that print their figures: `bench core`, `ros`, `predictor`, `soak`, `machine`, ...
 
 Targets are printed beside the measured figures; a benchmark never fails on a missed target.
 """
 
 from __future__ import annotations
+
+from .subcommands import add_module_subcommands
 
 #: Suite name -> module with ``add_arguments(parser)`` and ``main(args) -> int``.
 SUITES = {
@@ -17,8 +19,6 @@ SUITES = {
 
 
 def add_arguments(parser) -> None:
-    from ..cli import add_module_subcommands
-
     sub = parser.add_subparsers(dest="suite", required=True, parser_class=type(parser))
     add_module_subcommands(sub, SUITES, "bench")
 
