@@ -9,6 +9,8 @@ from .plants import StrictFeedbackPlant, example1_plant, example2_plant, make_pl
 from .rbf import RBFBasis
 from .reference import CallableReference, SinusoidReference
 
+from . import methods  # noqa: E402,F401,I001 - registers the controller methods with the schema
+
 __all__ = [
     "Actuator", "CallableDelay", "CallableReference", "ConfigError", "ConstantDelay",
     "ControlOutput", "DeadZone", "DelayLine", "NoDeadZone", "PaperController", "PaperGains",

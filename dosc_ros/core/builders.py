@@ -1,46 +1,19 @@
-"""Build the core objects (plant, actuator, controller) from a parameter dict."""
+"""Build the core objects (plant, actuator, controller) from a parameter dict.
+
+The basic components' builders live in :mod:`dosc_ros.core.components` (below the
+method registry, which uses them) and are offered here too, beside the controller's.
+"""
 
 from __future__ import annotations
 
-from .deadzone import DeadZone
-from .delay import ConstantDelay, SinusoidalDelay
+from .components import (make_deadzone_from_params, make_delay_from_params,
+                         make_disturbance_from_params, make_plant_from_params,
+                         make_reference_from_params)
 from .methods import METHODS
-from .plants import SinusoidDisturbance, make_plant
-from .reference import SinusoidReference
 
-
-def make_delay_from_params(params: dict):
-    """``tau(t)`` from ``tau.offset``, ``tau.amplitude``, ``tau.frequency``."""
-    amplitude = params.get("tau.amplitude", 0.0)
-    if amplitude == 0.0:
-        return ConstantDelay(params["tau.offset"])
-    return SinusoidalDelay(params["tau.offset"], amplitude, params.get("tau.frequency", 1.0))
-
-
-def make_deadzone_from_params(params: dict) -> DeadZone:
-    return DeadZone(params["deadzone.m"], params["deadzone.b_r"], params["deadzone.b_l"])
-
-
-def make_reference_from_params(params: dict) -> SinusoidReference:
-    return SinusoidReference(tuple(params["reference.amplitudes"]),
-                             tuple(params["reference.frequencies"]),
-                             tuple(params["reference.phases"]))
-
-
-def make_plant_from_params(params: dict):
-    """The registered plant ``plant`` (with ``x0``); with ``disturbance.source: parameters``
-    its disturbance is the sum of sinusoids in ``disturbance.*`` instead of its own."""
-    plant = make_plant(params["plant"], params.get("x0"), params.get("plant_coefficients"))
-    if params.get("disturbance.source", "plant") == "parameters":
-        plant = plant.with_disturbance(make_disturbance_from_params(params, plant.n))
-    return plant
-
-
-def make_disturbance_from_params(params: dict, n: int) -> SinusoidDisturbance:
-    """``d(t)`` from ``disturbance.amplitudes``, ``frequencies``, ``phases``, ``channels``."""
-    return SinusoidDisturbance(n, params["disturbance.amplitudes"],
-                               params["disturbance.frequencies"], params["disturbance.phases"],
-                               params["disturbance.channels"])
+__all__ = ["make_controller_from_params", "make_deadzone_from_params", "make_delay_from_params",
+           "make_disturbance_from_params", "make_plant_from_params",
+           "make_reference_from_params"]
 
 
 def make_controller_from_params(params: dict):

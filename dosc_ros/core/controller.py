@@ -188,7 +188,6 @@ class PaperController:
 
         The method's own switches (auxiliary system, observers) stay as built.
         """
-        from .methods import paper_gains_from_params
         self.set_gains(paper_gains_from_params(
             params, aux_enabled=self.gains.aux_enabled,
             observer_enabled=self.gains.observer_enabled))
@@ -580,3 +579,15 @@ def _compile_sample_signals(n: int, step_gains, aux: bool, obs: bool):
     namespace: dict = {}
     exec(compile(source, f"<controller signals n={n}>", "exec"), namespace)  # noqa: S102
     return namespace["signals"], source
+
+
+def paper_gains_from_params(params: dict, **options) -> PaperGains:
+    """The paper controller's gains from a (validated) flat parameter dict; ``options``
+    (``aux_enabled``, ``observer_enabled``) switch parts of the method off."""
+    return PaperGains(
+        k=tuple(params["k"]), h=tuple(params["h"]), g=tuple(params["g"]),
+        Lambda=tuple(params["Lambda"]), sigma=tuple(params["sigma"]), p=tuple(params["p"]),
+        l=tuple(params["l"]), eps=tuple(params["eps"]), W0=params["W0"],
+        m=params["deadzone.m"], rbf_centres=tuple(params["rbf.centres"]),
+        rbf_width=params["rbf.width"], sigma_placement=params["sigma_placement"],
+        omega_init=params["omega_init"], **options)

@@ -14,6 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from .components import (make_deadzone_from_params, make_delay_from_params,
+                         make_reference_from_params)
+from .controller import PaperController, paper_gains_from_params
+from .pade import PadeController, pade_gains_from_params
+from .parameters import use_method_registry
+from .predictor import build_predictor
+
 
 @dataclass(frozen=True)
 class Method:
@@ -38,22 +45,8 @@ class Method:
     needs_positive_delay: bool = False
 
 
-def paper_gains_from_params(params: dict, **options):
-    from .controller import PaperGains
-    return PaperGains(
-        k=tuple(params["k"]), h=tuple(params["h"]), g=tuple(params["g"]),
-        Lambda=tuple(params["Lambda"]), sigma=tuple(params["sigma"]), p=tuple(params["p"]),
-        l=tuple(params["l"]), eps=tuple(params["eps"]), W0=params["W0"],
-        m=params["deadzone.m"], rbf_centres=tuple(params["rbf.centres"]),
-        rbf_width=params["rbf.width"], sigma_placement=params["sigma_placement"],
-        omega_init=params["omega_init"], **options)
-
-
 def _paper_builder(**options):
     def build(params):
-        from .builders import (make_deadzone_from_params, make_delay_from_params,
-                               make_reference_from_params)
-        from .controller import PaperController
         return PaperController(paper_gains_from_params(params, **options),
                                make_deadzone_from_params(params), make_delay_from_params(params),
                                make_reference_from_params(params), max_step=params["dt"])
@@ -61,6 +54,7 @@ def _paper_builder(**options):
 
 
 METHODS: dict[str, Method] = {}
+use_method_registry(METHODS)   # the schema checks `method` against this registry
 
 
 def register(method: Method) -> Method:
@@ -79,7 +73,6 @@ register(Method("no-observer", "the paper's controller with the disturbance obse
 
 def _predictor_builder(oracle: bool):
     def build(params):
-        from .predictor import build_predictor
         return build_predictor(params, oracle=oracle)
     return build
 
@@ -94,8 +87,6 @@ register(Method("predictor-true-f", "ORACLE, not an admissible controller: the p
 
 
 def _pade_builder(params):
-    from .builders import make_delay_from_params, make_reference_from_params
-    from .pade import PadeController, pade_gains_from_params
     return PadeController(pade_gains_from_params(params), make_delay_from_params(params),
                           make_reference_from_params(params), max_step=params["dt"])
 

@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from .plants import check_coefficients, make_plant
+from .plants import PLANTS, check_coefficients, make_plant
 
 
 class ConfigError(ValueError):
@@ -71,14 +71,25 @@ def _gain(name, default, what, length="n"):
                      live=True)
 
 
-#: Method names the controller accepts; :mod:`dosc_ros.core.methods` registers them.
+#: The controller methods the schema accepts (name -> method). The registry above the
+#: schema, :mod:`dosc_ros.core.methods`, hands itself over when it is imported, which
+#: importing anything of ``dosc_ros.core`` does (its ``__init__`` imports it).
+_METHODS: dict = {}
+
+
+def use_method_registry(registry: dict) -> None:
+    """Check ``method`` against ``registry`` (name -> an object with ``needs_positive_delay``)."""
+    global _METHODS
+    _METHODS = registry
+
+
 def method_names() -> tuple:
-    from .methods import METHODS
-    return tuple(METHODS)
+    """The registered method names."""
+    return tuple(_METHODS)
 
 
 def plant_names() -> tuple:
-    from .plants import PLANTS
+    """The registered plant names."""
     return tuple(PLANTS)
 
 
@@ -580,8 +591,7 @@ def _rule_run_id(p):
 
 def _rule_positive_delay(p):
     """A method that needs tau(t) > 0 at every t (the Padé approximation of e^(-tau s))."""
-    from .methods import METHODS
-    method = METHODS.get(p.get("method"))
+    method = _METHODS.get(p.get("method"))
     if method is not None and method.needs_positive_delay and "tau.offset" in p:
         lowest = p["tau.offset"] - abs(p.get("tau.amplitude", 0.0))
         if not lowest > 0:

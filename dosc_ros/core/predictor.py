@@ -38,9 +38,13 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .arrival import CommittedInput, arrival_rate, arrival_time
+from .components import (make_deadzone_from_params, make_delay_from_params,
+                         make_plant_from_params, make_reference_from_params)
 from .controller import ControlOutput, sub_step_count
 from .forecaster import ARForecaster
 from .lumped_observer import LumpedObserver
+from .parameters import ConfigError
+from .plants import PLANTS, make_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -732,8 +736,6 @@ def check_identification_allowed(params: dict) -> None:
         declare ``predictor.plant_open_loop_stable``, or when the registered
         plant named by ``plant`` is not open-loop stable.
     """
-    from .parameters import ConfigError
-    from .plants import PLANTS, make_plant
     if not params.get("predictor.identification", False):
         return
     if not params.get("predictor.plant_open_loop_stable", False):
@@ -751,10 +753,7 @@ def check_identification_allowed(params: dict) -> None:
 
 def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
     """The predictor controller (or, with ``oracle``, the true-f bound) for ``params``."""
-    from .builders import (make_deadzone_from_params, make_delay_from_params,
-                           make_plant_from_params, make_reference_from_params)
     check_identification_allowed(params)
-    from .parameters import ConfigError
     true_f = regressor_basis = None
     if oracle:
         if "plant" not in params:

@@ -174,7 +174,6 @@ def simulate(params: dict, progress=None, stop=None, spill=None) -> RunResult:
 
 def summarise(result: RunResult, params: dict, **fields) -> dict:
     """The ``summary.json`` fields of a run."""
-    from .builders import make_delay_from_params
     metrics = trajectory_metrics(result.trajectory, params["duration"])
     summary = {
         "tau": make_delay_from_params(params).describe(),
