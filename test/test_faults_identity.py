@@ -36,7 +36,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String  # noqa:
 from conftest import spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
-from dosc_ros.ros.inprocess import run_in_process  # noqa: E402
+from dosc_ros.nodes.inprocess import run_in_process  # noqa: E402
 from dosc_ros.ros.messages import (TOPICS, TORQUE_FIELDS, internals_fields,  # noqa: E402
                                    run_tag, state_fields, truth_fields)
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, status_qos  # noqa: E402

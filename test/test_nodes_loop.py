@@ -19,7 +19,7 @@ pytest.importorskip("rclpy")
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
 from dosc_ros.nodes.plant_node import MAX_SLIP_WINDOWS, PlantNode  # noqa: E402
-from dosc_ros.ros.inprocess import run_in_process  # noqa: E402
+from dosc_ros.nodes.inprocess import run_in_process  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TOLERANCE = 1e-9

@@ -59,7 +59,7 @@ def test_sweep_and_margin_take_the_comparator(tmp_path):
 def test_lockstep_nodes_run_the_comparator_bit_for_bit_like_simulate(
         ros_context, ros_executor, example, overrides):
     pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
+    from dosc_ros.nodes.inprocess import run_in_process
 
     params = pade_params(example, **overrides)
     reference = simulate(params)
@@ -158,7 +158,7 @@ def test_realtime_nodes_run_the_comparator(ros_context, ros_executor):
     latency figures and every sample before the first missed deadline or skipped state is
     simulate's sample at the same dt."""
     pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
+    from dosc_ros.nodes.inprocess import run_in_process
 
     params = pade_params(2, **{"tau.offset": 1.0, "tau.amplitude": 0.0, "dt": 0.005,
                                "duration": 0.2, "mode": "realtime"})

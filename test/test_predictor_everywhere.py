@@ -56,7 +56,7 @@ def test_sweep_and_margin_take_the_predictor(tmp_path):
 def lockstep_difference(params, ros_context, ros_executor, samples: int) -> float:
     """The largest difference between a lock-step run of the nodes and ``simulate``."""
     pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
+    from dosc_ros.nodes.inprocess import run_in_process
 
     outcome = run_in_process(params, ros_context, executor=ros_executor)
     assert outcome.state == "finished", outcome.fault
@@ -112,7 +112,7 @@ def test_realtime_nodes_run_the_predictor(ros_context, ros_executor):
     any load (the run ends cleanly with latency figures, and every sample before the first
     missed deadline is simulate's sample at the same dt)."""
     pytest.importorskip("rclpy")
-    from dosc_ros.ros.inprocess import run_in_process
+    from dosc_ros.nodes.inprocess import run_in_process
 
     params = predictor_params(**{"dt": 0.005, "duration": 0.2, "mode": "realtime"})
     outcome = run_in_process(params, ros_context, executor=ros_executor)

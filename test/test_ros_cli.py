@@ -253,7 +253,7 @@ def test_composed_suite_help_prints_every_nodes_parameters_and_exits():
 def test_status_k_follows_the_run_and_every_node_ends_finished(ros_context, ros_executor):
     """A 10 s lock-step run in process (long enough for a few 0.25 s status periods):
     statuses while running carry growing k."""
-    from dosc_ros.ros.inprocess import run_in_process
+    from dosc_ros.nodes.inprocess import run_in_process
 
     seen = {role: [] for role in ("plant", "actuator", "controller")}
     probe = rclpy.create_node("status_watch", namespace="/dosc", context=ros_context)

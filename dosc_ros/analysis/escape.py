@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+from ..core.components import make_plant_from_params
+from ..core.config import load_suite_params
+from ..core.plants import open_loop_escape_time
+
 
 @lru_cache(maxsize=None)
 def escape_time_of_config(config_path: str) -> float | None:
@@ -19,15 +23,12 @@ def escape_time_of_config(config_path: str) -> float | None:
     float or None
         None when the state stays bounded (over 100 s).
     """
-    from ..core.config import load_suite_params
 
     return escape_time_of_params(load_suite_params(config_path, {}))
 
 
 def escape_time_of_params(params: dict) -> float | None:
     """:func:`escape_time_of_config` of a validated parameter set (its plant, x0 and bound)."""
-    from ..core.builders import make_plant_from_params
-    from ..core.plants import open_loop_escape_time
 
     return open_loop_escape_time(make_plant_from_params(params),
                                  bound=params["divergence_bound"])

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from ..plotting import save_png
 from .criterion import TRACKED, TrackingCriterion
+from .tables import method_label
 
 
 def draw_error_vs_tau(path, outcomes, criterion: TrackingCriterion,
@@ -20,7 +21,6 @@ def draw_error_vs_tau(path, outcomes, criterion: TrackingCriterion,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .tables import method_label
 
     path = Path(path)
     constant = [o for o in outcomes if o["tau_constant"]]

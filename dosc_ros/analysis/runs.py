@@ -12,7 +12,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..core.config import example_config_path
 from ..core.parameters import validate
+from ..core.simulator import simulate, summarise
 from .engine import Engine, check_jobs, default_jobs
 
 __all__ = ["RunSpec", "check_jobs", "config_for_example", "default_jobs", "format_outcome",
@@ -61,7 +63,6 @@ class RunSpec:
 
 def config_for_example(example: int, config: str | None = None) -> str:
     """The params file of an example (or ``config`` when given)."""
-    from ..core.config import example_config_path
     return str(Path(config) if config is not None else example_config_path(example))
 
 
@@ -76,7 +77,6 @@ def run_one(spec: RunSpec) -> dict:
         max_abs_error_last10s, wall_s``. ``tau`` is the constant delay, or the
         offset of a time-varying one (``tau_constant`` False).
     """
-    from ..core.simulator import simulate, summarise
 
     params = spec.run_params()
     result = simulate(params)

@@ -6,6 +6,7 @@ import csv
 import math
 from pathlib import Path
 
+from ..core.methods import METHODS
 from ..core.recording import write_atomically
 from .criterion import BEYOND_ESCAPE, DIVERGED, TrackingCriterion, verdict_legend
 from .escape import describe_escape
@@ -18,7 +19,6 @@ RUN_COLUMNS = ("example", "method", "oracle", "tau", "tau_constant", "tau_label"
 
 def method_label(name: str) -> str:
     """The method's name, marked when the method is an oracle (given the true plant)."""
-    from ..core.methods import METHODS
     method = METHODS.get(name)
     return f"{name} (oracle, not an admissible controller)" if method and method.oracle else name
 
@@ -103,7 +103,6 @@ def write_table_csv(path, outcomes) -> Path:
 
 def write_runs_csv(path, outcomes) -> Path:
     """``runs.csv``: every run's fields, one run a row (for scripts)."""
-    from ..core.methods import METHODS
     path = Path(path)
 
     def write(stream):

@@ -36,6 +36,8 @@ from rosbags.rosbag2.metadata import (Qos, QosDurability, QosHistory, QosLivelin
                                       QosReliability, QosTime)
 from rosbags.typesys import Stores, get_typestore
 
+from ..core.components import make_deadzone_from_params
+
 from .messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, estimate_fields, state_fields,
                        truth_fields)
 from .qos import command_qos, loop_qos, offered, record_qos, start_qos, status_qos
@@ -124,7 +126,6 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
     run_id : str
         ``run``'s id: the start is its ``plant/start_run``; empty: a ``plant/start``.
     """
-    from ..core.builders import make_deadzone_from_params
 
     out_dir = Path(out_dir)
     final = out_dir / BAG_DIR

@@ -22,17 +22,24 @@ import signal
 import sys
 import time
 
+import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from ..core.parameters import ConfigError
-from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from ..core.parameters import ConfigError, node_parameters
 from ..core.simulator import sample_time
+from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from . import qos
+from .executors import make_executor
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
                        check_array, decode_labelled_array, from_run, make_array_message,
                        message_label, run_tag, sample_index)
-from .parameters import declare_node_parameters, integers_as_floats
+from .parameters import declare_node_parameters, descriptor, integers_as_floats
+from .qos import offered
+from .scheduling import tune_process
 
 DEFAULT_NAMESPACE = "/dosc"
 #: Rejection reasons every node counts (issue 5 adds its own on top).
@@ -157,7 +164,6 @@ class SuiteNode(Node):
             return self.qos_overrides[role]
         if default is not None:
             return default
-        from . import qos
         return {"loop": qos.loop_qos(self.mode), "command": qos.command_qos(self.mode),
                 "record": qos.record_qos(), "status": qos.status_qos(),
                 "start": qos.start_qos()}[role]
@@ -167,7 +173,6 @@ class SuiteNode(Node):
         made RELIABLE (:func:`dosc_ros.ros.qos.offered`: a default reader matches it)."""
         if role in self.qos_overrides:
             return self.qos_overrides[role]
-        from .qos import offered
         return offered(self.profile(role))
 
     def array_subscription(self, topic: str, callback, qos):
@@ -360,9 +365,6 @@ def node_usage(node_classes, process: str | None = None) -> str:
     ``process``, e.g. ``"suite"``); a parameter several of them declare is listed once,
     with the nodes that take it.
     """
-    from ..core.parameters import node_parameters
-    from .parameters import descriptor
-
     classes = node_class_tuple(node_classes)
     roles = [role_of(cls) for cls in classes]
     process = process or roles[0]
@@ -427,13 +429,6 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
     if wants_help(argv):
         print(node_usage(classes, process))
         return EXIT_OK
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
-
-    from .executors import make_executor
-    from .scheduling import tune_process
 
     stop_requests = []
 

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import yaml
 
+from ..core.config import node_params
+
 from . import scheduling
 
 ROLES = ("plant", "actuator", "controller")
@@ -131,7 +133,6 @@ class _NoAliasDumper(yaml.SafeDumper):
 def write_params_file(path, params: dict) -> Path:
     """A ROS 2 params file with each node's parameters (nested keys, ``/**/<role>`` blocks)."""
 
-    from ..core.config import node_params
 
     document = {}
     for role in ROLES:

@@ -18,7 +18,7 @@ the wrong length, a non-finite value, an index that is not a sample of the run
 :data:`~dosc_ros.ros.messages.STATUS_SCHEMA` (``status``). Each is counted in
 ``counters`` and logged, throttled.
 
-With ``record_dir`` (what ``dosc-ros run`` and :func:`~dosc_ros.ros.inprocess.run_in_process`
+With ``record_dir`` (what ``dosc-ros run`` and :func:`~dosc_ros.nodes.inprocess.run_in_process`
 use) the two records come instead from the files the plant and the controller stream
 there (:mod:`dosc_ros.ros.records`), read by :meth:`Recorder.poll`: no DDS message per
 sample reaches this process. Without it the recorder subscribes to the two topics.

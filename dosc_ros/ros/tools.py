@@ -20,6 +20,10 @@ import sys
 
 import yaml
 
+from ..core.config import load_yaml
+from .executors import make_executor, spin_until
+from .messages import labels
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m dosc_ros.ros.tools",
@@ -41,7 +45,6 @@ def _parser() -> argparse.ArgumentParser:
 def parse_value(text: str):
     """A ``param set`` value read as the suite's parameter files are
     (:func:`dosc_ros.core.config.load_yaml`); ``ValueError`` with one line if it is not YAML."""
-    from ..core.config import load_yaml
 
     try:
         return load_yaml(text)
@@ -55,8 +58,6 @@ def echo(topic: str, every: int, count: int) -> int:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
-    from .executors import make_executor
-    from .messages import labels
 
     rclpy.init()
     node = rclpy.create_node("dosc_echo")
@@ -95,7 +96,6 @@ def param(action: str, node_name: str, name: str, value_text: str | None,
     from rclpy.parameter import Parameter, parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
 
-    from .executors import make_executor, spin_until
 
     if action == "set":
         if value_text is None:

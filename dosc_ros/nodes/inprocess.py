@@ -6,9 +6,12 @@ import secrets
 import tempfile
 
 from ..core.simulator import sample_count
-from .executors import make_executor
-from .recorder import Recorder
-from .supervisor import Outcome, Supervisor
+from ..ros.executors import make_executor
+from ..ros.recorder import Recorder
+from ..ros.supervisor import Outcome, Supervisor
+from .actuator_node import ActuatorNode
+from .controller_node import ControllerNode
+from .plant_node import PlantNode
 
 
 def run_in_process(params: dict, context, namespace: str = "/dosc",
@@ -31,10 +34,6 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
         ``before_start(nodes)`` once the loop is matched, just before ``plant/start``
         (fault tests: inject messages into a running suite).
     """
-    from ..nodes.actuator_node import ActuatorNode
-    from ..nodes.controller_node import ControllerNode
-    from ..nodes.plant_node import PlantNode
-
     own_executor = executor is None
     executor = executor or make_executor(context)
     run_id = secrets.token_hex(8) if run_id is None else run_id
