@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-from dosc_ros.ros.shared_memory import files_in_use, remove, stale_files
+from dosc_ros.commands import run
+from dosc_ros.ros.shared_memory import StaleFiles, files_in_use, remove, stale_files
 
 OLD = 3600.0
 
@@ -69,3 +70,14 @@ def test_the_command_lists_then_removes(tmp_path):
     bad = subprocess.run(command + ["--min-age", "-5"], capture_output=True, text=True,
                          timeout=60)
     assert bad.returncode == 2 and "--min-age" in bad.stderr
+
+
+def test_a_run_whose_discovery_fails_points_at_stale_files(monkeypatch, tmp_path):
+    found = StaleFiles((tmp_path / "fastdds_a", tmp_path / "fastdds_b"), 3 * 2**20)
+    monkeypatch.setattr(run, "stale_files", lambda: found)
+    hint = run.stale_shared_memory_hint("discovery incomplete after 30 s: plant/state")
+    assert "2 stale Fast DDS shared-memory files in /dev/shm, 3 MiB" in hint
+    assert "`dosc-ros clean-shm`" in hint
+    assert run.stale_shared_memory_hint("controller node exited during start-up: 1") == ""
+    monkeypatch.setattr(run, "stale_files", lambda: StaleFiles((), 0))
+    assert run.stale_shared_memory_hint("discovery incomplete after 30 s: x") == ""

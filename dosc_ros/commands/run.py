@@ -26,6 +26,7 @@ from ..errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXI
                       CommandLineError)
 from ..ros.scheduling import (DEFAULT_SCHEDULING, SCHEDULING_ENV, default_scheduling,
                               parse_scheduling)
+from ..ros.shared_memory import stale_files
 from .common import add_run_arguments, finite_positive_option, params_from_args, ros_name
 from .outputs import (WORK_PREFIX, SignalGuard, check_memory, claim_out_dir,
                       csv_size_estimate, disk_needs, working_set_bytes)
@@ -147,6 +148,20 @@ def parse_nodes(text: str) -> tuple:
     return tuple(role for role in known if role in roles)
 
 
+def stale_shared_memory_hint(error: str) -> str:
+    """For a discovery that did not complete: a hint when killed processes left Fast DDS
+    files in ``/dev/shm`` (a stale port file has stopped one domain's nodes hearing each
+    other; see docs/faults.md), else ""."""
+    if not error.startswith("discovery incomplete"):
+        return ""
+    stale = stale_files()
+    if not stale.paths:
+        return ""
+    return (f" ({len(stale.paths)} stale Fast DDS shared-memory files in /dev/shm, "
+            f"{stale.size / 2**20:.0f} MiB, left by killed processes: `dosc-ros clean-shm` "
+            "removes them)")
+
+
 def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout: float = 30.0,
               figures: bool = True, example=None, quiet: bool = False,
               scheduling=None, composed: bool = False, bag: bool = False,
@@ -256,7 +271,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         except ForeignSuiteError as exc:
             return refuse(exc.found)
         except SuiteError as exc:
-            say(f"dosc-ros run: error: {exc}")
+            say(f"dosc-ros run: error: {exc}{stale_shared_memory_hint(str(exc))}")
             start_failed = True
         else:
             if plant_here:
