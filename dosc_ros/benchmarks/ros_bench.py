@@ -10,12 +10,15 @@ with the load average and the hypervisor's steal time (``/proc/stat``);
 (3) optionally (--long) the full 30 s Example 1 run at dt = 1 ms (target
 < 25 s of wall time with start-up); (4) real-time runs at 1 kHz and 500 Hz
 (Example 1, tau = ``--realtime-tau``, 0.02 s) report the state-to-torque
-latency (median, p99) and the late / missed counts (target <= 0.1 %).
-Figures are printed, never asserted: the machine is shared and noisy.
+latency (median, p99) and the slipped samples (target <= 0.1 %), beside a
+stall probe per CPU (:mod:`dosc_ros.benchmarks.machine`) that says how many of
+them fall where the machine itself stopped. Figures are printed, never
+asserted: the machine is shared and noisy.
 """
 
 from __future__ import annotations
 
+import argparse
 import array
 import os
 import subprocess
@@ -26,6 +29,7 @@ from pathlib import Path
 
 from ..errors import CommandLineError
 from ..ros.scheduling import DEFAULT_SCHEDULING, fifo_refusal, parse_scheduling
+from .machine import StallProbes, attribute_slips, cpu_times, steal_share
 
 RING_QOS_DEPTH = 100
 
@@ -51,9 +55,30 @@ def add_arguments(parser) -> None:
     parser.add_argument("--long", action="store_true",
                         help="also time the full 30 s Example 1 lock-step run")
     parser.add_argument("--skip-realtime", action="store_true")
+    parser.add_argument("--skip-lockstep", action="store_true",
+                        help="skip the ring / lock-step pairs (real-time runs only)")
+    parser.add_argument("--realtime-rates", type=_rates, default=(1000.0, 500.0),
+                        help="comma-separated rates (Hz) of the real-time runs (default "
+                             "1000,500)")
+    parser.add_argument("--realtime-repeats", type=int, default=1,
+                        help="real-time runs per rate (default 1)")
+    parser.add_argument("--no-stall-probe", action="store_true",
+                        help="do not watch the machine's own stalls beside the real-time runs "
+                             "(see `bench machine`)")
     parser.add_argument("--composed", action="store_true",
                         help="also `run --composed` (the three nodes in one process)")
     parser.add_argument("--out", default=None, help="keep the runs' outputs here")
+
+
+def _rates(text: str) -> tuple[float, ...]:
+    try:
+        rates = tuple(float(item) for item in text.split(","))
+    except ValueError:
+        rates = ()
+    if not rates or not all(0 < rate <= 10000 for rate in rates):
+        raise argparse.ArgumentTypeError(f"expected comma-separated rates in (0, 10000] Hz, "
+                                         f"got {text!r}")
+    return rates
 
 
 # -- the bare ring ---------------------------------------------------------------
@@ -204,10 +229,11 @@ def composed_rate(args, out_dir: Path) -> float | None:
 
 
 def main(args) -> int:
-    from .predictor_bench import _cpu_times, _steal_share
-
     if args.repeats < 1:
         raise CommandLineError(f"--repeats: expected an integer >= 1, got {args.repeats}")
+    if args.realtime_repeats < 1:
+        raise CommandLineError(f"--realtime-repeats: expected an integer >= 1, got "
+                               f"{args.realtime_repeats}")
     try:
         args.scheduling = parse_scheduling(DEFAULT_SCHEDULING["lockstep"]
                                            if args.scheduling is None else args.scheduling)
@@ -226,16 +252,48 @@ def main(args) -> int:
     if not args.skip_realtime:
         print("scheduling of the real-time runs: " + (", ".join(realtime_scheduling) or "none"))
     _print_load("at start")
-    cpu_start = _cpu_times()
+    cpu_start = cpu_times()
 
+    rate = None if args.skip_lockstep else lockstep_section(args, base)
+
+    if args.composed:
+        composed = [composed_rate(args, base / f"composed_{repeat}")
+                    for repeat in range(args.repeats)]
+        rate_c = _median(composed)
+        print("composed (`run --composed`: the three nodes in one process on one executor), "
+              f"median of {args.repeats}: "
+              + (f"{rate_c:.0f} steps/s ({1e3 / rate_c:.3f} ms a step)" if rate_c else "none")
+              + (f"; separate processes (the default) {rate:.0f} steps/s" if rate else ""))
+
+    if args.long:
+        code, summary, total = suite_run({"tau.offset": args.tau, "duration": 30.0,
+                                          "dt": 0.001}, base / "lockstep30",
+                                         args.scheduling)
+        if summary and summary.get("finished"):
+            print(f"30 s Example 1 lock-step at dt = 1 ms: loop {summary['wall_s']:.1f} s, "
+                  f"total {total:.1f} s wall (target < 25 s with start-up)")
+        else:
+            print(f"30 s lock-step run did not finish (status {code})")
+
+    if not args.skip_realtime:
+        realtime_section(args, base, realtime_scheduling)
+    steal = steal_share(cpu_start, cpu_times())
+    if steal is not None:
+        print(f"hypervisor steal time over the whole benchmark: {100 * steal:.1f} % of CPU time")
+    _print_load("at the end")
+    return 0
+
+
+def lockstep_section(args, base: Path):
+    """Ring / lock-step pairs; prints the medians and returns lock-step's steps/s (or None)."""
     # The ring and the suite alternate, so a change of the machine's load falls on both;
     # each pair gives a ratio, and the medians are printed.
     rings, rates, ratios, totals = [], [], [], []
     for repeat in range(args.repeats):
-        cpu_before = _cpu_times()
+        cpu_before = cpu_times()
         ring = bare_ring_rate(args.rounds, scheduling=args.scheduling)
         rate, total = lockstep_rate(args, base / f"lockstep_{repeat}")
-        steal = _steal_share(cpu_before, _cpu_times())
+        steal = steal_share(cpu_before, cpu_times())
         rings.append(ring)
         rates.append(rate)
         totals.append(total)
@@ -258,54 +316,60 @@ def main(args) -> int:
         print(f"lock-step / bare ring, median of {len(ratios)} paired ratios: "
               f"{100 * ratio:.0f} % (range {100 * min(ratios):.0f}-{100 * max(ratios):.0f} %; "
               "target >= 80 % on a quiet machine)")
+    return rate
 
-    if args.composed:
-        composed = [composed_rate(args, base / f"composed_{repeat}")
-                    for repeat in range(args.repeats)]
-        rate_c = _median(composed)
-        print("composed (`run --composed`: the three nodes in one process on one executor), "
-              f"median of {args.repeats}: "
-              + (f"{rate_c:.0f} steps/s ({1e3 / rate_c:.3f} ms a step)" if rate_c else "none")
-              + (f"; separate processes (the default) {rate:.0f} steps/s" if rate else ""))
 
-    if args.long:
-        code, summary, total = suite_run({"tau.offset": args.tau, "duration": 30.0,
-                                          "dt": 0.001}, base / "lockstep30",
-                                         args.scheduling)
-        if summary and summary.get("finished"):
-            print(f"30 s Example 1 lock-step at dt = 1 ms: loop {summary['wall_s']:.1f} s, "
-                  f"total {total:.1f} s wall (target < 25 s with start-up)")
-        else:
-            print(f"30 s lock-step run did not finish (status {code})")
-
-    if not args.skip_realtime:
-        for dt, label in ((0.001, "1 kHz"), (0.002, "500 Hz")):
-            cpu_before = _cpu_times()
-            code, summary, total = suite_run(
-                {"tau.offset": args.realtime_tau, "duration": args.realtime_duration, "dt": dt,
-                 "mode": "realtime"}, base / f"realtime_{int(round(1 / dt))}",
-                realtime_scheduling)
-            steal = _steal_share(cpu_before, _cpu_times())
+def realtime_section(args, base: Path, scheduling) -> None:
+    """Real-time runs at each rate of ``--realtime-rates``, ``--realtime-repeats`` times."""
+    for repeat in range(args.realtime_repeats):
+        for rate in args.realtime_rates:
+            dt = 1.0 / rate
+            label = f"{rate / 1000:g} kHz" if rate >= 1000 else f"{rate:g} Hz"
+            cpu_before = cpu_times()
+            run_dir = base / (f"realtime_{rate:g}" + (f"_{repeat}" if repeat else ""))
+            with StallProbes(enabled=not args.no_stall_probe) as probes:
+                code, summary, _ = suite_run(
+                    {"tau.offset": args.realtime_tau, "duration": args.realtime_duration,
+                     "dt": dt, "mode": "realtime"}, run_dir, scheduling)
+            if probes.report.cpus:
+                probes.report.save(run_dir / "machine_stalls.json")
+            steal = steal_share(cpu_before, cpu_times())
             if summary is None:
                 print(f"real time {label}: no result (status {code})")
                 continue
-            med, p99 = summary.get("latency_median_s"), summary.get("latency_p99_s")
-            slips = (summary.get("late") or 0) + (summary.get("missed") or 0)
-            steps = summary.get("steps") or 0
-            print(f"real time {label}, Example 1, tau = {args.realtime_tau:g} s, {steps} samples: "
-                  f"state-to-torque latency median {1e3 * med:.3f} ms, p99 {1e3 * p99:.3f} ms; "
-                  f"late {summary.get('late')}, missed {summary.get('missed')} "
-                  f"({100 * slips / max(steps, 1):.2f} %; target <= 0.1 %), controller skipped "
-                  f"{summary.get('controller_gaps')}, torques released ahead "
-                  f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}"
-                  + (f"; steal {100 * steal:.1f} %" if steal is not None else "")
-                  if med is not None else
-                  f"real time {label}: no latency figures (outcome {summary.get('outcome')})")
-    steal = _steal_share(cpu_start, _cpu_times())
-    if steal is not None:
-        print(f"hypervisor steal time over the whole benchmark: {100 * steal:.1f} % of CPU time")
-    _print_load("at the end")
-    return 0
+            print(f"real time {label}, Example 1, tau = {args.realtime_tau:g} s: "
+                  + realtime_line(summary, dt, args.realtime_tau, probes.report)
+                  + (f"; steal {100 * steal:.1f} %" if steal is not None else ""), flush=True)
+            if probes.report.cpus:
+                print("  " + probes.report.describe().replace("\n", "\n  "), flush=True)
+
+
+def realtime_line(summary: dict, dt: float, tau: float, report) -> str:
+    """A real-time run's figures: latency, slipped samples, and how many a stall explains.
+
+    A slipped sample is one the plant integrated with the held torque (``missed``);
+    ``late`` counts those whose torque came after all, so it is a part of ``missed``,
+    not added to it.
+    """
+    med, p99 = summary.get("latency_median_s"), summary.get("latency_p99_s")
+    if med is None:
+        return f"no latency figures (outcome {summary.get('outcome')})"
+    steps = summary.get("steps") or 0
+    missed = summary.get("missed") or 0
+    line = (f"{steps} samples: state-to-torque latency median {1e3 * med:.3f} ms, p99 "
+            f"{1e3 * p99:.3f} ms; slipped (integrated with the held torque) {missed} "
+            f"({100 * missed / max(steps, 1):.3f} %; target <= 0.1 %), of which the torque "
+            f"came late {summary.get('late')}; controller skipped "
+            f"{summary.get('controller_gaps')}, torques released ahead "
+            f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}")
+    windows, start = summary.get("slip_windows"), summary.get("loop_start_monotonic")
+    if report.cpus and windows is not None and start is not None:
+        explained, total = attribute_slips(windows, start, dt, tau, report.stalls())
+        line += (f"; {explained} of {total} slipped samples within tau of a machine stall "
+                 f">= 5 ms seen by the stall probe")
+        if summary.get("slip_windows_dropped"):
+            line += f" ({summary['slip_windows_dropped']} more runs of slips not kept)"
+    return line
 
 
 def _print_load(when: str) -> None:

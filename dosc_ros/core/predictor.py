@@ -38,10 +38,13 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .arrival import CommittedInput, arrival_rate, arrival_time
+from .components import (make_deadzone_from_params, make_delay_from_params,
+                         make_plant_from_params, make_reference_from_params)
 from .controller import ControlOutput, sub_step_count
 from .forecaster import ARForecaster
 from .lumped_observer import LumpedObserver
-from .plants import make_plant
+from .parameters import ConfigError
+from .plants import PLANTS, make_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -984,8 +987,6 @@ def check_identification_allowed(params: dict) -> None:
         declare ``predictor.plant_open_loop_stable``, or when the registered
         plant named by ``plant`` is not open-loop stable.
     """
-    from .parameters import ConfigError
-    from .plants import PLANTS, make_plant
     if not params.get("predictor.identification", False):
         return
     if not params.get("predictor.plant_open_loop_stable", False):
@@ -1003,10 +1004,7 @@ def check_identification_allowed(params: dict) -> None:
 
 def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
     """The predictor controller (or, with ``oracle``, the true-f bound) for ``params``."""
-    from .builders import (make_deadzone_from_params, make_delay_from_params,
-                           make_plant_from_params, make_reference_from_params)
     check_identification_allowed(params)
-    from .parameters import ConfigError
     true_f = regressor_basis = true_d = None
     if params.get("predictor.oracle_disturbance", "estimate") == "plant" and not oracle:
         raise ConfigError("predictor.oracle_disturbance",
