@@ -66,7 +66,8 @@
       rls_gamma: 1.0
       rls_forgetting: 0.2          # beta (1/s)
       rls_initial_covariance: 100.0
-      max_step: 0.002              # prediction RK4 step <= 5 ms
+      max_step: 0.001              # prediction step = the sample period: at 2 ms a
+                                   # sample-to-sample alternation of v grew after the recovery
       oracle_disturbance: plant     # and the true d over the horizon: a perfect prediction
       prediction_integrator: rosenbrock   # ROS2: stable where exp(-x3) is stiff
       recovery_torque_bound: 50000.0      # U of the recovery mode (0: off)
