@@ -142,3 +142,93 @@ class TopicProbe:
     def last_status(self, key):
         import json
         return json.loads(self.got[key][-1].data) if self.got[key] else {}
+
+
+class LiveTuning:
+    """A controller node that has answered state 0, with a parameter client on it: the
+    live-tuning tests of every method share this set-up (Example 1's x0, dt = 1 ms)."""
+
+    FIRST = [0, 0.0, 0.5, 0.0, 0.0, 0.0]    # k, t, x1..x3, u
+    SECOND = [1, 0.001, 0.49, 0.01, 0.0, 0.0]
+
+    def __init__(self, params: dict, ros_context, ros_executor):
+        from rclpy.parameter_client import AsyncParameterClient
+
+        from dosc_ros.nodes.controller_node import ControllerNode
+        from dosc_ros.ros.qos import command_qos, loop_qos
+
+        self.params = params
+        self.executor = ros_executor
+        self.controller = ControllerNode(params, context=ros_context)
+        ros_executor.add_node(self.controller)
+        self.probe = TopicProbe(ros_context, ros_executor)
+        self.client = AsyncParameterClient(self.probe.node, "/dosc/controller")
+        assert spin_until(ros_executor, lambda: self.client.services_are_ready(), 10.0)
+        self.state = self.probe.publisher("state", loop_qos())
+        self.probe.listen("command", command_qos())
+        assert self.probe.matched(self.state)
+        self.probe.send(self.state, self.FIRST)
+        assert spin_until(ros_executor, lambda: len(self.probe.got["command"]) == 1)
+
+    def set(self, parameters) -> list:
+        """The results of setting ``parameters`` through the standard service."""
+        future = self.client.set_parameters(parameters)
+        assert spin_until(self.executor, future.done, 10.0)
+        return future.result().results
+
+    def second_commands(self, change: dict) -> tuple[float, float]:
+        """Send state 1; the node's command v and a core controller's, ``change`` made
+        between the two samples (they must be equal)."""
+        from dosc_ros.core.builders import make_controller_from_params
+
+        self.probe.send(self.state, self.SECOND)
+        assert spin_until(self.executor, lambda: len(self.probe.got["command"]) == 2)
+        core = make_controller_from_params(self.params)
+        core.update(0.0, self.FIRST[2:-1], 0.001)
+        core.set_parameters({**self.params, **change})
+        return self.probe.got["command"][1].data[2], core.command(0.001, self.SECOND[2:-1]).v
+
+
+def sweep_and_margin(tmp_path, method: str, sweep_args: list, margin_args: list):
+    """``sweep`` then ``margin`` of ``method`` (short runs, one job) through the CLI; the
+    sweep's ``table.md`` text and the margin's report (both commands must exit 0)."""
+    import json
+
+    from dosc_ros.cli import main as cli_main
+
+    common = ["--methods", method, "--duration", "0.3", "--jobs", "1"]
+    assert cli_main(["sweep", *map(str, sweep_args), *common,
+                     "--out", str(tmp_path / "sweep")]) == 0
+    assert cli_main(["margin", *map(str, margin_args), *common,
+                     "--out", str(tmp_path / "margin")]) == 0
+    return ((tmp_path / "sweep" / "table.md").read_text(),
+            json.loads((tmp_path / "margin" / "margin.json").read_text()))
+
+
+def topics_of_two_states(params: dict, states, ros_context, ros_executor):
+    """A controller node of ``params`` answers two states (x at k = 0 and 1) with the
+    estimates and internals topics read: the second estimates message, the second internals
+    row (name -> value) and a core controller's outputs for the same two samples."""
+    from dosc_ros.core.builders import make_controller_from_params
+    from dosc_ros.nodes.controller_node import ControllerNode
+    from dosc_ros.ros.messages import labels
+    from dosc_ros.ros.qos import loop_qos, record_qos
+
+    controller = ControllerNode(params, context=ros_context)
+    ros_executor.add_node(controller)
+    probe = TopicProbe(ros_context, ros_executor)
+    for key in ("estimates", "internals"):
+        probe.listen(key, record_qos())
+    state = probe.publisher("state", loop_qos())
+    assert probe.matched(state)
+    assert spin_until(ros_executor,
+                      lambda: controller.internals_pub.get_subscription_count() >= 1
+                      and controller.estimates_pub.get_subscription_count() >= 1, 10)
+    for k, xk in enumerate(states):
+        probe.send(state, [k, k * 0.001, *xk, 0.0])
+    assert spin_until(ros_executor, lambda: len(probe.got["internals"]) == 2
+                      and len(probe.got["estimates"]) == 2)
+    core = make_controller_from_params(params)
+    expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(states)]
+    internals = probe.got["internals"][1]
+    return probe.got["estimates"][1], dict(zip(labels(internals), internals.data)), expected

@@ -15,7 +15,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Empty  # noqa: E402
 
-from conftest import TopicProbe, spin_until  # noqa: E402
+from conftest import LiveTuning, TopicProbe, spin_until  # noqa: E402
 from dosc_ros.core.actuator import Actuator  # noqa: E402
 from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
@@ -329,50 +329,26 @@ def test_a_bad_params_file_value_is_refused_naming_the_parameter(ros_context, tm
 def test_live_gain_change_is_applied_between_samples_and_a_bad_one_refused(
         ros_context, ros_executor, params):
     """Through the standard parameter services (an AsyncParameterClient)."""
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from dosc_ros.nodes.controller_node import ControllerNode
-
-    controller = ControllerNode(params, context=ros_context)
-    ros_executor.add_node(controller)
-    probe = TopicProbe(ros_context, ros_executor)
-    client = AsyncParameterClient(probe.node, "/dosc/controller")
-    assert spin_until(ros_executor, lambda: client.services_are_ready(), 10.0)
-
-    def set_params(parameters):
-        future = client.set_parameters(parameters)
-        assert spin_until(ros_executor, future.done, 10.0)
-        return future.result().results
-
-    state = probe.publisher("state", loop_qos())
-    probe.listen("command", command_qos())
-    assert probe.matched(state)
-    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 1)
-
-    good = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0, 40.0])])
+    live = LiveTuning(params, ros_context, ros_executor)
+    good = live.set([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0, 40.0])])
     assert good[0].successful, good[0].reason
-    negative = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [-1.0, 30.0, 40.0])])
+    negative = live.set([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [-1.0, 30.0, 40.0])])
     assert not negative[0].successful
     assert negative[0].reason == "k: every entry must be > 0, got -1.0 at index 0"
-    design = set_params([Parameter("h", Parameter.Type.DOUBLE_ARRAY, [2.0, 4.0, 0.0])])
+    design = live.set([Parameter("h", Parameter.Type.DOUBLE_ARRAY, [2.0, 4.0, 0.0])])
     assert not design[0].successful and design[0].reason.startswith("h:")
-    short = set_params([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0])])
+    short = live.set([Parameter("k", Parameter.Type.DOUBLE_ARRAY, [25.0, 30.0])])
     assert not short[0].successful and "must have 3 entries" in short[0].reason
-    frozen = set_params([Parameter("dt", Parameter.Type.DOUBLE, 0.002)])
+    frozen = live.set([Parameter("dt", Parameter.Type.DOUBLE, 0.002)])
     assert not frozen[0].successful
+    controller = live.controller
     assert controller.get_parameter("k").value.tolist() == [25.0, 30.0, 40.0]
     assert controller.get_parameter("dt").value == 0.001
 
-    probe.send(state, [1, 0.001, 0.49, 0.01, 0.0, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 2)
+    node_v, core_v = live.second_commands({"k": [25.0, 30.0, 40.0]})
     assert controller.applied_changes == [(1, {"k": [25.0, 30.0, 40.0]})]
     assert controller.controller.gains.k == (25.0, 30.0, 40.0)
-    # The same two samples on a core controller with the change made between them.
-    core = make_controller_from_params(params)
-    core.update(0.0, [0.5, 0.0, 0.0], 0.001)
-    core.set_parameters({**params, "k": [25.0, 30.0, 40.0]})
-    assert probe.got["command"][1].data[2] == core.command(0.001, [0.49, 0.01, 0.0]).v
+    assert node_v == core_v
 
 
 def test_each_node_reports_its_own_unmatched_links_until_its_peers_match(

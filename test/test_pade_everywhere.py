@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
+from conftest import sweep_and_margin
 from dosc_ros.cli import main as cli_main
-from dosc_ros.core.builders import make_controller_from_params
 from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.simulator import simulate
 
@@ -34,18 +34,11 @@ def test_simulate_command_runs_the_comparator_and_writes_the_figures(tmp_path):
 
 
 def test_sweep_and_margin_take_the_comparator(tmp_path):
-    out = tmp_path / "sweep"
-    code = cli_main(["sweep", "--example", "2", "--taus", "0.1", "--methods", "pade",
-                     "--duration", "0.3", "--jobs", "1", "--out", str(out)])
-    assert code == 0
-    assert "pade" in (out / "table.md").read_text()
+    table, report = sweep_and_margin(
+        tmp_path, "pade", ["--example", 2, "--taus", 0.1],
+        ["--example", 1, "--start", 0.5, "--resolution", 0.25])
+    assert "pade" in table
     # The search of a method that needs tau > 0 stops at one grid step, never tries tau = 0.
-    out = tmp_path / "margin"
-    code = cli_main(["margin", "--example", "1", "--methods", "pade", "--start", "0.5",
-                     "--resolution", "0.25", "--duration", "0.3", "--jobs", "1",
-                     "--out", str(out)])
-    assert code == 0
-    report = json.loads((out / "margin.json").read_text())
     runs = [run for result in report["margins"] for run in result["runs"]]
     taus = [run["tau"] for run in runs]
     assert taus and min(taus) > 0 and all(run["method"] == "pade" for run in runs)
@@ -75,33 +68,14 @@ def test_lockstep_nodes_run_the_comparator_bit_for_bit_like_simulate(
 @pytest.mark.ros
 def test_comparator_estimates_and_internals_on_the_topics(ros_context, ros_executor):
     pytest.importorskip("rclpy")
-    from conftest import TopicProbe, spin_until
-    from dosc_ros.nodes.controller_node import ControllerNode
+    from conftest import topics_of_two_states
     from dosc_ros.ros.messages import labels
-    from dosc_ros.ros.qos import loop_qos, record_qos
 
-    params = pade_params(**{"tau.offset": 0.5})
-    controller = ControllerNode(params, context=ros_context)
-    ros_executor.add_node(controller)
-    probe = TopicProbe(ros_context, ros_executor)
-    for key in ("estimates", "internals"):
-        probe.listen(key, record_qos())
-    state = probe.publisher("state", loop_qos())
-    assert probe.matched(state)
-    assert spin_until(ros_executor,
-                      lambda: controller.internals_pub.get_subscription_count() >= 1
-                      and controller.estimates_pub.get_subscription_count() >= 1, 10)
-    core = make_controller_from_params(params)
-    x = [[0.5, 0.0, 0.0], [0.501, 0.01, 0.02]]
-    for k, xk in enumerate(x):
-        probe.send(state, [k, k * 0.001, *xk, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["internals"]) == 2
-                      and len(probe.got["estimates"]) == 2)
-    expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]
-    estimates = probe.got["estimates"][1]
+    estimates, row, expected = topics_of_two_states(
+        pade_params(**{"tau.offset": 0.5}), [[0.5, 0.0, 0.0], [0.501, 0.01, 0.02]],
+        ros_context, ros_executor)
     assert labels(estimates) == ["k", "t", "Dhat1", "Dhat2", "Dhat3"]
     assert list(estimates.data) == [1, 0.001, *expected[1].d_hat]
-    row = dict(zip(labels(probe.got["internals"][1]), probe.got["internals"][1].data))
     assert row["v"] == expected[1].v
     assert row["u_delayed"] == expected[1].u_delayed      # the Padé estimate x_{n+1} - m v
     for name in ("x_pade", "z_pade", "alpha_last", "tau_pade"):
@@ -112,44 +86,20 @@ def test_comparator_estimates_and_internals_on_the_topics(ros_context, ros_execu
 @pytest.mark.ros
 def test_live_pade_gain_change_through_the_parameter_services(ros_context, ros_executor):
     pytest.importorskip("rclpy")
-    from conftest import TopicProbe, spin_until
+    from conftest import LiveTuning
     from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
 
-    from dosc_ros.nodes.controller_node import ControllerNode
-    from dosc_ros.ros.qos import command_qos, loop_qos
-
-    params = pade_params(**{"tau.offset": 0.5})
-    controller = ControllerNode(params, context=ros_context)
-    ros_executor.add_node(controller)
-    probe = TopicProbe(ros_context, ros_executor)
-    client = AsyncParameterClient(probe.node, "/dosc/controller")
-    assert spin_until(ros_executor, lambda: client.services_are_ready(), 10.0)
-
-    def set_params(parameters):
-        future = client.set_parameters(parameters)
-        assert spin_until(ros_executor, future.done, 10.0)
-        return future.result().results
-
-    state = probe.publisher("state", loop_qos())
-    probe.listen("command", command_qos())
-    assert probe.matched(state)
-    probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 1)
-    good = set_params([Parameter("pade.k_last", Parameter.Type.DOUBLE, 10.0)])
+    live = LiveTuning(pade_params(**{"tau.offset": 0.5}), ros_context, ros_executor)
+    good = live.set([Parameter("pade.k_last", Parameter.Type.DOUBLE, 10.0)])
     assert good[0].successful, good[0].reason
-    bad = set_params([Parameter("pade.c", Parameter.Type.DOUBLE_ARRAY, [8.0, 0.0, 15.0])])
+    bad = live.set([Parameter("pade.c", Parameter.Type.DOUBLE_ARRAY, [8.0, 0.0, 15.0])])
     assert not bad[0].successful
     assert bad[0].reason == "pade.c: every entry must be > 0, got 0.0 at index 1"
-    frozen = set_params([Parameter("pade.form", Parameter.Type.STRING, "half")])
+    frozen = live.set([Parameter("pade.form", Parameter.Type.STRING, "half")])
     assert not frozen[0].successful and "pade.form" in frozen[0].reason   # read-only
-    probe.send(state, [1, 0.001, 0.49, 0.01, 0.0, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["command"]) == 2)
-    assert controller.applied_changes == [(1, {"pade.k_last": 10.0})]
-    core = make_controller_from_params(params)
-    core.update(0.0, [0.5, 0.0, 0.0], 0.001)
-    core.set_parameters({**params, "pade.k_last": 10.0})
-    assert probe.got["command"][1].data[2] == core.command(0.001, [0.49, 0.01, 0.0]).v
+    node_v, core_v = live.second_commands({"pade.k_last": 10.0})
+    assert live.controller.applied_changes == [(1, {"pade.k_last": 10.0})]
+    assert node_v == core_v
 
 
 @pytest.mark.ros

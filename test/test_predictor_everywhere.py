@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
+from conftest import sweep_and_margin
 from dosc_ros.cli import main as cli_main
-from dosc_ros.core.builders import make_controller_from_params
 from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.simulator import simulate
 
@@ -37,19 +37,12 @@ def test_simulate_command_runs_the_predictor(tmp_path):
 
 
 def test_sweep_and_margin_take_the_predictor(tmp_path):
-    out = tmp_path / "sweep"
-    code = cli_main(["sweep", "--example", "2", "--taus", "1.0", "--methods", "predictor",
-                     "--duration", "0.3", "--jobs", "1", "--out", str(out)])
-    assert code == 0
-    assert "predictor" in (out / "table.md").read_text()
     # A 0.3 s run has no last-10 s window worth the name, so the verdicts mean little here;
     # what is checked is that the margin search runs the method and reports a bracket.
-    out = tmp_path / "margin"
-    code = cli_main(["margin", "--example", "2", "--methods", "predictor", "--start", "0.5",
-                     "--max-tau", "1.0", "--resolution", "0.25", "--duration", "0.3",
-                     "--jobs", "1", "--out", str(out)])
-    assert code == 0
-    report = json.loads((out / "margin.json").read_text())
+    table, report = sweep_and_margin(
+        tmp_path, "predictor", ["--example", 2, "--taus", 1.0],
+        ["--example", 2, "--start", 0.5, "--max-tau", 1.0, "--resolution", 0.25])
+    assert "predictor" in table
     assert "predictor" in json.dumps(report)
 
 
@@ -73,32 +66,13 @@ def test_lockstep_nodes_run_the_predictor_like_simulate(ros_context, ros_executo
 @pytest.mark.ros
 def test_predictor_internals_and_estimates_on_the_topics(ros_context, ros_executor):
     pytest.importorskip("rclpy")
-    from conftest import TopicProbe, spin_until
-    from dosc_ros.nodes.controller_node import ControllerNode
-    from dosc_ros.ros.messages import labels
-    from dosc_ros.ros.qos import loop_qos, record_qos
+    from conftest import topics_of_two_states
 
-    params = predictor_params()
-    controller = ControllerNode(params, context=ros_context)
-    ros_executor.add_node(controller)
-    probe = TopicProbe(ros_context, ros_executor)
-    for key in ("estimates", "internals"):
-        probe.listen(key, record_qos())
-    state = probe.publisher("state", loop_qos())
-    assert probe.matched(state)
-    assert spin_until(ros_executor,
-                      lambda: controller.internals_pub.get_subscription_count() >= 1, 10)
-    core = make_controller_from_params(params)
-    x = [[0.0, 0.0, 0.0], [0.001, 0.01, 0.02]]
-    for k, xk in enumerate(x):
-        probe.send(state, [k, k * 0.001, *xk, 0.0])
-    assert spin_until(ros_executor, lambda: len(probe.got["internals"]) == 2
-                      and len(probe.got["estimates"]) == 2)
-    expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(x)]
+    estimates, row, expected = topics_of_two_states(
+        predictor_params(), [[0.0, 0.0, 0.0], [0.001, 0.01, 0.02]], ros_context, ros_executor)
     # The estimates topic carries the predictor's F_hat.
-    assert list(probe.got["estimates"][1].data) == [1, 0.001, *expected[1].d_hat]
+    assert list(estimates.data) == [1, 0.001, *expected[1].d_hat]
     assert expected[1].d_hat == expected[1].extras["F_hat"]
-    row = dict(zip(labels(probe.got["internals"][1]), probe.got["internals"][1].data))
     assert row["sigma"] == expected[1].extras["sigma"] == pytest.approx(1.001)
     assert [row[f"P{i}"] for i in (1, 2, 3)] == expected[1].extras["P"]
     assert [row[f"F_hat{i}"] for i in (1, 2, 3)] == expected[1].extras["F_hat"]
