@@ -178,7 +178,7 @@ def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path)
     assert "real time 500 Hz, Example 1, tau = 0.02 s: " in out, out
     assert "samples: state-to-torque latency median" in out
     assert "slipped (integrated with the held torque)" in out
-    assert "slipped samples within tau of a machine stall >= 5 ms" in out
+    assert "slipped samples within tau of >= 5 ms of machine stalls on one CPU" in out
     assert "stall probe CPU 0" in out
     stalls = json.loads((tmp_path / "realtime_500" / "machine_stalls.json").read_text())
     assert stalls["probe_period_s"] == 0.001 and len(stalls["cpus"]) >= 1

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from dosc_ros.benchmarks.machine import (ProbeReport, StallProbes, attribute_slips,
-                                         steal_share)
+                                         chance_explained, steal_share)
 
 
 def record(cpu, stalls, fifo=True):
@@ -16,19 +16,35 @@ def record(cpu, stalls, fifo=True):
             "lateness_p99_s": 1e-4, "stalls": stalls}
 
 
-def test_a_slip_is_explained_by_a_stall_up_to_tau_before_it_and_not_by_a_later_one():
+def test_a_slip_is_explained_by_5_ms_of_stalls_on_one_cpu_up_to_tau_before_it():
     # Loop from t = 100 s at 1 ms, tau = 20 ms: samples 500..509 span 100.500 .. 100.510 s,
-    # and their torques answer states of about 20 ms earlier.
+    # and their torques answer states of about 20 ms earlier: the span looked at is
+    # [100.478, 100.510].
     windows = [(500, 509)]
-    def explained(start, length):
-        return attribute_slips(windows, 100.0, 0.001, 0.02, [(start, length, 0)])[0]
-    assert explained(100.505, 0.030) == 10          # during the stall
-    assert explained(100.474, 0.005) == 10          # ended 21 ms before: within tau + 2 dt
-    assert explained(100.470, 0.002) == 0           # ended 28 ms before: too early
-    assert explained(100.520, 0.030) == 0           # after the slips: explains nothing
+
+    def explained(*stalls):
+        return attribute_slips(windows, 100.0, 0.001, 0.02, stalls)[0]
+    assert explained((100.504, 0.030, 0)) == 10          # 6 ms of it inside the span
+    assert explained((100.490, 0.003, 0), (100.495, 0.003, 0)) == 10   # a burst: 6 ms
+    assert explained((100.490, 0.0025, 0), (100.495, 0.0025, 1)) == 0    # 2.5 ms a CPU
+    assert explained((100.476, 0.004, 1)) == 0           # only 2 ms of it in the span
+    assert explained((100.470, 0.006, 0)) == 0           # ended before the span
+    assert explained((100.511, 0.030, 0)) == 0           # after the slips: explains nothing
     assert attribute_slips([(1, 1), (500, 509)], 100.0, 0.001, 0.02,
                            [(100.505, 0.03, 1)]) == (10, 11)
     assert attribute_slips([], 0.0, 0.001, 0.02, []) == (0, 0)
+
+
+def test_by_chance_only_the_windows_near_a_stall_are_explained():
+    # 1000 samples from t = 0; one 6 ms stall at 0.5 s. Windows of 10 samples every 10:
+    # those whose span [t(k0) - 22 ms, t(k0 + 10)] holds 5 ms of it: k0 = 500, 510, 520
+    # (k0 = 490 ends at 0.500 s, k0 = 530 starts at 0.508 s), of the 100 windows.
+    stalls = [(0.5, 0.006, 0)]
+    share = chance_explained(1000, 10, 0.0, 0.001, 0.02, stalls)
+    assert share == pytest.approx(3 / 100, abs=1e-12)
+    assert chance_explained(1000, 10, 0.0, 0.001, 0.02, []) == 0.0
+    with pytest.raises(ValueError, match="length"):
+        chance_explained(1000, 0, 0.0, 0.001, 0.02, stalls)
 
 
 def test_attribute_slips_refuses_bad_arguments():
@@ -47,6 +63,7 @@ def test_the_report_counts_stalls_that_overlap_across_cpus():
     assert report.joint_stalls() == 2     # the two at 10 s overlap; 20 s and 25 s do not
     text = report.describe()
     assert "CPU 0 (SCHED_FIFO" in text and ">= 20 ms: 1" in text
+    assert "stopped in stalls > 2 ms: 39 ms in all" in text
     assert "(the whole machine stopped): 2" in text
     fallback = ProbeReport([record(0, [], fifo=False)]).describe()
     assert "default class: SCHED_FIFO: denied" in fallback

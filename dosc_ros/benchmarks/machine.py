@@ -28,7 +28,7 @@ from ..errors import CommandLineError
 #: The probe's sleep (s) and the lateness (s) from which a wake-up is logged as a stall.
 PROBE_PERIOD = 0.001
 STALL_THRESHOLD = 0.002
-#: A stall this long (s) or longer can delay a torque of the loop (see attribute_slips).
+#: This much stalled time (s) on one CPU, within tau of a slip, explains it (attribute_slips).
 ATTRIBUTION_STALL = 0.005
 
 
@@ -165,7 +165,8 @@ class ProbeReport:
                 + f"): {rec['wakeups']} wake-ups of {1e3 * PROBE_PERIOD:g} ms, lateness p99 "
                 f"{_ms(rec['lateness_p99_s'])}, max {_ms(rec['lateness_max_s'])}; "
                 f"stalls >= 5 ms: {sum(1 for x in lengths if x >= 0.005)}, >= 20 ms: "
-                f"{sum(1 for x in lengths if x >= 0.02)}")
+                f"{sum(1 for x in lengths if x >= 0.02)}; stopped in stalls > 2 ms: "
+                f"{1e3 * sum(lengths):.0f} ms in all")
         lines.append(f"stalls >= 5 ms that overlap one on another CPU (the whole machine "
                      f"stopped): {self.joint_stalls()}")
         same, total = self.periodic_share()
@@ -231,9 +232,9 @@ class StallProbes:
 
 
 # -- slips against stalls ---------------------------------------------------------------
-def attribute_slips(windows, loop_start: float, dt: float, tau: float,
-                    stalls) -> tuple[int, int]:
-    """How many slipped samples fall where a machine stall can explain them.
+def attribute_slips(windows, loop_start: float, dt: float, tau: float, stalls,
+                    at_least: float = ATTRIBUTION_STALL) -> tuple[int, int]:
+    """How many slipped samples fall where the machine's stalls can explain them.
 
     Parameters
     ----------
@@ -246,14 +247,18 @@ def attribute_slips(windows, loop_start: float, dt: float, tau: float,
         The sample period and the delay (s): the torque of sample k answers a state
         of about ``tau`` earlier, so a stall up to ``tau`` before a sample can make
         it miss.
-    stalls : sequence of (start, length, ...)
-        The probes' stalls (:meth:`ProbeReport.stalls`).
+    stalls : sequence of (start, length, cpu)
+        Every stall the probes logged (:meth:`ProbeReport.stalls` with ``at_least=0``).
+    at_least : float
+        The stalled time (s) on one CPU that explains a window: stalls of a few ms
+        each come in bursts (a CPU stopped 3 ms of every 4 for 100 ms), so their sum
+        counts, not the longest.
 
     Returns
     -------
     (explained, total) : tuple of int
-        Slipped samples in windows that overlap ``[stall start, stall end + tau + 2 dt]``
-        of some stall, and all slipped samples.
+        Slipped samples in windows whose span ``[t(k0) - tau - 2 dt, t(k1 + 1)]`` holds
+        at least ``at_least`` s of stalls on one CPU, and all slipped samples.
     """
     if dt <= 0 or tau < 0:
         raise ValueError(f"dt, tau: expected dt > 0 and tau >= 0, got {dt!r}, {tau!r}")
@@ -264,11 +269,27 @@ def attribute_slips(windows, loop_start: float, dt: float, tau: float,
         count = k1 - k0 + 1
         total += count
         # Sample k is integrated at loop_start + (k + 1) dt (its deadline).
-        first, last = loop_start + k0 * dt, loop_start + (k1 + 1) * dt
-        if any(start <= last and first <= start + length + tau + 2 * dt
-               for start, length, *_ in stalls):
+        first, last = loop_start + k0 * dt - tau - 2 * dt, loop_start + (k1 + 1) * dt
+        stopped = {}
+        for start, length, cpu in stalls:
+            overlap = min(start + length, last) - max(start, first)
+            if overlap > 0:
+                stopped[cpu] = stopped.get(cpu, 0.0) + overlap
+        if max(stopped.values(), default=0.0) >= at_least:
             explained += count
     return explained, total
+
+
+def chance_explained(steps: int, length: int, loop_start: float, dt: float, tau: float,
+                     stalls, at_least: float = ATTRIBUTION_STALL, every: int = 10) -> float:
+    """The share of windows of ``length`` samples, one every ``every`` samples over the
+    run, that :func:`attribute_slips` would explain: what "explained" means by chance."""
+    if length < 1 or every < 1:
+        raise ValueError(f"length, every: expected integers >= 1, got {length!r}, {every!r}")
+    windows = [(k, k + length - 1) for k in range(0, max(steps - length, 0) + 1, every)]
+    hit = sum(attribute_slips([window], loop_start, dt, tau, stalls, at_least)[0] > 0
+              for window in windows)
+    return hit / len(windows) if windows else 0.0
 
 
 def add_arguments(parser) -> None:

@@ -183,7 +183,7 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
         if probes.report.cpus and summary.get("slip_windows") is not None \
                 and summary.get("loop_start_monotonic") is not None:
             explained = attribute_slips(summary["slip_windows"], summary["loop_start_monotonic"],
-                                        dt, tau, probes.report.stalls())[0]
+                                        dt, tau, probes.report.stalls(0.0))[0]
         rms = summary.get("rms_error_last10s")
         sustained = bool(summary.get("finished") and steps
                          and slips <= SUSTAINED_MISS_SHARE * steps
@@ -197,7 +197,7 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
                      "latency_p99_ms": _ms(summary.get("latency_p99_s")),
                      "rms_error_last10s": rms, "diverged_at": summary.get("diverged_at"),
                      "offline_rms_error_last10s": offline.get("rms_error_last10s"),
-                     "slipped": slips, "slipped_within_tau_of_a_machine_stall": explained,
+                     "slipped": slips, "slipped_within_tau_of_5ms_of_machine_stalls": explained,
                      "machine_stalls_5ms": len(probes.report.stalls()) if probes.report.cpus
                      else None,
                      "sustained": sustained, "load_average_1min": load_average(),

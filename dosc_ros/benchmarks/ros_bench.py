@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ..errors import CommandLineError
 from ..ros.scheduling import DEFAULT_SCHEDULING, fifo_refusal, parse_scheduling
-from .machine import StallProbes, attribute_slips, cpu_times, steal_share
+from .machine import StallProbes, attribute_slips, chance_explained, cpu_times, steal_share
 
 RING_QOS_DEPTH = 100
 
@@ -364,9 +364,14 @@ def realtime_line(summary: dict, dt: float, tau: float, report) -> str:
             f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}")
     windows, start = summary.get("slip_windows"), summary.get("loop_start_monotonic")
     if report.cpus and windows is not None and start is not None:
-        explained, total = attribute_slips(windows, start, dt, tau, report.stalls())
-        line += (f"; {explained} of {total} slipped samples within tau of a machine stall "
-                 f">= 5 ms seen by the stall probe")
+        stalls = report.stalls(0.0)
+        explained, total = attribute_slips(windows, start, dt, tau, stalls)
+        line += (f"; {explained} of {total} slipped samples within tau of >= 5 ms of machine "
+                 f"stalls on one CPU (seen by the stall probe)")
+        if windows:
+            longest = max(k1 - k0 + 1 for k0, k1 in windows)
+            chance = chance_explained(steps, longest, start, dt, tau, stalls)
+            line += f"; a window of {longest} samples anywhere in the run: {100 * chance:.1f} %"
         if summary.get("slip_windows_dropped"):
             line += f" ({summary['slip_windows_dropped']} more runs of slips not kept)"
     return line
