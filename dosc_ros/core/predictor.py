@@ -365,6 +365,19 @@ def _predict_affine_fast_forced(A, c, b, x0, h, u_steps, forcing_steps) -> np.nd
     return R @ krylov[width * (steps - 1)] + weights.ravel() @ krylov[:width * steps]
 
 
+def _chain_rhs(model, b: float, n: int):
+    """The chain's right-hand side ``rhs(x, u, r)``: ``x_{i+1} + m_i(x) (+ r_i)`` for
+    i < n, ``m_n(x) (+ r_n) + b u`` last (``r``, a forcing per channel, may be None)."""
+    def rhs(state, u, r):
+        m = model(state)
+        if r is not None:
+            m = [a + c for a, c in zip(m, r)]
+        out = [state[i + 1] + m[i] for i in range(n - 1)]
+        out.append(m[n - 1] + b * u)
+        return out
+    return rhs
+
+
 def predict_rk4(model, b: float, x0, h: float, u_steps, forcing_steps=None) -> np.ndarray:
     """RK4 of ``x_i' = x_{i+1} + M_i(x)``, ``x_n' = M_n(x) + b u`` with ``u`` per step.
 
@@ -375,21 +388,14 @@ def predict_rk4(model, b: float, x0, h: float, u_steps, forcing_steps=None) -> n
     n = len(x)
     forcing = [None] if forcing_steps is None else np.asarray(forcing_steps).tolist()
 
-    def rhs(state, u):
-        m = model(state)
-        if r is not None:
-            m = [a + d for a, d in zip(m, r)]
-        out = [state[i + 1] + m[i] for i in range(n - 1)]
-        out.append(m[n - 1] + b * u)
-        return out
-
+    rhs = _chain_rhs(model, b, n)
     h2, h6 = h / 2.0, h / 6.0
     for j, u in enumerate(u_steps):
         r = forcing[j] if forcing_steps is not None else None
-        k1 = rhs(x, u)
-        k2 = rhs([a + h2 * d for a, d in zip(x, k1)], u)
-        k3 = rhs([a + h2 * d for a, d in zip(x, k2)], u)
-        k4 = rhs([a + h * d for a, d in zip(x, k3)], u)
+        k1 = rhs(x, u, r)
+        k2 = rhs([a + h2 * d for a, d in zip(x, k1)], u, r)
+        k3 = rhs([a + h2 * d for a, d in zip(x, k2)], u, r)
+        k4 = rhs([a + h * d for a, d in zip(x, k3)], u, r)
         x = [a + h6 * (p + 2.0 * (q + r) + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
     return np.array(x)
 
@@ -433,13 +439,7 @@ def predict_rosenbrock(model, b: float, x0, h: float, u_steps, forcing_steps=Non
     smallest = h / 2 ** ROS2_MAX_HALVINGS
     isfinite = math.isfinite
 
-    def rhs(state, u, r):
-        m = model(state)
-        if r is not None:
-            m = [a + c for a, c in zip(m, r)]
-        out = [state[i + 1] + m[i] for i in range(n - 1)]
-        out.append(m[n - 1] + b * u)
-        return out
+    rhs = _chain_rhs(model, b, n)
 
     def sub_step(state, u, r, g):
         f0 = rhs(state, u, r)
