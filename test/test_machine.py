@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
 
 from dosc_ros.benchmarks.machine import (ProbeReport, StallProbes, attribute_slips,
-                                         chance_explained, steal_share)
+                                         chance_explained, steal_share,
+                                         summary_slips_explained)
 
 
 def record(cpu, stalls, fifo=True):
@@ -47,6 +49,14 @@ def test_by_chance_only_the_windows_near_a_stall_are_explained():
         chance_explained(1000, 0, 0.0, 0.001, 0.02, stalls)
 
 
+def test_a_run_summary_is_set_against_the_probes_only_when_both_are_there():
+    report = ProbeReport([record(0, [[100.504, 0.030]])])
+    summary = {"slip_windows": [[500, 509], [900, 900]], "loop_start_monotonic": 100.0}
+    assert summary_slips_explained(summary, 0.001, 0.02, report) == 10
+    assert summary_slips_explained(summary, 0.001, 0.02, ProbeReport()) is None
+    assert summary_slips_explained({"slip_windows": [[1, 2]]}, 0.001, 0.02, report) is None
+
+
 def test_attribute_slips_refuses_bad_arguments():
     with pytest.raises(ValueError, match="dt"):
         attribute_slips([], 0.0, 0.0, 0.02, [])
@@ -70,22 +80,23 @@ def test_the_report_counts_stalls_that_overlap_across_cpus():
     assert "no record" in ProbeReport().describe()
 
 
-def test_the_probes_run_one_per_cpu_and_report_their_wakeups():
-    with StallProbes() as probes:
+def test_the_probes_run_one_per_cpu_and_report_their_wakeups(tmp_path):
+    with StallProbes(save_to=tmp_path / "stalls.json") as probes:
         deadline = time.monotonic() + 0.5
         while time.monotonic() < deadline:
             time.sleep(0.05)
     cpus = probes.report.cpus
     assert len(cpus) >= 1
+    assert json.loads((tmp_path / "stalls.json").read_text())["cpus"] == cpus
     for rec in cpus:
         # At most one wake-up per 1 ms; at least a few in 0.5 s even on a loaded machine.
         assert 5 <= rec["wakeups"] <= 600
         assert rec["lateness_max_s"] >= 0 and rec["lateness_p99_s"] is not None
         assert rec["fifo"] or rec["fifo_refusal"]
         assert all(length > 0.002 for _, length in rec["stalls"])
-    with StallProbes(enabled=False) as probes:
+    with StallProbes(enabled=False, save_to=tmp_path / "none.json") as probes:
         pass
-    assert probes.report.cpus == []
+    assert probes.report.cpus == [] and not (tmp_path / "none.json").exists()
     with pytest.raises(ValueError, match="threshold"):
         StallProbes(threshold=0.0)
 

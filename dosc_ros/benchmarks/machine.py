@@ -189,15 +189,17 @@ class StallProbes:
     """Context manager: one :func:`probe` process per CPU while the block runs.
 
     ``with StallProbes() as probes: ...`` then ``probes.report`` (a
-    :class:`ProbeReport`). With ``enabled=False`` nothing is started and the report
-    is empty.
+    :class:`ProbeReport`), also written to ``save_to`` if given. With ``enabled=False``
+    nothing is started and the report is empty.
     """
 
-    def __init__(self, enabled: bool = True, threshold: float = STALL_THRESHOLD):
+    def __init__(self, enabled: bool = True, threshold: float = STALL_THRESHOLD,
+                 save_to: Path | None = None):
         if not 0 < threshold < 1:
             raise ValueError(f"threshold: expected 0 < threshold < 1 s, got {threshold!r}")
         self.enabled = enabled
         self.threshold = threshold
+        self.save_to = save_to
         self.report = ProbeReport()
         self._procs = []
         self._dir = None
@@ -229,6 +231,8 @@ class StallProbes:
                 proc.wait()
         if self._dir is not None:
             self._dir.cleanup()
+        if self.save_to is not None and self.report.cpus:
+            self.report.save(self.save_to)
 
 
 # -- slips against stalls ---------------------------------------------------------------
@@ -278,6 +282,17 @@ def attribute_slips(windows, loop_start: float, dt: float, tau: float, stalls,
         if max(stopped.values(), default=0.0) >= at_least:
             explained += count
     return explained, total
+
+
+def summary_slips_explained(summary: dict, dt: float, tau: float,
+                            report: ProbeReport) -> int | None:
+    """:func:`attribute_slips` of a real-time run's ``summary.json`` fields (its
+    ``slip_windows`` and ``loop_start_monotonic``) against ``report``'s stalls; None when
+    the probes or those fields are missing."""
+    windows, start = summary.get("slip_windows"), summary.get("loop_start_monotonic")
+    if not report.cpus or windows is None or start is None:
+        return None
+    return attribute_slips(windows, start, dt, tau, report.stalls(0.0))[0]
 
 
 def chance_explained(steps: int, length: int, loop_start: float, dt: float, tau: float,

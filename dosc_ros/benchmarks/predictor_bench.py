@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .machine import StallProbes, attribute_slips, cpu_times, load_average, steal_share
+from .machine import (StallProbes, cpu_times, load_average, steal_share,
+                      summary_slips_explained)
 
 PAPER_TAU = "paper"
 IDENTIFY = {"predictor.identification": True, "predictor.plant_open_loop_stable": True}
@@ -171,19 +172,12 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
         cpu_before = cpu_times()
         run_dir = out_dir / f"realtime_{rate:g}hz"
         run_dir.mkdir(parents=True, exist_ok=True)
-        with StallProbes(enabled=stall_probe) as probes:
+        with StallProbes(enabled=stall_probe, save_to=run_dir / "machine_stalls.json") as probes:
             code, summary = run_suite(params, run_dir, figures=False, quiet=True)
-        if probes.report.cpus:
-            probes.report.save(run_dir / "machine_stalls.json")
         steal = steal_share(cpu_before, cpu_times())
         summary = summary or {}
         steps = summary.get("steps") or 0
         slips = summary.get("missed") or 0   # held-torque samples; late ones are among them
-        explained = None
-        if probes.report.cpus and summary.get("slip_windows") is not None \
-                and summary.get("loop_start_monotonic") is not None:
-            explained = attribute_slips(summary["slip_windows"], summary["loop_start_monotonic"],
-                                        dt, tau, probes.report.stalls(0.0))[0]
         rms = summary.get("rms_error_last10s")
         sustained = bool(summary.get("finished") and steps
                          and slips <= SUSTAINED_MISS_SHARE * steps
@@ -197,7 +191,8 @@ def realtime_rates(rates, duration: float, out_dir: Path, tau: float = 2.0,
                      "latency_p99_ms": _ms(summary.get("latency_p99_s")),
                      "rms_error_last10s": rms, "diverged_at": summary.get("diverged_at"),
                      "offline_rms_error_last10s": offline.get("rms_error_last10s"),
-                     "slipped": slips, "slipped_within_tau_of_5ms_of_machine_stalls": explained,
+                     "missed_within_tau_of_5ms_of_machine_stalls":
+                     summary_slips_explained(summary, dt, tau, probes.report),
                      "machine_stalls_5ms": len(probes.report.stalls()) if probes.report.cpus
                      else None,
                      "sustained": sustained, "load_average_1min": load_average(),

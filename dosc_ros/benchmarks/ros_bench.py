@@ -29,7 +29,8 @@ from pathlib import Path
 
 from ..errors import CommandLineError
 from ..ros.scheduling import DEFAULT_SCHEDULING, fifo_refusal, parse_scheduling
-from .machine import StallProbes, attribute_slips, chance_explained, cpu_times, steal_share
+from .machine import (StallProbes, chance_explained, cpu_times, steal_share,
+                      summary_slips_explained)
 
 RING_QOS_DEPTH = 100
 
@@ -327,12 +328,11 @@ def realtime_section(args, base: Path, scheduling) -> None:
             label = f"{rate / 1000:g} kHz" if rate >= 1000 else f"{rate:g} Hz"
             cpu_before = cpu_times()
             run_dir = base / (f"realtime_{rate:g}" + (f"_{repeat}" if repeat else ""))
-            with StallProbes(enabled=not args.no_stall_probe) as probes:
+            with StallProbes(enabled=not args.no_stall_probe,
+                             save_to=run_dir / "machine_stalls.json") as probes:
                 code, summary, _ = suite_run(
                     {"tau.offset": args.realtime_tau, "duration": args.realtime_duration,
                      "dt": dt, "mode": "realtime"}, run_dir, scheduling)
-            if probes.report.cpus:
-                probes.report.save(run_dir / "machine_stalls.json")
             steal = steal_share(cpu_before, cpu_times())
             if summary is None:
                 print(f"real time {label}: no result (status {code})")
@@ -362,15 +362,15 @@ def realtime_line(summary: dict, dt: float, tau: float, report) -> str:
             f"came late {summary.get('late')}; controller skipped "
             f"{summary.get('controller_gaps')}, torques released ahead "
             f"{summary.get('released_ahead')}; outcome {summary.get('outcome')}")
-    windows, start = summary.get("slip_windows"), summary.get("loop_start_monotonic")
-    if report.cpus and windows is not None and start is not None:
-        stalls = report.stalls(0.0)
-        explained, total = attribute_slips(windows, start, dt, tau, stalls)
-        line += (f"; {explained} of {total} slipped samples within tau of >= 5 ms of machine "
-                 f"stalls on one CPU (seen by the stall probe)")
+    explained = summary_slips_explained(summary, dt, tau, report)
+    if explained is not None:
+        windows = summary["slip_windows"]
+        line += (f"; {explained} of {sum(k1 - k0 + 1 for k0, k1 in windows)} slipped samples "
+                 f"within tau of >= 5 ms of machine stalls on one CPU (seen by the stall probe)")
         if windows:
             longest = max(k1 - k0 + 1 for k0, k1 in windows)
-            chance = chance_explained(steps, longest, start, dt, tau, stalls)
+            chance = chance_explained(steps, longest, summary["loop_start_monotonic"], dt, tau,
+                                      report.stalls(0.0))
             line += f"; a window of {longest} samples anywhere in the run: {100 * chance:.1f} %"
         if summary.get("slip_windows_dropped"):
             line += f" ({summary['slip_windows_dropped']} more runs of slips not kept)"
