@@ -868,8 +868,8 @@ class PredictorController:
                         outside = middle
             u = u_inside
         if not math.isfinite(u):
-            u = math.copysign(bound, -float(lumped(list(P))[-1])) if math.isfinite(
-                float(lumped(list(P))[-1])) else -bound
+            at_p = float(lumped(list(P))[-1])
+            u = math.copysign(bound, -at_p) if math.isfinite(at_p) else -bound
         return True, min(bound, max(-bound, u))
 
     def _recovery_reference(self, P, m_p, sigma, yd, yd_rate):
@@ -1010,11 +1010,15 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
         raise ConfigError("predictor.oracle_disturbance",
                           "plant (the plant's own d over the horizon) is for the oracle "
                           "predictor-true-f only")
+    declared = params["predictor.basis"] == "declared"
+    # The true f and d (the oracle) and the declared regressors come from the one plant.
+    plant = make_plant_from_params(params) if "plant" in params and (oracle or declared) \
+        else None
     if oracle:
-        if "plant" not in params:
+        if plant is None:
             raise ConfigError("plant", "predictor-true-f is given the true f of the plant this "
                                        "parameter names, and it is not set for the controller")
-        true_f = make_plant_from_params(params).f
+        true_f = plant.f
         if params.get("predictor.oracle_disturbance", "estimate") == "plant":
             # The registered plant's own d (the controller node does not declare the
             # disturbance.* terms, so it could not follow them).
@@ -1022,13 +1026,13 @@ def build_predictor(params: dict, oracle: bool = False) -> PredictorController:
                 raise ConfigError("predictor.oracle_disturbance",
                                   "plant takes the registered plant's own d(t); it is refused "
                                   "with disturbance.source: parameters")
-            true_d = make_plant(params["plant"], None, params.get("plant_coefficients")).d
-    if params["predictor.basis"] == "declared":
-        if "plant" not in params:
+            true_d = plant.d
+    if declared:
+        if plant is None:
             raise ConfigError("predictor.basis", "declared takes the regressors of the plant "
                                                  "that plant names, and it is not set for the "
                                                  "controller")
-        regressor_basis = make_plant_from_params(params).basis
+        regressor_basis = plant.basis
     return PredictorController(predictor_settings_from_params(params),
                                make_deadzone_from_params(params), make_delay_from_params(params),
                                make_reference_from_params(params), params["dt"], true_f=true_f,
