@@ -202,18 +202,12 @@ class ChunkedRows:
     def to_array(self, stop: int | None = None) -> np.ndarray:
         """Rows ``0..stop-1`` (default all) as one new ``(stop, width)`` array."""
         stop = self.rows if stop is None else stop
-        out = np.empty((stop, self.width))
-        for start, block in self.blocks(stop):
-            out[start:start + len(block)] = block
-        return out
+        return join_blocks(self.blocks(stop), stop, self.width)
 
     def column(self, j: int, stop: int | None = None) -> np.ndarray:
         """Column ``j`` of rows ``0..stop-1`` as a new 1-D array."""
         stop = self.rows if stop is None else stop
-        out = np.empty(stop)
-        for start, block in self.blocks(stop):
-            out[start:start + len(block)] = block[:, j]
-        return out
+        return join_blocks(self.blocks(stop), stop, self.width, column=j)
 
     def present(self, stop: int | None = None) -> int:
         """How many of rows ``0..stop-1`` were written (their first value is not NaN).
@@ -246,6 +240,15 @@ class ChunkedRows:
             self._stored.clear()
 
 
+def join_blocks(blocks, rows: int, width: int, column: int | None = None) -> np.ndarray:
+    """The ``(start, array)`` pairs of ``blocks`` joined into one new ``(rows, width)``
+    array, or only its ``column`` (a ``(rows,)`` array)."""
+    out = np.empty((rows, width) if column is None else rows)
+    for start, block in blocks:
+        out[start:start + len(block)] = block if column is None else block[:, column]
+    return out
+
+
 def present_rows(block: np.ndarray) -> int:
     """Rows of ``block`` whose first value is not NaN."""
     return int(np.count_nonzero(~np.isnan(block[:, 0])))
@@ -274,17 +277,11 @@ class TrajectoryRows:
     @property
     def data(self) -> np.ndarray:
         """All rows as one new array, shape (rows, columns)."""
-        out = np.empty((len(self), len(self.columns)))
-        for start, block in self.blocks():
-            out[start:start + len(block)] = block
-        return out
+        return join_blocks(self.blocks(), len(self), len(self.columns))
 
     def column(self, name: str) -> np.ndarray:
-        j = self.columns.index(name)
-        out = np.empty(len(self))
-        for start, block in self.blocks():
-            out[start:start + len(block)] = block[:, j]
-        return out
+        return join_blocks(self.blocks(), len(self), len(self.columns),
+                           column=self.columns.index(name))
 
     def write_csv(self, path) -> None:
         """Write the rows with the header; values in full precision (``repr``)."""
