@@ -136,11 +136,12 @@ class Envelopes:
             return rest_t, rest_y
         low, high = self._low, self._high
         low_first = low["index"][:, j] <= high["index"][:, j]
-        t = np.where(low_first[:, None], np.stack([low["t"][:, j], high["t"][:, j]], axis=1),
-                     np.stack([high["t"][:, j], low["t"][:, j]], axis=1)).ravel()
-        y = np.where(low_first[:, None], np.stack([low["y"][:, j], high["y"][:, j]], axis=1),
-                     np.stack([high["y"][:, j], low["y"][:, j]], axis=1)).ravel()
-        return np.concatenate([t, rest_t]), np.concatenate([y, rest_y])
+
+        def in_time_order(field):   # each bucket's minimum and maximum, the earlier first
+            pair = np.stack([low[field][:, j], high[field][:, j]], axis=1)
+            return np.where(low_first[:, None], pair, pair[:, ::-1]).ravel()
+        return (np.concatenate([in_time_order("t"), rest_t]),
+                np.concatenate([in_time_order("y"), rest_y]))
 
 
 def envelope(t: np.ndarray, y: np.ndarray, buckets: int = ENVELOPE_BUCKETS,
