@@ -81,3 +81,47 @@ def test_the_rules_accept_what_the_steps_can_take_and_leave_other_methods_alone(
     assert load_suite_params(CONFIG, {"dt": 0.01})["dt"] == 0.01
     assert load_suite_params(CONFIG, {"dt": 0.02, "predictor.rls_gamma": 0.5})["dt"] == 0.02
     assert load_suite_params(CONFIG, {"dt": 0.03, "method": "paper"})["dt"] == 0.03
+
+
+def _chain_observer_after(seconds: float, gains, switch: float, dt: float = 1e-3):
+    """``F_hat - F`` on the chain of :func:`_observe_chain` (u = 0), the gain changed from
+    ``gains[0]`` to ``gains[1]`` at ``switch`` (s); also the held estimate just before and
+    just after the change."""
+    F = np.array([0.3, -0.7])
+    observer = LumpedObserver(2, gain=gains[0], b=1.0)
+    x = np.array([0.1, -0.2])
+    around = None
+    for k in range(int(round(seconds / dt))):
+        f_hat = observer.estimate(x)
+        if around is None and k * dt >= switch - 1e-12:
+            observer.set_gains(gains[1], 1.0)
+            around = (f_hat, observer.held_estimate(x))
+        observer.advance(x, f_hat, 0.0, dt)
+        x = x + dt * np.array([x[1] + F[0], F[1]]) + np.array([0.5 * dt * dt * F[1], 0.0])
+    return observer.estimate(x) - F, around
+
+
+def test_a_live_gain_change_keeps_the_estimate_and_converges_at_the_new_gain():
+    # F_hat = l (x - xi) would double with l; xi is rescaled about the measured state.
+    error, (before, after) = _chain_observer_after(0.07, (20.0, 200.0), switch=0.05)
+    assert np.max(np.abs(after - before)) < 1e-12, (before, after)
+    assert np.max(np.abs(before - np.array([0.3, -0.7]))) > 0.2   # e^-1 of the step is left
+    # 20 ms at l = 200 leaves e^-4 of that, where l = 20 would leave e^-0.4.
+    slow, _ = _chain_observer_after(0.07, (20.0, 20.0), switch=0.05)
+    assert np.max(np.abs(error)) < 0.05 * np.max(np.abs(slow)), (error, slow)
+
+
+def test_a_live_observer_gain_change_of_the_predictor_keeps_its_estimate():
+    from dosc_ros.core.builders import make_controller_from_params
+    params = load_suite_params(CONFIG, {})
+    controller = make_controller_from_params(params)
+    for k in range(200):
+        t = k * 1e-3
+        x = [0.1 * np.sin(t), 0.1 * np.cos(t), 0.2 * t]
+        controller.command(t, x)
+        controller.advance(1e-3)
+    before = controller.observer.held_estimate(np.array(x))
+    controller.set_parameters({**params, "predictor.observer_gain": 40.0})
+    assert controller.observer.gain == 40.0
+    after = controller.observer.held_estimate(np.array(x))
+    assert np.max(np.abs(after - before)) < 1e-12, (before, after)

@@ -1,14 +1,17 @@
 """Example 1 from the state a long delay leaves it in: the plant's integration sub-steps
 (``plant_substeps``, a fidelity option of the simulated plant), the stiff-stable prediction
 (``predictor.prediction_integrator: rosenbrock``) and the predictor's recovery mode
-(``predictor.recovery_torque_bound``, ``predictor.recovery_region``)."""
+(``predictor.recovery_torque_bound``, ``predictor.recovery_region``), and the deadline by
+which a recovery's torque must be committed."""
 
 import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
-from dosc_ros.analysis.escape import held_input_outcome, open_loop_state
+from dosc_ros.analysis.escape import (held_input_outcome, open_loop_state, recovery_deadline,
+                                      turned_back_by_held_torque)
 from dosc_ros.core.builders import make_controller_from_params, make_plant_from_params
 from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.parameters import ConfigError
@@ -197,3 +200,50 @@ def test_true_disturbance_oracle_predicts_the_plant_and_is_refused_elsewhere():
             "method": "predictor-true-f", "predictor.oracle_disturbance": "plant", **overrides})
         with pytest.raises(ConfigError, match="predictor.oracle_disturbance"):
             make_controller_from_params(params)
+
+
+# --- the deadline of a recovery ------------------------------------------------------------
+
+def test_example1_is_turned_back_by_5e4_held_only_from_an_onset_before_1_52_s():
+    """Reference: a bisection to 1 ms at tolerance 1e-9 put the last onset from which
+    u = -5e4 held turns x2 back at 1.5195 s (-1e6: 1.5889 s; -2e3: 1.4160 s). Under
+    tau = 1.5 s that torque must be committed within the first 20 ms of the run."""
+    plant = example1_plant()
+    assert turned_back_by_held_torque(plant, 1.515, -5e4, tolerance=1e-7)
+    assert not turned_back_by_held_torque(plant, 1.525, -5e4, tolerance=1e-7)
+
+
+def test_the_deadline_of_a_linear_escape_is_its_closed_form():
+    """x1' = x1 + x2, x2' = u + 1, x0 = [1, 0]: up to the onset T, x1(T) = 2 e^T - T - 1 and
+    x2(T) = T; with u = -4 from T on, x2 = T - 3 s and
+    x1 = (2 e^T - 4) e^s + 3 s + 3 - T (s = t - T), which falls to 0 only if 2 e^T < 4,
+    and within the horizon H only if (4 - 2 e^T) e^H > 3 H + 3 - T: the deadline is the
+    root of that (0.6635 s at H = 5 s; ln 2 as H grows)."""
+    plant = StrictFeedbackPlant(lambda x: [x[0], 0.0], lambda t: [0.0, 1.0], 1.0, [1.0, 0.0])
+    options = {"state": 0, "horizon": 5.0, "tolerance": 1e-9}
+    assert turned_back_by_held_torque(plant, 0.6, -4.0, **options)
+    assert not turned_back_by_held_torque(plant, 0.8, -4.0, **options)
+    deadline = recovery_deadline(plant, -4.0, 0.0, 3.0, resolution=1e-4, **options)
+    expected = brentq(lambda T: (4 - 2 * math.exp(T)) * math.exp(5.0) - (18.0 - T),
+                      0.0, math.log(2.0))
+    assert expected == pytest.approx(0.6635, abs=1e-4)
+    assert deadline == pytest.approx(expected, abs=2e-4)
+    assert recovery_deadline(plant, -4.0, 0.0, 0.5, **options) == 0.5   # still turns back
+    assert recovery_deadline(plant, +4.0, 0.0, 3.0, **options) is None  # never does
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"onset": -1.0}, "onset must be finite and >= 0"),
+    ({"torque": math.nan}, "torque must be finite"),
+    ({"state": 3}, "state must index one of the plant's 3 states"),
+    ({"horizon": 0.0}, "horizon must be finite and > 0"),
+    ({"tolerance": -1e-9}, "tolerance must be finite and > 0"),
+])
+def test_bad_arguments_of_the_turn_back_check_are_refused(kwargs, message):
+    arguments = {"onset": 1.0, "torque": -1.0, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        turned_back_by_held_torque(example1_plant(), **arguments)
+    with pytest.raises(ValueError, match="resolution must be finite and > 0"):
+        recovery_deadline(example1_plant(), -1.0, 1.0, 2.0, resolution=0.0)
+    with pytest.raises(ValueError, match="earliest"):
+        recovery_deadline(example1_plant(), -1.0, 2.0, 1.0)

@@ -46,17 +46,28 @@ class LumpedObserver:
         self.reset()
 
     def set_gains(self, gain: float, b: float) -> None:
+        """Set ``l`` and ``b``; a running estimate is kept where it is.
+
+        ``F_hat = l (x - xi)`` would jump by the ratio of the gains at a live change of
+        ``l`` (a command spike through the prediction); ``xi`` is rescaled about the last
+        measured state instead, so that ``F_hat`` there is unchanged and the new gain acts
+        on what comes next.
+        """
         if not (math.isfinite(gain) and gain > 0):
             raise ValueError(f"LumpedObserver: gain l must be > 0, got {gain!r}")
         if not (math.isfinite(b) and b != 0):
             raise ValueError(f"LumpedObserver: b must be finite and nonzero, got {b!r}")
-        self.gain = float(gain)
+        gain = float(gain)
+        if getattr(self, "x_measured", None) is not None and gain != self.gain:
+            self.xi = self.x_measured - (self.gain / gain) * (self.x_measured - self.xi)
+        self.gain = gain
         self.b = float(b)
 
     def reset(self) -> None:
         """Uninitialised: the first :meth:`estimate` sets ``xi = x_f = x``."""
         self.xi = None
         self.x_filtered = None
+        self.x_measured = None  # the last state given to estimate()
         self.pending = None     # (span, x at its start) of the steps since the last state
 
     def estimate(self, x: np.ndarray) -> np.ndarray:
@@ -72,6 +83,7 @@ class LumpedObserver:
             span, start = self.pending
             self.xi[:-1] += 0.5 * span * (np.asarray(x[1:], dtype=float) - start[1:])
         self.pending = None
+        self.x_measured = np.array(x, dtype=float)
         return self.held_estimate(x)
 
     def held_estimate(self, x: np.ndarray) -> np.ndarray:
