@@ -247,3 +247,57 @@ def test_bad_arguments_of_the_turn_back_check_are_refused(kwargs, message):
         recovery_deadline(example1_plant(), -1.0, 1.0, 2.0, resolution=0.0)
     with pytest.raises(ValueError, match="earliest"):
         recovery_deadline(example1_plant(), -1.0, 2.0, 1.0)
+
+
+# --- the observer's start-up gain ---------------------------------------------------------
+
+def _early_residuals(overrides, samples: int = 60):
+    """The oracle's residual (``delta_hat``) over the first samples of Example 1, tau = 1.5 s
+    (the true f, d estimated), with the observer's gain at each sample."""
+    from dosc_ros.core.simulator import Loop
+    params = load_suite_params(example_config_path(1), {
+        "method": "predictor-true-f", "tau.offset": 1.5, "duration": samples * 1e-3,
+        **overrides})
+    loop = Loop(params)
+    controller, seen = loop.controller, []
+    command = controller.command
+
+    def recording(t, x):
+        out = command(t, x)
+        seen.append((t, np.array(out.extras["delta_hat"]), controller.observer.gain))
+        return out
+    controller.command = recording
+    assert loop.run().finished
+    return seen, loop.plant
+
+
+def test_the_startup_gain_converges_the_residual_before_the_first_commands_are_late():
+    """d = (0.5 cos t, sin 0.5t, sin 0.2t + 0.5 cos 0.1t). At l = 20 the residual starts at
+    -f(x0) (F_hat(0) = 0, the filtered f at f(x0)) and after 20 ms is still 0.3 off; at
+    L0 = 500 for 50 ms it is within 1e-3 of d by then; after 50 ms the gain is l again
+    and the residual stays continuous there."""
+    plain, plant = _early_residuals({})
+    fast, _ = _early_residuals({"predictor.observer_startup_gain": 500.0,
+                                "predictor.observer_startup_time": 0.05})
+    at = 20
+    assert plain[at][0] == pytest.approx(0.02)
+    assert np.max(np.abs(plain[at][1] - plant.d(0.02))) > 0.3
+    assert np.max(np.abs(fast[at][1] - plant.d(0.02))) < 1e-3
+    gains = [gain for _, _, gain in fast]
+    assert gains[:50] == [500.0] * 50 and gains[50:] == [20.0] * (len(fast) - 50)
+    assert [gain for _, _, gain in plain] == [20.0] * len(plain)
+    jumps = [np.max(np.abs(b[1] - a[1])) for a, b in zip(fast[45:], fast[46:])]
+    assert max(jumps) < 1e-3, jumps
+
+
+@pytest.mark.parametrize("overrides, name, message", [
+    ({"predictor.observer_startup_gain": 1000.0, "predictor.observer_startup_time": 0.03},
+     "predictor.observer_startup_gain", "l \\* dt = 1 must be < 1"),
+    ({"predictor.observer_startup_gain": 500.0}, "predictor.observer_startup_time",
+     "must be > 0 with observer_startup_gain = 500"),
+    ({"predictor.observer_startup_time": -1.0}, "predictor.observer_startup_time", ">= 0"),
+])
+def test_bad_startup_gains_are_refused(overrides, name, message):
+    with pytest.raises(ConfigError, match=message) as caught:
+        load_suite_params(example_config_path(1), {"method": "predictor-true-f", **overrides})
+    assert caught.value.name == name

@@ -214,6 +214,13 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("predictor.observer_gain", "double", 20.0,
               "predictor: gain l of the lumped-term observer and regressor filter (1/s)", _C,
               positive=True, live=True),
+    ParamSpec("predictor.observer_startup_gain", "double", 0.0,
+              "predictor: gain of the lumped-term observer over its first "
+              "observer_startup_time seconds (1/s), then observer_gain; 0: observer_gain "
+              "throughout", _C, minimum=0.0),
+    ParamSpec("predictor.observer_startup_time", "double", 0.0,
+              "predictor: how long (s, from the first sample) the observer runs at "
+              "observer_startup_gain", _C, minimum=0.0),
     ParamSpec("predictor.rls_gamma", "double", 1.0,
               "predictor: least-squares adaptation gain gamma > 0", _C, positive=True,
               live=True),
@@ -504,6 +511,14 @@ def _rule_predictor(p):
     if gain is not None and dt is not None and gain * dt >= 1:
         return "predictor.observer_gain", (f"l * dt = {gain * dt:g} must be < 1 (forward "
                                            "Euler of the observer over one sample)")
+    startup = p.get("predictor.observer_startup_gain")
+    if startup and dt is not None and startup * dt >= 1:
+        return "predictor.observer_startup_gain", (
+            f"l * dt = {startup * dt:g} must be < 1 (forward Euler of the observer over one "
+            "sample)")
+    if startup and not p.get("predictor.observer_startup_time"):
+        return "predictor.observer_startup_time", (
+            f"must be > 0 with observer_startup_gain = {startup:g} (it would never be used)")
     gamma, g0 = p.get("predictor.rls_gamma"), p.get("predictor.rls_initial_covariance")
     beta = p.get("predictor.rls_forgetting", 0.0)
     learns = p.get("method") == "predictor"     # the oracle has no least squares

@@ -65,6 +65,11 @@ class PredictorSettings:
         The plant's input gain (known to the controller), nonzero.
     observer_gain : float
         ``l > 0`` of the lumped-term observer and the regressor filter (1/s).
+    observer_startup_gain, observer_startup_time : float
+        A gain ``>= 0`` (1/s) the observer and filters use over the first
+        ``observer_startup_time >= 0`` seconds from the first sample instead of
+        ``observer_gain`` (0: off). A plant that escapes open loop needs its first
+        commands on a converged estimate: ``l = 20`` lags by 50 ms.
     rls_gamma, rls_forgetting, rls_initial_covariance : float
         ``gamma > 0``, ``beta >= 0`` (1/s), ``Gamma_i(0) = g0 I`` with ``g0 > 0``.
     max_step : float
@@ -138,6 +143,8 @@ class PredictorSettings:
     eps: tuple = (0.02, 0.02)
     b: float = 1.0
     observer_gain: float = 20.0
+    observer_startup_gain: float = 0.0
+    observer_startup_time: float = 0.0
     rls_gamma: float = 1.0
     rls_forgetting: float = 0.2
     rls_initial_covariance: float = 100.0
@@ -212,7 +219,8 @@ class PredictorSettings:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"predictor: {name} must be > 0, got {value!r}")
         for name in ("rls_forgetting", "identification_time", "identification_amplitude",
-                     "recovery_time", "recovery_torque_bound"):
+                     "recovery_time", "recovery_torque_bound", "observer_startup_gain",
+                     "observer_startup_time"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"predictor: {name} must be >= 0, got {value!r}")
@@ -640,6 +648,7 @@ class PredictorController:
         self.recovering = False        # recovery_torque_bound: the last sample's mode
         self._held = None
         self.time = None
+        self.start_time = None         # the first sample's time (observer_startup_time)
 
     def state_is_finite(self) -> bool:
         """Whether every controller state is finite."""
@@ -708,6 +717,7 @@ class PredictorController:
         if x.size != n:
             raise ValueError(f"controller: state has {x.size} entries, expected {n}")
         f_hat = self.observer.estimate(x)
+        self._schedule_observer_gain(t)
         if self.oracle:
             f_now = np.array([float(v) for v in self.true_f(x)])
             if self.f_filtered is None:
@@ -796,6 +806,18 @@ class PredictorController:
         return ControlOutput(v=float(v), z=z, mu=[0.0] * n, d_hat=f_hat.tolist(),
                              w_norm=row_norms.tolist(), alpha=alpha, u_delayed=u_applied,
                              extras=extras)
+
+    def _schedule_observer_gain(self, t: float) -> None:
+        """``observer_startup_gain`` over the first ``observer_startup_time`` seconds, then
+        ``observer_gain``; set after this sample's estimate, which the observer keeps."""
+        s = self.settings
+        if self.start_time is None:
+            self.start_time = t
+        gain = s.observer_gain
+        if s.observer_startup_gain > 0 and t - self.start_time < s.observer_startup_time:
+            gain = s.observer_startup_gain
+        if gain != self.observer.gain:
+            self.observer.set_gains(gain, s.b)
 
     def _surfaces(self, P, m_p, sigma):
         """DSC on the prediction in arrival time: ``(z, alpha_1..alpha_{n-1}, u_c)``."""
@@ -917,7 +939,7 @@ class PredictorController:
             u_applied = float(applied_input)
         steps = max(1, int(math.ceil(dt / self.dt - 1e-9)))
         h = dt / steps
-        gain = self.settings.observer_gain
+        gain = self.observer.gain     # observer_gain, or the start-up gain
         for step in range(steps):
             if step:
                 f_hat = self.observer.held_estimate(x)
@@ -953,7 +975,10 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
     p = "predictor."
     return PredictorSettings(
         k=tuple(params[p + "k"]), eps=tuple(params[p + "eps"]), b=params[p + "b"],
-        observer_gain=params[p + "observer_gain"], rls_gamma=params[p + "rls_gamma"],
+        observer_gain=params[p + "observer_gain"],
+        observer_startup_gain=params[p + "observer_startup_gain"],
+        observer_startup_time=params[p + "observer_startup_time"],
+        rls_gamma=params[p + "rls_gamma"],
         rls_forgetting=params[p + "rls_forgetting"],
         rls_initial_covariance=params[p + "rls_initial_covariance"],
         max_step=params[p + "max_step"], identification=params[p + "identification"],
