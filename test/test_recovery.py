@@ -301,3 +301,21 @@ def test_bad_startup_gains_are_refused(overrides, name, message):
     with pytest.raises(ConfigError, match=message) as caught:
         load_suite_params(example_config_path(1), {"method": "predictor-true-f", **overrides})
     assert caught.value.name == name
+
+
+def test_the_shipped_estimated_d_recovery_config_differs_from_the_true_d_one_as_stated():
+    """``config/predictor_example1_recovery_estimated.yaml`` (its 30 s figures in
+    docs/predictor_results.md) is the true-d recovery config with tau = 1.3 s, the
+    observer's residual over the horizon and the start-up gain, and nothing else."""
+    from dosc_ros.core.config import config_dir
+    estimated = load_suite_params(config_dir() / "predictor_example1_recovery_estimated.yaml",
+                                  {})
+    true_d = load_suite_params(config_dir() / "predictor_example1_recovery.yaml", {})
+    changed = {key for key in estimated if estimated[key] != true_d[key]}
+    assert changed == {"tau.offset", "predictor.oracle_disturbance",
+                       "predictor.observer_startup_gain", "predictor.observer_startup_time"}
+    assert (estimated["tau.offset"], estimated["predictor.oracle_disturbance"]) == (1.3,
+                                                                                   "estimate")
+    assert (estimated["predictor.observer_startup_gain"],
+            estimated["predictor.observer_startup_time"]) == (500.0, 0.05)
+    assert make_controller_from_params(estimated).true_d is None
