@@ -42,8 +42,8 @@ class LumpedObserver:
         if n < 2:
             raise ValueError(f"LumpedObserver: n must be >= 2, got {n}")
         self.n = n
-        self.set_gains(gain, b)
         self.reset()
+        self.set_gains(gain, b)
 
     def set_gains(self, gain: float, b: float) -> None:
         """Set ``l`` and ``b``; a running estimate is kept where it is.
@@ -58,7 +58,7 @@ class LumpedObserver:
         if not (math.isfinite(b) and b != 0):
             raise ValueError(f"LumpedObserver: b must be finite and nonzero, got {b!r}")
         gain = float(gain)
-        if getattr(self, "x_measured", None) is not None and gain != self.gain:
+        if self.x_measured is not None and gain != self.gain:
             self.xi = self.x_measured - (self.gain / gain) * (self.x_measured - self.xi)
         self.gain = gain
         self.b = float(b)
