@@ -475,3 +475,52 @@ def test_forged_starts_before_a_runs_own_start_change_nothing(ros_context, ros_e
     assert waiting_after == ["waiting"]
     assert_equals_simulate(outcome, run_params)
     assert counts(outcome)["plant"]["foreign"] == 2
+
+
+class _Graph:
+    """A node's view of one topic's publishers, as ``name_foreign_publishers`` reads it."""
+
+    def __init__(self, publishers):
+        self.publishers = publishers          # [(gid, node_name, node_namespace)]
+        self.warnings = []
+
+    def count_publishers(self, name):
+        return len(self.publishers)
+
+    def get_publishers_info_by_topic(self, name):
+        from types import SimpleNamespace
+        return [SimpleNamespace(endpoint_gid=gid, node_name=node, node_namespace=ns)
+                for gid, node, ns in self.publishers]
+
+    def get_logger(self):
+        from types import SimpleNamespace
+        return SimpleNamespace(warning=self.warnings.append)
+
+
+def test_a_foreign_publisher_is_named_once_its_node_name_is_discovered(monkeypatch):
+    """An endpoint can be discovered before its node's name: rmw then calls it
+    _NODE_NAME_UNKNOWN_. It is looked at again (not named as unknown, nor forgotten) until
+    the name comes, or until NODE_NAME_WAIT has passed."""
+    from dosc_ros.ros import base
+    own, seen, named = {"plant/state": {b"own"}}, {}, []
+    graph = _Graph([(b"own", "plant", "/dosc"),
+                    (b"\x01\x02", base.UNKNOWN_NODE_NAME, base.UNKNOWN_NODE_NAME)])
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert named == [] and graph.warnings == []
+    graph.publishers[1] = (b"\x01\x02", "fault_watch", "/dosc")   # the same count
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert named == ["plant/state: /dosc/fault_watch (gid 0102)"]
+    assert len(graph.warnings) == 1 and "not applied" in graph.warnings[0]
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert len(named) == 1 and len(graph.warnings) == 1              # once
+    # A name that never comes: named as it is after NODE_NAME_WAIT.
+    graph.publishers.append((b"\x03", base.UNKNOWN_NODE_NAME, base.UNKNOWN_NODE_NAME))
+    now = [100.0]
+    monkeypatch.setattr(base.time, "monotonic", lambda: now[0])
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    now[0] += base.NODE_NAME_WAIT / 2
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert len(named) == 1
+    now[0] += base.NODE_NAME_WAIT / 2
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert named[1].startswith(f"plant/state: {base.UNKNOWN_NODE_NAME}/") and len(named) == 2

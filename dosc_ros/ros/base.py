@@ -52,6 +52,10 @@ COUNTER_PERIOD = 0.25
 FINAL_STATES = ("finished", "diverged", "stalled")
 #: At most this many foreign publishers are named (a status stays small).
 MAX_NAMED_PUBLISHERS = 20
+#: rmw's node name of an endpoint whose node's name has not been discovered yet.
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+#: Seconds a foreign publisher of such an unnamed node waits for its name before it is named.
+NODE_NAME_WAIT = 5.0
 #: Seconds a node's spin waits at most, so a stop request is seen within this time.
 STOP_LATENCY = 0.25
 
@@ -72,20 +76,28 @@ def name_foreign_publishers(node, own: dict, seen: dict, named: list, verb: str,
     """Log once and list in ``named`` each publisher of ``own``'s topics (or of ``topic``)
     whose GID is not in ``own[topic]`` (the run's) and was not named before.
 
-    ``seen[topic]`` keeps ``(publisher count at the last look, GIDs named)``: a look costs
-    one count per topic unless the count changed; at most ``MAX_NAMED_PUBLISHERS`` are
-    listed.
+    ``seen[topic]`` keeps ``(publisher count at the last look, GIDs named, GIDs waiting)``:
+    a look costs one count per topic unless the count changed or a publisher is waiting;
+    at most ``MAX_NAMED_PUBLISHERS`` are listed. A publisher whose node the graph does not
+    know yet (rmw's ``_NODE_NAME_UNKNOWN_``: its endpoint is discovered before its node's
+    name) waits for its name, up to ``NODE_NAME_WAIT`` seconds from the first look, and is
+    then named as it is.
     """
     for name in (own if topic is None else [topic] if topic in own else []):
         count = node.count_publishers(name)
-        last, known = seen.get(name, (None, set()))
-        seen[name] = (count, known)
-        if count == last or count <= len(own[name]):
+        last, known, waiting = seen.get(name, (None, set(), {}))
+        seen[name] = (count, known, waiting)
+        if (count == last and not waiting) or count <= len(own[name]):
             continue
+        now = time.monotonic()
         for info in node.get_publishers_info_by_topic(name):
             gid = bytes(info.endpoint_gid)
             if gid in own[name] or gid in known:
                 continue
+            if info.node_name == UNKNOWN_NODE_NAME \
+                    and now - waiting.setdefault(gid, now) < NODE_NAME_WAIT:
+                continue
+            waiting.pop(gid, None)
             known.add(gid)
             line = (f"{name}: {info.node_namespace.rstrip('/')}/{info.node_name} "
                     f"(gid {gid.hex()})")
