@@ -260,9 +260,13 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         torque.publish(Float64MultiArray(data=array.array("d", [probe.k, probe.k * 0.001,
                                                                 1e300, probe.k, 1e300,
                                                                 1e300])))
+        # Until every bad message is counted and the plant has named the probe's publisher:
+        # its node's name can reach the graph after its endpoint (the plant then waits for
+        # it, up to NODE_NAME_WAIT).
         assert spin_until(ros_executor, lambda: probe.counters("controller").get("length") == 3
                           and probe.counters("plant").get("non_finite") == 1
-                          and probe.counters("plant").get("foreign") == 1, 10.0), \
+                          and probe.counters("plant").get("foreign") == 1
+                          and probe.status.get("plant", {}).get("foreign_publishers"), 10.0), \
             probe.status
         k_signal = probe.k
         run.proc.send_signal(signum)
