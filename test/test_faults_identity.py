@@ -524,3 +524,10 @@ def test_a_foreign_publisher_is_named_once_its_node_name_is_discovered(monkeypat
     now[0] += base.NODE_NAME_WAIT / 2
     base.name_foreign_publishers(graph, own, seen, named, "applied")
     assert named[1].startswith(f"plant/state: {base.UNKNOWN_NODE_NAME}/") and len(named) == 2
+    # One that leaves the graph before its name comes stops being looked for.
+    graph.publishers.append((b"\x04", base.UNKNOWN_NODE_NAME, base.UNKNOWN_NODE_NAME))
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert set(seen["plant/state"][2]) == {b"\x04"}
+    graph.publishers.pop()
+    base.name_foreign_publishers(graph, own, seen, named, "applied")
+    assert seen["plant/state"][2] == {} and len(named) == 2

@@ -507,15 +507,13 @@ def _rule_predictor(p):
                                       f"destabilised the loop), got {step!r}")
     if p.get("predictor.b", 1.0) == 0:
         return "predictor.b", "must be nonzero, got 0"
-    gain, dt = p.get("predictor.observer_gain"), p.get("dt")
-    if gain is not None and dt is not None and gain * dt >= 1:
-        return "predictor.observer_gain", (f"l * dt = {gain * dt:g} must be < 1 (forward "
-                                           "Euler of the observer over one sample)")
+    dt = p.get("dt")
+    for name in ("predictor.observer_gain", "predictor.observer_startup_gain"):
+        gain = p.get(name)
+        if gain is not None and dt is not None and gain * dt >= 1:
+            return name, (f"l * dt = {gain * dt:g} must be < 1 (forward Euler of the observer "
+                          "over one sample)")
     startup = p.get("predictor.observer_startup_gain")
-    if startup and dt is not None and startup * dt >= 1:
-        return "predictor.observer_startup_gain", (
-            f"l * dt = {startup * dt:g} must be < 1 (forward Euler of the observer over one "
-            "sample)")
     if startup and not p.get("predictor.observer_startup_time"):
         return "predictor.observer_startup_time", (
             f"must be > 0 with observer_startup_gain = {startup:g} (it would never be used)")

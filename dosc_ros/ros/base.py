@@ -90,7 +90,11 @@ def name_foreign_publishers(node, own: dict, seen: dict, named: list, verb: str,
         if (count == last and not waiting) or count <= len(own[name]):
             continue
         now = time.monotonic()
-        for info in node.get_publishers_info_by_topic(name):
+        publishers = node.get_publishers_info_by_topic(name)
+        present = {bytes(info.endpoint_gid) for info in publishers}
+        for gid in [gid for gid in waiting if gid not in present]:
+            del waiting[gid]   # it left the graph unnamed: no reason to keep looking
+        for info in publishers:
             gid = bytes(info.endpoint_gid)
             if gid in own[name] or gid in known:
                 continue
