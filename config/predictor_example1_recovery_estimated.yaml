@@ -5,7 +5,8 @@
 # oracle_disturbance and the observer's start-up gain, which gives the first commands a
 # converged estimate (l = 20 lags by 50 ms; docs/predictor.md, section 2). It answers how
 # far the recovery law gets with an estimated d: it tracks here; at tau = 1.4 and 1.5 s it
-# does not (docs/predictor_results.md, "The deadline"). ROS 2 parameter file /
+# does not (docs/predictor_results.md, "The deadline"); with a declared model of d it does
+# (config/predictor_example1_recovery_harmonic.yaml). ROS 2 parameter file /
 # `dosc-ros simulate --config ...` as the others; about 40 ms of CPU per sample.
 /**:
   ros__parameters:

@@ -219,3 +219,30 @@ def test_the_clamped_model_is_the_model_at_the_clipped_state():
 
 
 EXAMPLE1_COEFFICIENTS_LIST = [1.0, 1.0, 1.0, 1.0, 1.0, 0.1, 0.5]
+
+
+@pytest.mark.parametrize("rule", ["euler", "trapezoid"])
+def test_the_declared_regressors_step_through_the_filter_by_the_model_filter_rule(rule):
+    """``phi_f`` at each sample is phi(x) through the observer's filter, each step taking
+    phi at its start (``euler``) or the mean of its two ends (``trapezoid``)."""
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.core.simulator import Loop
+    params = load_suite_params(example_config_path(1), {
+        "method": "predictor", "predictor.basis": "declared", "tau.offset": 0.3,
+        "duration": 0.05, "predictor.model_filter": rule})
+    loop = Loop(params)
+    controller, seen = loop.controller, []
+    command = controller.command
+
+    def recording(t, x):
+        out = command(t, x)
+        seen.append((controller.rls.regressors(np.array(x)), controller.phi_filtered.copy(),
+                     controller.observer.gain))
+        return out
+    controller.command = recording
+    assert loop.run().finished
+    expected = seen[0][0].copy()
+    for (phi, _, gain), (phi_next, got, _) in zip(seen, seen[1:]):
+        end = phi if rule == "euler" else 0.5 * (phi + phi_next)
+        expected = expected + 1e-3 * gain * (end - expected)
+        assert got == pytest.approx(expected, abs=1e-12)

@@ -319,3 +319,90 @@ def test_the_shipped_estimated_d_recovery_config_differs_from_the_true_d_one_as_
     assert (estimated["predictor.observer_startup_gain"],
             estimated["predictor.observer_startup_time"]) == (500.0, 0.05)
     assert make_controller_from_params(estimated).true_d is None
+
+
+def test_the_trapezoid_model_filter_makes_the_residual_the_filtered_d():
+    """The observer's estimate moves with the lumped term averaged over each step; with
+    ``model_filter: trapezoid`` the oracle's f(x) steps through the filter the same way, so
+    the residual is d through the observer's Euler filter (from F_hat = 0, offset by
+    -f(x0) times its decay) to round-off; with ``euler`` (f at each step's start) it is
+    off by about dt/2 times the rate of f, 1e-3 on Example 1's drift."""
+    errors = {}
+    for rule in ("euler", "trapezoid"):
+        seen, plant = _early_residuals({"predictor.model_filter": rule}, samples=500)
+        estimate, decay = np.zeros(3), 1.0
+        mismatch = np.array(plant.f(plant.x0))
+        worst = np.zeros(3)
+        for t, residual, gain in seen:
+            if t >= 0.1:
+                worst = np.maximum(worst, np.abs(residual - (estimate - mismatch * decay)))
+            estimate = estimate + 1e-3 * gain * (np.array(plant.d(t + 5e-4)) - estimate)
+            decay *= 1.0 - 1e-3 * gain
+        errors[rule] = worst
+    assert errors["trapezoid"].max() < 1e-5, errors
+    assert errors["euler"].max() > 3e-4, errors
+
+
+def test_an_unknown_model_filter_is_refused_by_name():
+    with pytest.raises(ConfigError) as caught:
+        load_suite_params(example_config_path(1), {"method": "predictor-true-f",
+                                                   "predictor.model_filter": "simpson"})
+    assert caught.value.name == "predictor.model_filter"
+
+
+def test_the_shipped_harmonic_recovery_config_differs_from_the_true_d_one_as_stated():
+    """``config/predictor_example1_recovery_harmonic.yaml`` (its 30 s figures in
+    docs/predictor_results.md) is the true-d recovery config (tau = 1.5 s) with the
+    observer's residual over the horizon, forecast by the declared harmonic model, the
+    start-up gain and the trapezoid model filter, and nothing else."""
+    from dosc_ros.core.config import config_dir
+    from dosc_ros.core.harmonic import HarmonicForecaster
+    harmonic = load_suite_params(config_dir() / "predictor_example1_recovery_harmonic.yaml",
+                                 {})
+    true_d = load_suite_params(config_dir() / "predictor_example1_recovery.yaml", {})
+    changed = {key: harmonic[key] for key in harmonic if harmonic[key] != true_d[key]}
+    assert changed == {"predictor.oracle_disturbance": "estimate",
+                       "predictor.observer_startup_gain": 500.0,
+                       "predictor.observer_startup_time": 0.05,
+                       "predictor.disturbance_model": "harmonic",
+                       "predictor.model_filter": "trapezoid"}
+    assert harmonic["tau.offset"] == 1.5
+    controller = make_controller_from_params(harmonic)
+    assert controller.true_d is None
+    assert isinstance(controller.forecaster, HarmonicForecaster)
+    assert controller.forecaster.frequencies == [[1.0], [0.5], [0.2, 0.1]]
+
+
+def _first_commands(config_name, overrides, samples):
+    """The first commands, and the residual's errors at their arrival times, of a config."""
+    from dosc_ros.core.config import config_dir
+    from dosc_ros.core.simulator import Loop
+    params = load_suite_params(config_dir() / config_name,
+                               {"duration": samples * 1e-3, **overrides})
+    loop = Loop(params)
+    controller, seen = loop.controller, []
+    command = controller.command
+
+    def recording(t, x):
+        out = command(t, x)
+        error = np.array(out.extras["r_at_sigma"]) - loop.plant.d(out.extras["sigma"])
+        seen.append((out.v, np.abs(error)))
+        return out
+    controller.command = recording
+    assert loop.run().finished
+    return seen
+
+
+def test_the_harmonic_forecast_meets_the_deadline_at_tau_1_5_where_the_ar_one_does_not():
+    """At tau = 1.5 s a torque within 5e4 must be at its bound from the 20th ms
+    (recovery_deadline, above). With the declared harmonic model the recovery mode asks for
+    -U from the 2nd sample on, on a forecast of d at the arrival time within 2e-2; the
+    AR forecaster's configuration at the same delay (the residual held until its back-test
+    passes) does not reach -U within the first 40 ms."""
+    bound = -50000.0 - 2.0           # -U through the dead-zone inverse (b_l = -2)
+    harmonic = _first_commands("predictor_example1_recovery_harmonic.yaml", {}, 40)
+    assert all(v == pytest.approx(bound) for v, _ in harmonic[2:]), [v for v, _ in harmonic]
+    assert max(float(e.max()) for _, e in harmonic[5:]) < 2e-2
+    held = _first_commands("predictor_example1_recovery_estimated.yaml",
+                           {"tau.offset": 1.5}, 40)
+    assert all(v > bound / 2 for v, _ in held), [v for v, _ in held]

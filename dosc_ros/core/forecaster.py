@@ -131,12 +131,14 @@ class ARForecaster:
         self.last_time = t
 
     # -- sampling, fitting, back-test ------------------------------------------
-    def observe(self, t: float, values, horizon: float) -> bool:
+    def observe(self, t: float, values, horizon: float, gain: float | None = None) -> bool:
         """Take ``values`` (one per channel) at time ``t`` if a sample is due.
 
         A sample is due at the first call at or after each multiple of
         ``sample_period`` (the first call starts the grid). ``horizon`` is the
-        prediction horizon ``H`` at ``t`` (s, >= 0). Returns whether a sample was
+        prediction horizon ``H`` at ``t`` (s, >= 0). ``gain``, the observer's gain
+        now, is not used: the lag this model corrects is set at construction (the
+        disturbance forecasters share this call). Returns whether a sample was
         taken (and a new forecast made).
         """
         if self.next_time is not None and t < self.next_time - 1e-9 * self.sample_period:

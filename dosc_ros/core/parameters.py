@@ -252,8 +252,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # The predictor's disturbance forecaster (dosc_ros/core/forecaster.py).
     ParamSpec("predictor.disturbance_model", "string", "hold",
               "predictor: the residual r = F_hat - f_hat(x) over the horizon: hold (constant) "
-              "or ar (forecast by an AR model where its back-test beats the hold)", _C,
-              choices=("hold", "ar")),
+              "or ar (forecast by an AR model where its back-test beats the hold) or harmonic "
+              "(a declared sum of sinusoids of known frequencies fitted online)", _C,
+              choices=("hold", "ar", "harmonic")),
     ParamSpec("predictor.ar_order", "integer", 6, "predictor: AR order p >= 1 of the "
               "forecaster", _C, minimum=1),
     ParamSpec("predictor.ar_window", "double", 10.0,
@@ -301,6 +302,32 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "predictor-true-f only: the disturbance over the horizon: estimate (the "
               "observer's residual, held or forecast) or plant (the plant's own d(t): a "
               "perfect prediction, a further oracle)", _C, choices=("estimate", "plant")),
+    # The harmonic forecaster (dosc_ros/core/harmonic.py): its declared frequencies as
+    # terms, as the plant's disturbance.* (defaults: Example 1's, the paper's).
+    ParamSpec("predictor.harmonic_frequencies", "double_array", [1.0, 0.5, 0.2, 0.1],
+              "predictor: disturbance_model harmonic: the declared frequencies w_k (rad/s, "
+              ">= 0; 0 a constant) of the residual's model, a cos w t + b sin w t each", _C),
+    ParamSpec("predictor.harmonic_channels", "double_array", [1.0, 2.0, 3.0, 3.0],
+              "predictor: disturbance_model harmonic: the channel i (1..n) of each declared "
+              "frequency; a channel with none is held", _C),
+    ParamSpec("predictor.harmonic_forgetting_time", "double", 10.0,
+              "predictor: time constant (s) of the harmonic fit's exponential forgetting", _C,
+              positive=True),
+    ParamSpec("predictor.harmonic_ridge", "double", 1e-9,
+              "predictor: the harmonic fit's ridge weight (relative to its Gram matrix's mean "
+              "diagonal), >= 0", _C, minimum=0.0),
+    ParamSpec("predictor.harmonic_gate", "double", 0.1,
+              "predictor: a residual sample off the harmonic fit by more than this (after "
+              "harmonic_warmup) is left out of the fit and counted; 0: no gate", _C,
+              minimum=0.0),
+    ParamSpec("predictor.harmonic_warmup", "double", 0.1,
+              "predictor: seconds from the first sample before the harmonic fit's gate "
+              "applies", _C, minimum=0.0),
+    ParamSpec("predictor.model_filter", "string", "euler",
+              "predictor: how the known model's f(x) (predictor-true-f) or phi(x) (basis: "
+              "declared) steps through the observer's filter: euler (its value at the step's "
+              "start) or trapezoid (the mean of the step's two ends, as the observer's estimate "
+              "moves)", _C, choices=("euler", "trapezoid")),
     ParamSpec("predictor.ar_blend_time", "double", 0.0,
               "predictor: seconds over which a channel blends between hold and forecast when "
               "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),
@@ -477,6 +504,29 @@ def _rule_disturbance(p):
     return None
 
 
+def _rule_harmonic(p):
+    """The harmonic forecaster's terms: equal lengths, channels 1..n, frequencies >= 0,
+    none repeated within a channel (two equal columns: the fit could not tell them apart)."""
+    names = ("predictor.harmonic_frequencies", "predictor.harmonic_channels")
+    if not all(name in p for name in names):
+        return None
+    frequencies, channels = list(p[names[0]]), list(p[names[1]])
+    if len(channels) != len(frequencies):
+        return names[1], (f"must have as many entries as predictor.harmonic_frequencies "
+                          f"({len(frequencies)}), got {len(channels)}")
+    n = p.get("n", 3)
+    seen = set()
+    for j, (w, channel) in enumerate(zip(frequencies, channels)):
+        if not (math.isfinite(w) and w >= 0):
+            return names[0], f"entry {j} must be finite and >= 0 (rad/s), got {w!r}"
+        if channel != int(channel) or not 1 <= channel <= n:
+            return names[1], f"entry {j} must be an integer in 1..n = {n}, got {channel!r}"
+        if (w, channel) in seen:
+            return names[0], (f"entry {j} repeats frequency {w!r} in channel {int(channel)}")
+        seen.add((w, channel))
+    return None
+
+
 def _rule_choices(p):
     if "method" in p and p["method"] not in method_names():
         return "method", f"unknown method {p['method']!r}; known: {list(method_names())}"
@@ -635,7 +685,7 @@ def _rule_positive_delay(p):
 
 RULES: tuple[Callable[[dict], tuple | None], ...] = (
     _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices,
-    _rule_predictor, _rule_disturbance, _rule_positive_delay, _rule_run_id,
+    _rule_predictor, _rule_disturbance, _rule_harmonic, _rule_positive_delay, _rule_run_id,
     _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0)
 
 

@@ -42,6 +42,7 @@ from .components import (make_deadzone_from_params, make_delay_from_params,
                          make_plant_from_params, make_reference_from_params)
 from .controller import ControlOutput, sub_step_count
 from .forecaster import ARForecaster
+from .harmonic import HarmonicForecaster, frequencies_by_channel
 from .lumped_observer import LumpedObserver
 from .parameters import ConfigError
 from .plants import PLANTS, make_plant
@@ -165,6 +166,12 @@ class PredictorSettings:
     ar_backtest_origins: int = 20
     ar_lag_correction: bool = True
     ar_blend_time: float = 0.0
+    harmonic_frequencies: tuple = ()
+    harmonic_forgetting_time: float = 10.0
+    harmonic_ridge: float = 1e-9
+    harmonic_gate: float = 0.1
+    harmonic_warmup: float = 0.1
+    model_filter: str = "euler"
     regressor_mask: tuple = ()
     basis: str = "generic"
     model_input_clamp: bool = False
@@ -191,8 +198,14 @@ class PredictorSettings:
             raise ValueError("row i may use only the constant and x_1..x_i (strict feedback)")
         return mask
 
-    def make_forecaster(self) -> ARForecaster | None:
+    def make_forecaster(self) -> ARForecaster | HarmonicForecaster | None:
         """The disturbance forecaster these settings ask for (None for ``hold``)."""
+        if self.disturbance_model == "harmonic":
+            return HarmonicForecaster(self.harmonic_frequencies,
+                                      forgetting_time=self.harmonic_forgetting_time,
+                                      ridge=self.harmonic_ridge,
+                                      gate=self.harmonic_gate or math.inf,
+                                      warmup=self.harmonic_warmup)
         if self.disturbance_model != "ar":
             return None
         return ARForecaster(self.n, order=self.ar_order, window=self.ar_window,
@@ -246,15 +259,27 @@ class PredictorSettings:
         if self.prediction_integrator not in ("rk4", "rosenbrock"):
             raise ValueError(f"predictor: prediction_integrator must be 'rk4' or "
                              f"'rosenbrock', got {self.prediction_integrator!r}")
-        if self.disturbance_model not in ("hold", "ar"):
-            raise ValueError(f"predictor: disturbance_model must be 'hold' or 'ar', "
-                             f"got {self.disturbance_model!r}")
+        if self.model_filter not in ("euler", "trapezoid"):
+            raise ValueError(f"predictor: model_filter must be 'euler' or 'trapezoid', "
+                             f"got {self.model_filter!r}")
+        if self.disturbance_model not in ("hold", "ar", "harmonic"):
+            raise ValueError(f"predictor: disturbance_model must be 'hold', 'ar' or "
+                             f"'harmonic', got {self.disturbance_model!r}")
         if self.disturbance_model == "ar":
             try:
                 self.make_forecaster()
             except ValueError as exc:
                 raise ValueError(f"predictor: {exc}".replace("ARForecaster: ", "ar_")) \
                     from None
+        if self.disturbance_model == "harmonic":
+            if len(self.harmonic_frequencies) != n:
+                raise ValueError(f"predictor: harmonic_frequencies must have one sequence per "
+                                 f"channel (n = {n}), got {len(self.harmonic_frequencies)}")
+            try:
+                self.make_forecaster()
+            except ValueError as exc:
+                raise ValueError(f"predictor: {exc}".replace("HarmonicForecaster: ",
+                                                             "harmonic_")) from None
         if self.identification and not self.plant_open_loop_stable:
             raise ValueError("predictor: the identification phase runs the plant open loop and "
                              "is refused unless the plant is declared open-loop stable")
@@ -643,6 +668,7 @@ class PredictorController:
         self.omega = None              # omega_2..omega_n
         self.f_filtered = None         # oracle: f(x) through the observer's filter
         self.phi_filtered = None       # declared basis: phi(x) through the observer's filter
+        self._filter_pending = None    # model_filter trapezoid: (sum of l h, f or phi at start)
         self._seen = None              # model_input_clamp: (lowest, highest) state seen
         self._recovery = None          # recovery_time: (s0, a, b) of the recovery reference
         self.recovering = False        # recovery_torque_bound: the last sample's mode
@@ -722,6 +748,8 @@ class PredictorController:
             f_now = np.array([float(v) for v in self.true_f(x)])
             if self.f_filtered is None:
                 self.f_filtered = f_now.copy()
+            else:
+                self.f_filtered = self._complete_trapezoid(self.f_filtered, f_now)
             delta = f_hat - self.f_filtered
             model = self.true_f
             phi = None
@@ -732,6 +760,8 @@ class PredictorController:
             f_now = self.rls.regressors(x)
             if self.phi_filtered is None:
                 self.phi_filtered = f_now.copy()
+            else:
+                self.phi_filtered = self._complete_trapezoid(self.phi_filtered, f_now)
             phi = self.phi_filtered
             if s.model_input_clamp:
                 self._seen = (x.copy(), x.copy()) if self._seen is None else (
@@ -752,7 +782,7 @@ class PredictorController:
             # The forecaster starts with the closed loop: the residual under the open-loop
             # multisine says little about the closed loop's, and a forecast in use when the
             # loop closes would be dropped at once, a jump in the prediction (a command spike).
-            self.forecaster.observe(t, delta, sigma - t)
+            self.forecaster.observe(t, delta, sigma - t, gain=self.observer.gain)
         try:
             P, sigma, horizon, steps = self.predict(t, x, theta, delta, model, sigma)
             residual = self.residual_at(t, sigma, delta)
@@ -803,9 +833,22 @@ class PredictorController:
         if self.forecaster is not None:
             extras["forecast_weight"] = self.forecaster.weight.tolist()
             extras["r_at_sigma"] = residual.tolist()
+        if isinstance(self.forecaster, HarmonicForecaster):
+            extras["harmonic_rejected"] = [float(c) for c in self.forecaster.rejected]
         return ControlOutput(v=float(v), z=z, mu=[0.0] * n, d_hat=f_hat.tolist(),
                              w_norm=row_norms.tolist(), alpha=alpha, u_delayed=u_applied,
                              extras=extras)
+
+    def _complete_trapezoid(self, filtered, value_now):
+        """With ``model_filter: trapezoid``, the filter steps since the last sample took
+        the model's value at their start (Euler); add half the change to this sample's
+        value, so each step takes the mean of its two ends, as the observer's estimate
+        does (it moves with the lumped term averaged over the step)."""
+        pending, self._filter_pending = self._filter_pending, None
+        if pending is None:
+            return filtered
+        weight, value_start = pending
+        return filtered + 0.5 * weight * (value_now - value_start)
 
     def _schedule_observer_gain(self, t: float) -> None:
         """``observer_startup_gain`` over the first ``observer_startup_time`` seconds, then
@@ -948,6 +991,10 @@ class PredictorController:
                 elif not self.oracle:
                     phi = self.rls.regressors(self.observer.x_filtered)
             self.observer.advance(x, f_hat, u_applied, h)
+            if self.settings.model_filter == "trapezoid" and f_now is not None:
+                weight = h * gain + (0.0 if self._filter_pending is None
+                                     else self._filter_pending[0])
+                self._filter_pending = (weight, f_now)
             if self.oracle:
                 self.f_filtered = self.f_filtered + h * gain * (f_now - self.f_filtered)
             else:
@@ -993,6 +1040,14 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         ar_backtest_origins=params[p + "ar_backtest_origins"],
         ar_lag_correction=params[p + "ar_lag_correction"],
         ar_blend_time=params[p + "ar_blend_time"],
+        harmonic_frequencies=frequencies_by_channel(params[p + "harmonic_frequencies"],
+                                                    params[p + "harmonic_channels"],
+                                                    len(params[p + "k"])),
+        harmonic_forgetting_time=params[p + "harmonic_forgetting_time"],
+        harmonic_ridge=params[p + "harmonic_ridge"],
+        harmonic_gate=params[p + "harmonic_gate"],
+        harmonic_warmup=params[p + "harmonic_warmup"],
+        model_filter=params[p + "model_filter"],
         regressor_mask=() if list(params[p + "regressor_mask"]) == [-1.0]
         else tuple(params[p + "regressor_mask"]),
         basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"],
