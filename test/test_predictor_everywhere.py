@@ -222,3 +222,27 @@ def test_simulate_command_runs_the_declared_basis(tmp_path):
 @pytest.mark.ros
 def test_lockstep_nodes_run_the_declared_basis_like_simulate(ros_context, ros_executor):
     assert lockstep_difference(declared_params(), ros_context, ros_executor, 400) == 0.0
+
+
+# --- the declared disturbance model (predictor.disturbance_model: harmonic), everywhere -------
+# Example 2 with configured disturbances, their frequencies declared to the controller.
+HARMONIC = {**{k: v for k, v in FORECASTING.items() if not k.startswith("predictor.")},
+            "duration": 0.4, "predictor.disturbance_model": "harmonic",
+            "predictor.harmonic_frequencies": [0.55, 1.3, 2.3],
+            "predictor.harmonic_channels": [1.0, 2.0, 3.0]}
+
+
+def test_sweep_and_margin_take_the_harmonic_model_from_a_config_file(tmp_path):
+    params = predictor_params(**HARMONIC)
+    want = sweep_and_margin_agree_with_simulate(
+        tmp_path, forecasting_config(tmp_path, HARMONIC), params, 0.1)
+    # Not the hold's number: the sweep ran the harmonic model.
+    from dosc_ros.core.simulator import summarise
+    hold = {**params, "predictor.disturbance_model": "hold"}
+    assert want != summarise(simulate(hold), hold)["rms_error_last10s"]
+
+
+@pytest.mark.ros
+def test_lockstep_nodes_run_the_harmonic_model_like_simulate(ros_context, ros_executor):
+    params = predictor_params(**HARMONIC)
+    assert lockstep_difference(params, ros_context, ros_executor, 400) == 0.0
