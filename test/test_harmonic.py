@@ -98,6 +98,15 @@ def test_before_any_sample_every_channel_holds():
     assert got.tolist() == [[1.0, 2.0, 3.0]] * 2
 
 
+def test_a_non_finite_residual_is_left_out_and_counted_even_without_the_gate():
+    forecaster = HarmonicForecaster([[1.0], [2.0]])
+    forecaster.observe(0.0, [0.1, 0.2], 1.0, gain=20.0)
+    forecaster.observe(0.001, [math.nan, 0.2], 1.0, gain=20.0)
+    assert forecaster.rejected.tolist() == [1, 0]
+    assert all(np.isfinite(c).all() for c in forecaster.coefficients)
+    assert np.isfinite(forecaster.forecast(0.001, [0.5], [0.0, 0.0])).all()
+
+
 def test_reset_forgets_the_fit():
     d = make_plant("example1").d
     forecaster = HarmonicForecaster(EXAMPLE1_FREQUENCIES)

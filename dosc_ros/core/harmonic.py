@@ -51,7 +51,8 @@ class HarmonicForecaster:
     gate : float
         A sample of a channel whose residual differs from the fit's (filtered) value
         by more than this is left out of that channel's fit and counted in
-        ``rejected``, > 0; ``math.inf``: every sample is taken.
+        ``rejected``, > 0; ``math.inf``: every finite sample is taken (a non-finite
+        one never is).
     warmup : float
         Seconds from the first sample before the gate applies (the fit starts from
         nothing), >= 0.
@@ -174,8 +175,8 @@ class HarmonicForecaster:
         gated = t - self.start_time >= self.warmup
         for i in np.flatnonzero(self.modelled):
             psi = np.append(self.filtered[i], self.decay)
-            if gated and self.gram[i] is not None and abs(
-                    values[i] - psi @ self.solution[i]) > self.gate:
+            if not math.isfinite(values[i]) or (gated and self.gram[i] is not None and abs(
+                    values[i] - psi @ self.solution[i]) > self.gate):
                 self.rejected[i] += 1
                 continue
             if self.gram[i] is None:
