@@ -97,6 +97,7 @@ class HarmonicForecaster:
         self.forgetting_time = float(forgetting_time)
         self.ridge = float(ridge)
         self.modelled = np.array([bool(ch) for ch in channels])
+        self.sizes = [2 * len(ch) - ch.count(0.0) for ch in channels]   # regressors each
         self.reset()
 
     def reset(self) -> None:
@@ -110,9 +111,6 @@ class HarmonicForecaster:
         self.gram = [None] * self.channels
         self.moment = [None] * self.channels
         self.solution = [None] * self.channels   # coefficients and the decay's weight
-        self.coefficients = [np.zeros(2 * len(ch) - ch.count(0.0)) for ch in self.frequencies]
-        self.fitted = False
-        self.weight = np.zeros(self.channels)
 
     def regressors(self, channel: int, times) -> np.ndarray:
         """The model's regressors of ``channel`` at ``times``, shape ``(len(times), m)``.
@@ -151,7 +149,7 @@ class HarmonicForecaster:
         if self.last_time is None:
             # The filter starts at 0 (F_hat = 0 at the first sample); its initial mismatch
             # with the residual is the decay regressor's.
-            self.filtered = [np.zeros(c.size) for c in self.coefficients]
+            self.filtered = [np.zeros(size) for size in self.sizes]
             self.decay = 1.0
             self.start_time = float(t)
         else:
@@ -188,12 +186,25 @@ class HarmonicForecaster:
             solution = np.linalg.solve(
                 self.gram[i] + (self.ridge + 1e-14) * scale * np.eye(psi.size), self.moment[i])
             self.solution[i] = solution
-            self.coefficients[i] = solution[:-1]
-        self.fitted = True
-        self.weight = self.modelled.astype(float)
         return True
 
     # -- reading the forecast ------------------------------------------------------
+    @property
+    def fitted(self) -> bool:
+        """Whether a sample has been taken (each modelled channel then has a fit)."""
+        return self.last_time is not None
+
+    @property
+    def coefficients(self) -> list:
+        """Per channel the fitted ``a, b`` of each frequency (zeros before a fit)."""
+        return [np.zeros(size) if solution is None else solution[:-1]
+                for size, solution in zip(self.sizes, self.solution)]
+
+    @property
+    def weight(self) -> np.ndarray:
+        """Per channel 1 where the model is used, 0 where the residual is held."""
+        return self.modelled.astype(float) if self.fitted else np.zeros(self.channels)
+
     @property
     def any_active(self) -> bool:
         """Whether any channel uses its model (a fit was made and a channel is modelled)."""
@@ -209,8 +220,9 @@ class HarmonicForecaster:
         out = np.tile(np.asarray(current, dtype=float), (times.size, 1))
         if not self.fitted:
             return out
+        coefficients = self.coefficients
         for i in np.flatnonzero(self.modelled):
-            out[:, i] = self.regressors(i, times) @ self.coefficients[i]
+            out[:, i] = self.regressors(i, times) @ coefficients[i]
         return out
 
 
