@@ -498,10 +498,17 @@ def _rule_disturbance(p):
         return "disturbance.amplitudes", "must have at least one term (amplitude 0 for none)"
     n = p.get("n", 3)
     for j, channel in enumerate(p["disturbance.channels"]):
-        if channel != int(channel) or not 1 <= channel <= n:
-            return "disturbance.channels", (f"entry {j} must be an integer in 1..n = {n}, "
-                                            f"got {channel!r}")
+        error = _channel_error(j, channel, n)
+        if error is not None:
+            return "disturbance.channels", error
     return None
+
+
+def _channel_error(j: int, channel, n: int) -> str | None:
+    """Why term ``j``'s channel (a ROS 2 double) is not an integer in ``1..n``, or None."""
+    if channel == int(channel) and 1 <= channel <= n:
+        return None
+    return f"entry {j} must be an integer in 1..n = {n}, got {channel!r}"
 
 
 def _rule_harmonic(p):
@@ -519,8 +526,9 @@ def _rule_harmonic(p):
     for j, (w, channel) in enumerate(zip(frequencies, channels)):
         if not (math.isfinite(w) and w >= 0):
             return names[0], f"entry {j} must be finite and >= 0 (rad/s), got {w!r}"
-        if channel != int(channel) or not 1 <= channel <= n:
-            return names[1], f"entry {j} must be an integer in 1..n = {n}, got {channel!r}"
+        error = _channel_error(j, channel, n)
+        if error is not None:
+            return names[1], error
         if (w, channel) in seen:
             return names[0], (f"entry {j} repeats frequency {w!r} in channel {int(channel)}")
         seen.add((w, channel))
