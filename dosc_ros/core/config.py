@@ -16,6 +16,9 @@ import yaml
 from .parameters import ConfigError, defaults, node_parameters, validate
 
 NODES = ("plant", "actuator", "controller")
+#: rclpy's own node parameters and their defaults: every ``ros2 param dump`` holds them.
+#: At these values they are left out on reading; another value is refused, naming it.
+RCLPY_OWN_PARAMETERS = {"use_sim_time": False, "start_type_description_service": True}
 
 
 class ParamsLoader(yaml.SafeLoader):
@@ -125,6 +128,11 @@ def read_params_file(path) -> dict[str, dict]:
                                         "ros__parameters (a parameter belongs inside it)")
         flat: dict = {}
         _flatten("", block["ros__parameters"], flat, path)
+        for name, default in RCLPY_OWN_PARAMETERS.items():
+            if name in flat and flat.pop(name) != default:
+                raise ConfigError(name, f"{path}: rclpy's own parameter, not the suite's: "
+                                        f"only its default {default!r} is accepted in a config "
+                                        "(set it on a node with --ros-args -p)")
         blocks.setdefault(node, {}).update(flat)
     return blocks
 

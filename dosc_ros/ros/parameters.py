@@ -85,12 +85,11 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
             default = [float(v) for v in default]
         elif spec.kind == "double" and isinstance(default, int):
             default = float(default)
-        if spec.kind == "double_array" and not default:
-            # rclpy types an empty list as a byte array: declare the type instead (the
-            # value stays unset, i.e. empty, unless a params file gives one).
-            default = Parameter.Type.DOUBLE_ARRAY
         try:
-            parameter = node.declare_parameter(spec.name, default, descriptor(spec))
+            if spec.kind == "double_array" and not default:
+                parameter = declare_empty_double_array(node, spec)
+            else:
+                parameter = node.declare_parameter(spec.name, default, descriptor(spec))
         except InvalidParameterTypeException as exc:
             raise ConfigError(spec.name, f"has the wrong type ({exc}); expected {spec.kind}"
                               + float_hint(spec)) from None
@@ -98,6 +97,31 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
             raise ConfigError(spec.name, f"value refused: {exc}") from None
         values[spec.name] = to_python(parameter.value) if parameter.value is not None else []
     return validate(values)
+
+
+def declare_empty_double_array(node, spec: ParamSpec) -> Parameter:
+    """Declare a double array whose default is empty, with the empty array as its value.
+
+    rclpy types ``[]`` as a byte array, so the type is declared alone; a parameter left
+    without a value then made rclpy's ``get_parameters`` service answer the whole request
+    with no values (``ros2 param dump`` printed ``ros__parameters: {}``). So, unless an
+    override gave a value, the typed empty value is set while the parameter is still
+    writable, and the read-only descriptor is applied after (rclpy refuses both on a
+    read-only parameter). A params file's ``[]`` (rcl reads it as NOT_SET) ends up here too.
+    """
+    final = descriptor(spec)
+    writable = descriptor(spec)
+    writable.read_only = False
+    parameter = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, writable)
+    if parameter.value is None:
+        empty = Parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, [])
+        result = node.set_parameters([empty])[0]
+        if not result.successful:
+            raise ConfigError(spec.name, f"empty value refused: {result.reason}")
+        parameter = empty
+    if final.read_only:
+        node.set_descriptor(spec.name, final)
+    return parameter
 
 
 def changed_values(parameters: list[Parameter]) -> dict:
