@@ -95,8 +95,8 @@ def check_metadata(out, rows, mode):
         assert qos, topic
     state_qos = topics["/dosc/plant/state"]["topic_metadata"]["offered_qos_profiles"]
     text = yaml.safe_dump(state_qos)
-    # The plant's state writer: transient local (lock-step) / volatile (real time), reliable.
-    assert ("durability: 1" in text or "transient_local" in text) == (mode == "lockstep"), text
+    # The plant's state writer: volatile and reliable in both modes (a loop link, issue 25).
+    assert "durability: volatile" in text and "reliability: reliable" in text, text
     return topics
 
 

@@ -11,6 +11,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("topic", help="e.g. /dosc/controller/estimates")
     parser.add_argument("--every", type=int, default=1, help="print every N-th message")
     parser.add_argument("--count", type=int, default=0, help="stop after N printed (0: never)")
+    parser.add_argument("--no-publisher-wait", type=float, default=3.0, metavar="S",
+                        help="say so (once, on stderr) if the topic has no publisher after S "
+                             "seconds, and keep waiting (default 3)")
 
 
 def main(args) -> int:
@@ -23,4 +26,7 @@ def main(args) -> int:
         raise CommandLineError(f"--every: expected an integer >= 1, got {args.every}")
     if args.count < 0:
         raise CommandLineError(f"--count: expected an integer >= 0, got {args.count}")
-    return echo(args.topic, args.every, args.count)
+    if not args.no_publisher_wait > 0:
+        raise CommandLineError(f"--no-publisher-wait: expected seconds > 0, got "
+                               f"{args.no_publisher_wait}")
+    return echo(args.topic, args.every, args.count, args.no_publisher_wait)

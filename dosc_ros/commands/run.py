@@ -201,7 +201,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
     # output folder, whose disk was checked for them; the recorder spills its tables there.
     record_dir = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
-    params_file = write_params_file(out_dir / "ros_params.yaml", {**params, "run_id": run_id})
+    # The nodes stay up after the run (linger_after_run < 0): run stops them itself.
+    started_with = {**params, "run_id": run_id, "linger_after_run": -1.0}
+    params_file = write_params_file(out_dir / "ros_params.yaml", started_with)
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -310,7 +312,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             if outcome is None:
                 return (EXIT_FAILED if start_failed else EXIT_INTERRUPTED), None
             summary = _summary(outcome, params, example, namespace, env, codes, run_id)
-            write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures)
+            write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures,
+                          params=params)
             if bag:
                 from ..ros.bag import write_run_bag
                 bag_path = write_run_bag(out_dir, outcome.result.trajectory, params,

@@ -181,6 +181,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "published while something reads them)", ("plant", "controller")),
     ParamSpec("publish_clock", "bool", True,
               "publish the simulated time on /clock (rosgraph_msgs/Clock)", ("plant",)),
+    # Issue 25: what a node started on its own does once its run has ended.
+    ParamSpec("linger_after_run", "double", 10.0,
+              "seconds a node process stays up after its run ended (finished, diverged, "
+              "stalled), for late readers of its status and diagnostics, then exits 0; "
+              "< 0: until stopped (`dosc-ros run` sets -1 and stops its nodes itself)",
+              ("plant", "actuator", "controller")),
     ParamSpec("release_ahead", "bool", True,
               "lock-step: release each torque once the recorded commands fix it, up to 32 "
               "samples ahead of the newest command (false: each torque waits for its own "

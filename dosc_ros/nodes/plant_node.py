@@ -84,10 +84,9 @@ class PlantNode(SuiteNode):
         self._truth_msg = self.array_message(truth_fields(self.n))
         self._truth_encoder = self.array_encoder(truth_fields(self.n))
         self._torque_size = len(TORQUE_FIELDS)
-        # The state's writer keeps a recorder's depth: the recorder must not lose a sample.
-        state_qos = self.writer_profile("loop") if self.mode == "realtime" \
-            else self.profile("record")
-        self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"], state_qos)
+        # A loop topic (VOLATILE): run's recorder reads the state from state.f64, not DDS.
+        self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"],
+                                               self.writer_profile("loop"))
         self.truth_pub = self.create_publisher(Float64MultiArray, TOPICS["disturbance_truth"],
                                                self.profile("record"))
         # The record goes to run's recorder through a file (ros/records.py), not over DDS.

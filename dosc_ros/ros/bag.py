@@ -64,9 +64,8 @@ def bag_qos(profile) -> Qos:
 
 def topic_qos(mode: str) -> dict:
     """Topic key -> the QoS its writer offers in ``mode`` (as the nodes create them)."""
-    realtime = mode == "realtime"
-    state = offered(loop_qos(mode)) if realtime else record_qos()
-    return {"state": state, "disturbance_truth": record_qos(), "command": command_qos(mode),
+    return {"state": offered(loop_qos(mode)), "disturbance_truth": record_qos(),
+            "command": command_qos(mode),
             "estimates": record_qos(), "internals": record_qos(),
             "torque": offered(loop_qos(mode)), "start": start_qos(),
             "plant_status": status_qos(), "actuator_status": status_qos(),

@@ -33,6 +33,7 @@ from ..core.parameters import ConfigError, node_parameters
 from ..core.simulator import sample_time
 from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from . import qos
+from .diagnostics import NodeHealth
 from .executors import make_executor
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
                        check_array, decode_labelled_array, from_run, make_array_message,
@@ -158,6 +159,8 @@ class SuiteNode(Node):
         self._published_foreign = 0
         self.status_pub = self.create_publisher(String, TOPICS[f"{role}_status"],
                                                 self.profile("status"))
+        self.last_status = None        # the body of the last status published
+        self.health = NodeHealth(self)   # /diagnostics and the run's log lines
         self.counter_timer = self.create_timer(
             COUNTER_PERIOD, self._publish_changed_counters,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -342,6 +345,8 @@ class SuiteNode(Node):
         if state not in FINAL_STATES and self._published_progress is not None:
             body["k"] = self._published_progress
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
+        self.last_status = body
+        self.health.observe(body)
 
     def status_figures(self) -> dict:
         """Running figures of this node added to each status (none by default)."""
@@ -437,7 +442,8 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
     shut down in order.
 
     ``-h`` / ``--help`` (before ``--ros-args``) prints the usage and returns 0 without
-    starting a node.
+    starting a node. Every node's run over ``linger_after_run`` s ago (>= 0) also ends
+    the loop, with 0.
     """
     classes = node_class_tuple(node_classes)
     process = process or role_of(classes[0])
@@ -470,7 +476,10 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
         for node in nodes:
             executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin() (Kilted) busy-waits and ignores SIGINT here.
-        while rclpy.ok() and not stop_requests:
+        # A node started on its own ends linger_after_run s after its run (dosc-ros run
+        # sets < 0: it stops its nodes itself, once the recorder has every row).
+        while rclpy.ok() and not stop_requests \
+                and not all(node.health.run_over() for node in nodes):
             executor.spin_once(timeout_sec=STOP_LATENCY)
         return EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):

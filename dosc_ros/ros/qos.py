@@ -8,17 +8,19 @@
   the state (the controller acts on the newest state; a stale one is
   worthless); the command keeps RELIABLE depth 10 since the actuator releases
   every command by its time stamp.
-- **record** (estimates, internals, disturbance truth, and the plant's state
-  *publisher*): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST ``RECORD_DEPTH`` (20 s at
-  1 kHz): a recorder that falls behind on a loaded machine still gets every
-  sample (a reliable writer drops samples a slow reader has not acknowledged
-  once its own history is full, so the writer's depth is what counts), and
+- **record** (estimates, internals, disturbance truth): RELIABLE, TRANSIENT_LOCAL,
+  KEEP_LAST ``RECORD_DEPTH`` (20 s at 1 kHz): a recorder that falls behind on a loaded
+  machine still gets every sample (a reliable writer drops samples a slow reader has not
+  acknowledged once its own history is full, so the writer's depth is what counts), and
   TRANSIENT_LOCAL because discovery is not symmetric: the recorder can see a
   writer before that writer has matched the recorder, and samples published in
   between would be lost to a volatile reader (seen on a loaded machine as a run
   whose first internals never reached the recorder). Volatile readers
   (``ros2 topic echo``, ``dosc-ros echo``, the loop's own subscriptions) get no
   replay of old samples; TRANSIENT_LOCAL ones get at most the writer's history.
+  The plant's state writer had this profile while ``run``'s recorder read the state over
+  DDS; it reads it from the plant's record file now (``ros/records.py``), so the state is
+  a loop topic like the others, VOLATILE as the loop's reason above says.
 - **status** (``*/status``): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1, so a
   monitor that joins late still reads the last word of each node.
 - **start** (``plant/start``, ``plant/start_run``): the default profile (RELIABLE, VOLATILE,
@@ -33,7 +35,9 @@ and every reader of the three nodes with a default-QoS writer (``ros2 topic pub`
 best-effort delivery from them, so the loop is unchanged). The recorder's readers
 (truth, internals, statuses) are TRANSIENT_LOCAL by design (above): they take only
 transient-local writers, as the nodes' are. ``test/test_qos_compatibility.py`` checks
-all of it through rclpy's matching.
+all of it through rclpy's matching. :func:`writer_profiles` is the table of what every
+writer offers (``docs/ros.md``, "QoS on the wire"); ``test/test_qos_table.py`` checks it
+against the doc and against ``get_publishers_info_by_topic`` on a live suite.
 """
 
 from __future__ import annotations
@@ -92,3 +96,52 @@ def offered(profile: QoSProfile) -> QoSProfile:
     """
     return QoSProfile(history=profile.history, depth=profile.depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=profile.durability)
+
+
+def default_qos() -> QoSProfile:
+    """The default profile (RELIABLE, VOLATILE, KEEP_LAST 10): ``/clock``, ``/diagnostics``."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+#: Writer of each topic (relative to the suite's namespace unless absolute) and its role.
+WRITERS = {
+    "plant/state": ("plant", "loop"),
+    "plant/disturbance_truth": ("plant", "record"),
+    "/clock": ("plant", "default"),
+    "controller/command": ("controller", "command"),
+    "controller/estimates": ("controller", "record"),
+    "controller/internals": ("controller", "record"),
+    "actuator/torque": ("actuator", "loop"),
+    "plant/status": ("plant", "status"),
+    "actuator/status": ("actuator", "status"),
+    "controller/status": ("controller", "status"),
+    "plant/start": ("a user; `run`'s recorder without a run id", "start"),
+    "plant/start_run": ("`run`'s recorder", "start"),
+    "/diagnostics": ("plant, actuator, controller", "default"),
+}
+
+
+def writer_profiles(mode: str = "lockstep") -> dict[str, QoSProfile]:
+    """Topic (as in :data:`WRITERS`) -> the QoS its writer offers in ``mode``."""
+    by_role = {"loop": offered(loop_qos(mode)), "command": command_qos(mode),
+               "record": record_qos(), "status": status_qos(), "start": start_qos(),
+               "default": default_qos()}
+    return {topic: by_role[role] for topic, (_, role) in WRITERS.items()}
+
+
+def describe(profile: QoSProfile) -> str:
+    """``RELIABLE, VOLATILE, KEEP_LAST 100`` (as ``ros2 topic info -v`` names them)."""
+    return (f"{profile.reliability.name}, {profile.durability.name}, "
+            f"{profile.history.name} {profile.depth}")
+
+
+def qos_table() -> str:
+    """The markdown table of every writer's QoS in both modes (``docs/ros.md``)."""
+    lockstep, realtime = writer_profiles("lockstep"), writer_profiles("realtime")
+    lines = ["| topic | writer | role | lock-step | real time |", "|---|---|---|---|---|"]
+    for topic, (writer, role) in WRITERS.items():
+        lines.append(f"| `{topic}` | {writer} | {role} | {describe(lockstep[topic])} | "
+                     f"{describe(realtime[topic])} |")
+    return "\n".join(lines)

@@ -16,7 +16,9 @@ installation the same is ``ros2 topic echo /dosc/controller/estimates`` and
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 
 import yaml
 
@@ -53,7 +55,20 @@ def parse_value(text: str):
         raise ValueError(f"value {text!r} is not valid YAML: {problem}") from None
 
 
-def echo(topic: str, every: int, count: int) -> int:
+#: Seconds ``echo`` waits for a publisher of its topic before it says there is none.
+NO_PUBLISHER_WAIT = 3.0
+
+
+def no_publisher_line(topic: str) -> str:
+    """What ``echo`` says (once, on stderr) when ``topic`` has no publisher after a while."""
+    domain = os.environ.get("ROS_DOMAIN_ID", "0 (unset)")
+    return (f"echo: no publisher on {topic} (ROS_DOMAIN_ID={domain}, "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')}"
+            "); still waiting (Ctrl-C to stop)")
+
+
+def echo(topic: str, every: int, count: int, no_publisher_wait: float = NO_PUBLISHER_WAIT
+         ) -> int:
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
@@ -79,9 +94,14 @@ def echo(topic: str, every: int, count: int) -> int:
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
     executor = make_executor()
     executor.add_node(node)
+    said_at = time.monotonic() + no_publisher_wait
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.5)
+            if said_at is not None and time.monotonic() >= said_at:
+                said_at = None
+                if not seen[0] and not node.count_publishers(topic):
+                    print(no_publisher_line(topic), file=sys.stderr, flush=True)
     except (KeyboardInterrupt, Exception):  # noqa: BLE001 - shutdown ends the spin
         pass
     finally:
