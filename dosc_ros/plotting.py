@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -168,62 +170,243 @@ def trajectory_envelopes(trajectory) -> Envelopes:
     return series
 
 
-def draw_run_figures(trajectory, out_dir, title: str = "") -> list[Path]:
+def draw_run_figures(trajectory, out_dir, title: str = "", summary: dict | None = None,
+                     params: dict | None = None) -> list[Path]:
     """Draw the figures of a run's trajectory (:class:`~dosc_ros.core.recording.TrajectoryRows`:
     read block by block) as PNG files in ``out_dir`` (:func:`draw_envelope_figures`)."""
     return draw_envelope_figures(trajectory.columns, trajectory_envelopes(trajectory),
-                                 out_dir, title)
+                                 out_dir, title, FigureContext.of_run(summary, params))
+
+
+def run_figures(trajectory, title: str = "", summary: dict | None = None,
+                params: dict | None = None) -> dict:
+    """File name -> matplotlib ``Figure`` of a run (not saved; close them when done)."""
+    return build_run_figures(trajectory.columns, trajectory_envelopes(trajectory), title,
+                             FigureContext.of_run(summary, params))
 
 
 def draw_envelope_figures(columns: list[str], series: Envelopes, out_dir,
-                          title: str = "") -> list[Path]:
-    """Draw the figures of one run as PNG files in ``out_dir``.
+                          title: str = "", context: FigureContext | None = None) -> list[Path]:
+    """Draw the figures of one run (:func:`build_run_figures`) as PNG files in ``out_dir``;
+    returns the paths written."""
+    out_dir = Path(out_dir)
+    figures = build_run_figures(columns, series, title, context)
+    written = []
+    try:
+        for name in RUN_FIGURES:
+            figure = figures.pop(name)
+            written.append(save_png(figure, out_dir / name, dpi=90))
+    finally:
+        for figure in figures.values():
+            _pyplot().close(figure)
+    return written
 
-    Figures: y against y_d; x2 and x3 (all states beyond x1); z; mu; ||W_i||;
-    each D_hat_i against its ground truth; the applied torque u with the
-    command v. Each series is drawn from ``series`` (every sample of a run up to
-    :data:`MAX_PLOTTED_SAMPLES`, else its envelope). Returns the paths written.
+
+def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
+                      context: FigureContext | None = None) -> dict:
+    """File name -> ``Figure`` of one run, in :data:`RUN_FIGURES` order.
+
+    Figures: y against y_d; every state x_1..x_n (one axis each); z; mu; ||W_i||; each
+    D_hat_i against its ground truth where the record has it (CONTRACT B: a truth column
+    absent or all NaN draws no line, and the axis title says why); the applied torque u
+    with the command v on a symlog scale (linear within the dead-zone's reach, so the
+    steady state shows below the start-up spike), the dead-zone band and the delay
+    marked. Every axis has its unit; a run that diverged has the time marked on each.
+    Each series is drawn from ``series`` (every sample of a run up to
+    :data:`MAX_PLOTTED_SAMPLES`, else its envelope).
     """
     plt = _pyplot()
-    out_dir = Path(out_dir)
+    context = context or FigureContext()
     index = {name: j for j, name in enumerate(columns)}
 
     def points(name):
         return series.points(index[name])
 
-    n = sum(1 for name in columns if name.startswith("x"))
-    written = []
+    n = sum(1 for name in columns if re.fullmatch(r"x\d+", name))
+    units = context.state_units(n)
+    figures = {}
 
-    def save(fig, name):
+    def finish(fig, axes, name, heading=""):
+        axes = list(np.atleast_1d(axes))
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            context.mark_divergence(ax)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(loc="best", fontsize=7)
+        axes[-1].set_xlabel(TIME_LABEL)
+        text = "; ".join(part for part in (title, heading) if part)
+        if text:
+            axes[0].set_title(text, fontsize=9)
         fig.tight_layout()
-        written.append(save_png(fig, out_dir / name, dpi=90))
+        figures[name] = fig
 
-    def panel(name, lines, ylabel):
+    def panel(name, lines, ylabel, heading=""):
         fig, ax = plt.subplots(figsize=(7, 3.2))
         for label, column, style in lines:
             ax.plot(*points(column), style, label=label, linewidth=1.0)
-        ax.set_xlabel("t (s)")
         ax.set_ylabel(ylabel)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        if title:
-            ax.set_title(title, fontsize=9)
-        save(fig, name)
+        finish(fig, ax, name, heading)
 
-    panel("tracking.png", [("y = x1", "x1", "-"), ("y_d", "yd", "--")], "output")
-    panel("tracking_error.png", [("e = y - y_d", "e", "-")], "error")
-    panel("states.png", [(f"x{i}", f"x{i}", "-") for i in range(2, n + 1)], "states")
-    panel("surfaces.png", [(f"z{i}", f"z{i}", "-") for i in range(1, n + 1)], "z")
-    panel("auxiliary.png", [(f"mu{i}", f"mu{i}", "-") for i in range(1, n + 1)], "mu")
-    panel("weights.png", [(f"|W{i}|", f"Wnorm{i}", "-") for i in range(1, n + 1)],
-          "weight norms")
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n), sharex=True)
+    def per_state(symbol):
+        return f"{symbol}_i [{' | '.join(units)}]" if len(set(units)) > 1 \
+            else f"{symbol}_i [{units[0]}]"
+
+    panel("tracking.png", [("y = x1", "x1", "-"), ("y_d", "yd", "--")],
+          f"y, y_d [{units[0]}]", "output and reference")
+    panel("tracking_error.png", [("e = y - y_d", "e", "-")], f"e [{units[0]}]",
+          "tracking error")
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True)
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
-        ax.plot(*points(f"Dtrue{i}"), "-", label=f"D{i} (truth)", linewidth=1.0)
-        ax.plot(*points(f"Dhat{i}"), "--", label=f"D_hat{i}", linewidth=1.0)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    np.atleast_1d(axes)[-1].set_xlabel("t (s)")
-    save(fig, "disturbance_estimates.png")
-    panel("control.png", [("u = D(v(t - tau))", "u", "-"), ("v", "v", ":")], "control")
-    return written
+        ax.plot(*points(f"x{i}"), "-", label=f"x{i}", linewidth=1.0)
+        ax.set_ylabel(f"x{i} [{units[i - 1]}]")
+    finish(fig, axes, "states.png", "states")
+    panel("surfaces.png", [(f"z{i} [{units[i - 1]}]", f"z{i}", "-") for i in range(1, n + 1)],
+          per_state("z"), "surface errors")
+    panel("auxiliary.png", [(f"mu{i} [{units[i - 1]}]", f"mu{i}", "-")
+                            for i in range(1, n + 1)], per_state("mu"), "auxiliary system")
+    panel("weights.png", [(f"|W{i}| [{rate(units[i - 1])}]", f"Wnorm{i}", "-")
+                          for i in range(1, n + 1)],
+          f"||W_i|| [{' | '.join(rate(u) for u in units)}]" if len(set(units)) > 1
+          else f"||W_i|| [{rate(units[0])}]", "RBF weight norms")
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.8), sharex=True)
+    missing = {}   # axis number -> why it has no truth line
+    for i, ax in enumerate(np.atleast_1d(axes), start=1):
+        t_truth, y_truth = points(f"Dtrue{i}") if f"Dtrue{i}" in index else (None, None)
+        if y_truth is not None and np.isfinite(y_truth).any():
+            ax.plot(t_truth, y_truth, "-", label=f"D{i} (truth)", linewidth=1.0)
+        else:
+            missing[i] = f"no ground truth for D{i}: {context.truth_reason_or_default}"
+        ax.plot(*points(f"Dhat{i}"), "--", label=f"D_hat{i} (estimate)", linewidth=1.0)
+        ax.set_ylabel(f"D{i} [{rate(units[i - 1])}]")
+    heading = "disturbance estimates D_hat_i" + (
+        " against the truth" if len(missing) < n else " (no ground truth)")
+    finish(fig, axes, "disturbance_estimates.png", heading)
+    for i, ax in enumerate(np.atleast_1d(axes), start=1):
+        if i in missing:
+            ax.set_title("\n".join(filter(None, [ax.get_title(), missing[i]])), fontsize=8)
+    fig.tight_layout()
+    figures["control.png"] = control_figure(plt, points, title, context)
+    return {name: figures[name] for name in RUN_FIGURES}
+
+
+def control_figure(plt, points, title: str, context: FigureContext):
+    """u and v on a symlog axis, the dead-zone band (v inside: u = 0) and t = tau marked."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    t_u, u = points("u")
+    t_v, v = points("v")
+    ax.plot(t_u, u, "-", label="u = D(v(t - tau))", linewidth=1.0)
+    ax.plot(t_v, v, ":", label="v (command)", linewidth=1.0)
+    linear = context.linear_reach(v)
+    ax.set_yscale("symlog", linthresh=linear)
+    if context.deadzone is not None:
+        low, high = context.deadzone
+        ax.axhspan(low, high, color="0.5", alpha=0.15,
+                   label=f"dead-zone band {low:g} < v < {high:g} (u = 0)")
+    if context.tau is not None and context.tau_amplitude:
+        ax.axvline(context.tau, color="C2", ls="-.", lw=1.0,
+                   label=f"t = tau.offset = {context.tau:g} s (the delay varies by "
+                         f"+-{context.tau_amplitude:g} s)")
+    elif context.tau is not None:
+        ax.axvline(context.tau, color="C2", ls="-.", lw=1.0,
+                   label=f"t = tau = {context.tau:g} s (first command applied)")
+    ax.set_ylabel(f"u, v [{context.input_unit}] (symlog)")
+    ax.set_xlabel(TIME_LABEL)
+    ax.grid(True, which="both", alpha=0.3)
+    context.mark_divergence(ax)
+    ax.legend(loc="best", fontsize=7)
+    heading = f"control (linear within +-{linear:g}, logarithmic beyond)"
+    ax.set_title("; ".join(part for part in (title, heading) if part), fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+TIME_LABEL = "t [s]"
+#: The unit of a state or input without a physical one (the paper's numerical Example 1).
+NO_UNIT = "-"
+#: Each plant's state units (x_1..x_n) and input unit, for the figures' axes.
+PLANT_UNITS = {"example2": (("rad", "rad/s", "A"), "V")}
+
+
+def output_unit(plant: str | None) -> str:
+    """The unit of plant ``plant``'s output y = x1 (``-`` for none)."""
+    return PLANT_UNITS.get(plant, ((NO_UNIT,), NO_UNIT))[0][0]
+
+
+def rate(unit: str) -> str:
+    """The unit of the time derivative of ``unit``: ``rad`` -> ``rad/s`` -> ``rad/s²``,
+    ``-`` -> ``1/s``."""
+    return "1/s" if unit == NO_UNIT else f"{unit}²" if unit.endswith("/s") else f"{unit}/s"
+
+
+@dataclass
+class FigureContext:
+    """What the figures of a run take besides its columns.
+
+    Attributes
+    ----------
+    plant : str or None
+        The plant's name (its units, :data:`PLANT_UNITS`).
+    tau : float or None
+        The delay (its offset, s), marked on the control plot.
+    tau_amplitude : float
+        The amplitude of a time-varying delay's sinusoid (s; 0: a constant delay).
+    deadzone : (float, float) or None
+        ``(b_l, b_r)``: where the command gives no torque.
+    diverged_at : float or None
+        Time (s) the run diverged, marked on every time axis.
+    truth_reason : str or None
+        Why the disturbance truth is absent (None: it is recorded).
+    """
+
+    plant: str | None = None
+    tau: float | None = None
+    tau_amplitude: float = 0.0
+    deadzone: tuple | None = None
+    diverged_at: float | None = None
+    truth_reason: str | None = None
+
+    @classmethod
+    def of_run(cls, summary: dict | None, params: dict | None) -> FigureContext:
+        """The context of a run from its ``summary.json`` and (optionally) parameters."""
+        summary, params = summary or {}, params or {}
+        truth = summary.get("truth")
+        reason = None
+        if isinstance(truth, dict) and truth.get("available") is False:
+            reason = truth.get("reason") or "not recorded"
+        tau = params.get("tau.offset", summary.get("tau"))
+        deadzone = ((float(params["deadzone.b_l"]), float(params["deadzone.b_r"]))
+                    if "deadzone.b_l" in params and "deadzone.b_r" in params else None)
+        diverged = summary.get("diverged_at")
+        return cls(plant=params.get("plant", summary.get("plant")),
+                   tau=float(tau) if isinstance(tau, (int, float)) else None,
+                   tau_amplitude=abs(float(params.get("tau.amplitude", 0.0))),
+                   deadzone=deadzone,
+                   diverged_at=float(diverged) if isinstance(diverged, (int, float)) else None,
+                   truth_reason=reason)
+
+    def state_units(self, n: int) -> list[str]:
+        states = PLANT_UNITS.get(self.plant, ((), NO_UNIT))[0]
+        return [states[i] if i < len(states) else NO_UNIT for i in range(n)]
+
+    @property
+    def input_unit(self) -> str:
+        return PLANT_UNITS.get(self.plant, ((), NO_UNIT))[1]
+
+    @property
+    def truth_reason_or_default(self) -> str:
+        return self.truth_reason or "not in the record"
+
+    def linear_reach(self, v: np.ndarray) -> float:
+        """The symlog axis' linear range: the dead-zone's reach, else the command's typical
+        size over the second half of the run (1 if it is zero)."""
+        if self.deadzone is not None:
+            return max(abs(self.deadzone[0]), abs(self.deadzone[1]))
+        tail = np.abs(v[len(v) // 2:])
+        tail = tail[np.isfinite(tail)]
+        typical = float(np.median(tail)) if tail.size else 0.0
+        return typical if typical > 0 else 1.0
+
+    def mark_divergence(self, ax) -> None:
+        if self.diverged_at is not None:
+            ax.axvline(self.diverged_at, color="red", ls="--", lw=1.2,
+                       label=f"diverged at t = {self.diverged_at:g} s")

@@ -10,19 +10,25 @@ from .tables import method_label
 
 
 def draw_error_vs_tau(path, outcomes, criterion: TrackingCriterion,
-                      escape: float | None = None, title: str = "") -> Path:
+                      escape: float | None = None, title: str = "", unit: str = "-") -> Path:
+    """Save :func:`error_vs_tau_figure` as a PNG at ``path``."""
+    fig = error_vs_tau_figure(outcomes, criterion, escape, title, unit)
+    return save_png(fig, Path(path), dpi=100)
+
+
+def error_vs_tau_figure(outcomes, criterion: TrackingCriterion, escape: float | None = None,
+                        title: str = "", unit: str = "-"):
     """One line per method over the constant-delay runs; failed runs drawn as crosses.
 
     Runs that did not finish have no last-10 s error: they are drawn as
     crosses on the top edge of the axes. The threshold is a dashed line and
-    the open-loop escape time a dotted vertical line.
+    the open-loop escape time a dotted vertical line. ``unit``: the output y's
+    (``-`` for none). Returns the matplotlib Figure.
     """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
-    path = Path(path)
     constant = [o for o in outcomes if o["tau_constant"]]
     methods = list(dict.fromkeys(o["method"] for o in constant))
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
@@ -50,10 +56,10 @@ def draw_error_vs_tau(path, outcomes, criterion: TrackingCriterion,
         ax.axvline(escape, color="0.4", ls=":", lw=1.5,
                    label=f"open-loop escape time {escape:.2f} s")
     ax.set_yscale("log")
-    ax.set_xlabel("constant input delay tau (s)")
-    ax.set_ylabel("rms error over the last 10 s")
+    ax.set_xlabel("constant input delay tau [s]")
+    ax.set_ylabel(f"rms of e = y - y_d over the last 10 s [{unit}]")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    return save_png(fig, path, dpi=100)
+    return fig

@@ -377,7 +377,17 @@ def output_errors(out_dir, what: str | None = None):
                           f"{_reason(exc)}") from None
 
 
-def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True) -> list[str]:
+def run_title(summary: dict) -> str:
+    """``example 1, paper, tau = 0.1 s``: the figures' title of a run."""
+    tau = summary.get("tau")
+    tau = f"{tau:g} s" if isinstance(tau, (int, float)) else f"{tau} (s)"
+    source = (f"example {summary['example']}" if summary.get("example") is not None
+              else f"plant {summary.get('plant')}")
+    return f"{source}, {summary.get('method')}, tau = {tau}"
+
+
+def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True,
+                      params: dict | None = None) -> list[str]:
     """``trajectory.csv``, ``summary.json``, then (optionally) the figures; the names written.
 
     ``trajectory`` (:class:`~dosc_ros.core.recording.TrajectoryRows`) is read block by
@@ -399,9 +409,7 @@ def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True) 
         written.append(step)
         if figures and len(trajectory):
             step = "the figures"
-            title = (f"example {summary.get('example')}, {summary.get('method')}, "
-                     f"tau = {summary.get('tau')}")
-            draw_run_figures(trajectory, out_dir, title)
+            draw_run_figures(trajectory, out_dir, run_title(summary), summary, params)
             written.append("the figures")
     except OSError as exc:
         for name in RUN_FILES:

@@ -105,7 +105,8 @@ def main(args) -> int:
         result = outcome.result
         summary = summarise(result, params, mode=params["mode"], namespace=namespace,
                             outcome=outcome.state, fault=outcome.fault, recorded_by="record")
-        write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures)
+        write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures,
+                      params=params)
         bag = write_run_bag(out_dir, result.trajectory, params,
                             statuses=outcome.recorder_status, namespace=namespace,
                             run_id=params.get("run_id", ""))

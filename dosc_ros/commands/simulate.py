@@ -27,10 +27,12 @@ def add_arguments(parser) -> None:
                         help="skip the ROS 2 bag (<out>/bag, rosbag2 with MCAP storage)")
 
 
-def write_outputs(out_dir, trajectory, summary: dict, figures: bool = True) -> list[str]:
+def write_outputs(out_dir, trajectory, summary: dict, figures: bool = True,
+                  params: dict | None = None) -> list[str]:
     """trajectory.csv, summary.json and (optionally) the figures of a run, each whole
-    (:func:`dosc_ros.commands.outputs.write_run_outputs`)."""
-    return write_run_outputs(out_dir, trajectory, summary, figures=figures)
+    (:func:`dosc_ros.commands.outputs.write_run_outputs`; ``params`` mark the dead-zone and
+    the delay on the figures)."""
+    return write_run_outputs(out_dir, trajectory, summary, figures=figures, params=params)
 
 
 def report_line(summary: dict) -> str:
@@ -70,7 +72,8 @@ def main(args) -> int:
                    "interrupted" if interrupted else "diverged")
         summary = summarise(result, params, example=args.example, mode="offline",
                             outcome=outcome)
-        write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures)
+        write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures,
+                      params=params)
         if not args.no_bag:
             from ..ros.bag import write_run_bag
             print(f"wrote {write_run_bag(out_dir, result.trajectory, params)} (rosbag2, MCAP)")

@@ -142,6 +142,7 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     from ..analysis.escape import describe_escape, escape_time_of_config
     from ..analysis.figures import draw_error_vs_tau
+    from ..plotting import output_unit
     from ..analysis.runs import RunSpec, run_many
     from ..analysis.tables import (markdown_table, table_header_lines, write_runs_csv,
                                    write_table_csv, write_table_md)
@@ -181,7 +182,10 @@ def main(args) -> int:
         write_table_csv(out_dir / "table.csv", outcomes)
         write_runs_csv(out_dir / "runs.csv", outcomes)
         draw_error_vs_tau(out_dir / "error_vs_tau.png", outcomes, criterion, escape,
-                          title=f"Example {args.example}: tracking error against the delay")
+                          title=f"Example {args.example}: tracking error against the delay "
+                                "tau [s]",
+                          unit=output_unit(settings["params"].get("plant",
+                                                                  f"example{args.example}")))
     print(f"Criterion: {criterion.describe()}")
     print(markdown_table(outcomes))
     for line in verdict_legend(criterion):
