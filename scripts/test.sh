@@ -6,14 +6,22 @@ set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 1
 repo="$(pwd)"
 
+# Keep DDS traffic on this machine, and away from other runs (tests may pick their own).
+# A ROS_DOMAIN_ID set in the environment is kept; else a random one; the first line says which.
+if [[ -n "${ROS_DOMAIN_ID:-}" ]]; then
+    domain_note="set in the environment"
+else
+    ROS_DOMAIN_ID="$((RANDOM % 100 + 1))"
+    domain_note="random, none was set"
+fi
+export ROS_DOMAIN_ID
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export MPLBACKEND="${MPLBACKEND:-Agg}"
+echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ($domain_note)" \
+     "ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" >&2
+
 # shellcheck source=scripts/bootstrap.sh
 source scripts/bootstrap.sh || { echo "[test] bootstrap failed" >&2; exit 1; }
-
-# Keep DDS traffic on this machine, and away from other runs (tests may pick their own).
-export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$((RANDOM % 100 + 1))}"
-export MPLBACKEND="${MPLBACKEND:-Agg}"
-echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" >&2
 
 echo "[test] ruff check" >&2
 "$DOSC_VENV/bin/ruff" check "$repo"
