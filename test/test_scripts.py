@@ -36,6 +36,7 @@ def test_main_writes_each_tau_to_its_own_folder_and_names_the_domain(ros_domain,
     assert all(summary["ros_domain_id"] == ros_domain for summary in runs.values())
 
 
+@pytest.mark.slow
 def test_test_script_says_a_random_domain_first(tmp_path):
     env = {key: value for key, value in os.environ.items() if key != "ROS_DOMAIN_ID"}
     done = subprocess.run(["bash", "scripts/test.sh", "--collect-only", "-q",
