@@ -46,5 +46,12 @@ setup(
             'actuator_node = dosc_ros.nodes.actuator_node:main',
             'controller_node = dosc_ros.nodes.controller_node:main',
         ],
+        # Plants by name (the `plant` parameter); a package of one's own adds its plants to
+        # this group the same way (docs/own-plant.md).
+        'dosc_ros.plants': [
+            'example1 = dosc_ros.core.plants:example1_plant',
+            'example2 = dosc_ros.core.plants:example2_plant',
+            'example2-shifted-disturbance = dosc_ros.core.plants:example2_shifted_plant',
+        ],
     },
 )

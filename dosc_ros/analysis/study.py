@@ -50,7 +50,8 @@ from ..core.builders import make_plant_from_params
 from ..core.config import example_config_path, load_suite_params
 from ..core.methods import METHODS
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
-from ..core.plants import PLANT_COEFFICIENTS, open_loop_escape_time
+from ..core.plant_registry import declared_coefficients
+from ..core.plants import open_loop_escape_time
 from ..core.simulator import Loop, simulate, summarise
 from .criterion import TrackingCriterion
 
@@ -89,7 +90,7 @@ class Target:
         """The entry's integer position in ``params`` (None: the whole value)."""
         if self.index is None or isinstance(self.index, int):
             return self.index
-        names = list(PLANT_COEFFICIENTS.get(params.get("plant"), {}))
+        names = list(declared_coefficients(params.get("plant")))
         if self.index not in names:
             raise ConfigError(self.text, f"plant {params.get('plant')!r} has no coefficient "
                                          f"{self.index!r}; it has {names}")
@@ -99,7 +100,7 @@ class Target:
         """The value this target has in ``params`` (a plant's nominal coefficients if unset)."""
         value = params[self.name]
         if self.name == "plant_coefficients" and not value:
-            value = list(PLANT_COEFFICIENTS.get(params.get("plant"), {}).values())
+            value = list(declared_coefficients(params.get("plant")).values())
         position = self.position(params)
         if position is None:
             return list(value) if isinstance(value, list) else value
@@ -134,7 +135,7 @@ class Target:
             return {self.text: value}
         names = list(range(len(value)))
         if self.name == "plant_coefficients":
-            names = list(PLANT_COEFFICIENTS.get(params.get("plant"), {})) or names
+            names = list(declared_coefficients(params.get("plant"))) or names
         return {f"{self.name}[{j}]": v for j, v in zip(names, value)}
 
 

@@ -5,7 +5,8 @@ from .controller import ControlOutput, PaperController, PaperGains
 from .deadzone import DeadZone, NoDeadZone
 from .delay import CallableDelay, ConstantDelay, DelayLine, SinusoidalDelay, make_delay
 from .parameters import ConfigError, validate
-from .plants import StrictFeedbackPlant, example1_plant, example2_plant, make_plant
+from .plant_registry import make_plant
+from .plants import StrictFeedbackPlant, example1_plant, example2_plant
 from .rbf import RBFBasis
 from .reference import CallableReference, SinusoidReference
 

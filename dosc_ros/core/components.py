@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from .deadzone import DeadZone
 from .delay import ConstantDelay, SinusoidalDelay
-from .plants import SinusoidDisturbance, make_plant
+from .plant_registry import make_plant
+from .plants import SinusoidDisturbance
 from .reference import SinusoidReference
 
 
@@ -28,9 +29,11 @@ def make_reference_from_params(params: dict) -> SinusoidReference:
 
 
 def make_plant_from_params(params: dict):
-    """The registered plant ``plant`` (with ``x0``); with ``disturbance.source: parameters``
-    its disturbance is the sum of sinusoids in ``disturbance.*`` instead of its own; with
-    ``plant_substeps`` m > 1 it integrates each sample in m RK4 steps."""
+    """The plant ``plant`` names (a built-in name, ``module:attribute`` or an installed
+    entry point; :mod:`.plant_registry`), with ``x0`` and ``plant_coefficients``; with
+    ``disturbance.source: parameters`` its disturbance is the sum of sinusoids in
+    ``disturbance.*`` instead of its own; with ``plant_substeps`` m > 1 it integrates each
+    sample in m RK4 steps."""
     plant = make_plant(params["plant"], params.get("x0"), params.get("plant_coefficients"))
     if params.get("disturbance.source", "plant") == "parameters":
         plant = plant.with_disturbance(make_disturbance_from_params(params, plant.n))

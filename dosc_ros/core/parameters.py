@@ -14,7 +14,8 @@ import re
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from .plants import PLANTS, check_coefficients, make_plant
+from .plant_registry import PlantReferenceError, known_names, nominal_plant
+from .plants import check_coefficients
 
 
 class ConfigError(ValueError):
@@ -89,8 +90,9 @@ def method_names() -> tuple:
 
 
 def plant_names() -> tuple:
-    """The registered plant names."""
-    return tuple(PLANTS)
+    """The plant names known without ``:`` (built-in and installed entry points); any
+    ``module:attribute`` is a plant name too (:mod:`.plant_registry`)."""
+    return tuple(known_names())
 
 
 SCHEMA: tuple[ParamSpec, ...] = (
@@ -112,11 +114,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("reference.phases", "double_array", [0.0, math.pi / 2], "phases phi_k (rad)", _C),
     # The controller declares the plant's name only for the oracle bound
     # (predictor-true-f), which is given the true f; admissible methods ignore it.
-    ParamSpec("plant", "string", "example1", "plant model name", ("plant", "controller"),
-              choices=None),
+    ParamSpec("plant", "string", "example1",
+              "the plant: a built-in name (example1, example2, example2-shifted-disturbance), "
+              "module:attribute (a factory returning a StrictFeedbackPlant, or one), or the "
+              "name of an installed entry point of the group dosc_ros.plants; its order must "
+              "be n", ("plant", "controller"), choices=None),
     ParamSpec("plant_coefficients", "double_array", [],
-              "the plant model's coefficients in its own order (Example 1: a1..a7 of f; "
-              "Example 2: D, B, M, K_m, H, N); empty: the model's nominal values",
+              "the coefficients the plant declares, in its own order (Example 1: a1..a7 of f; "
+              "Example 2: D, B, M, K_m, H, N, each > 0); empty: the plant's nominal values",
               ("plant", "controller")),
     ParamSpec("x0", "double_array", [0.5, 0.0, 0.0], "initial plant state", ("plant",),
               length="n"),
@@ -423,6 +428,28 @@ def _check_one(spec: ParamSpec, value, n: int | None):
         raise AssertionError(spec.kind)
 
 
+#: Which family of n-sized arrays each method reads (the paper's k, h, g, Lambda, sigma, p,
+#: l, eps; ``predictor.*``; ``pade.*``). A method's arrays are sized by n for that method
+#: only: a user of order n != 3 gives the arrays of the method they run, and the other
+#: methods' keep their (n = 3) defaults unread. A method not listed has every array checked.
+_METHOD_ARRAYS = {"paper": "paper", "no-compensation": "paper", "no-observer": "paper",
+                  "predictor": "predictor", "predictor-true-f": "predictor", "pade": "pade"}
+_PAPER_ARRAYS = ("k", "h", "g", "Lambda", "sigma", "p", "l", "eps")
+
+
+def _array_family(name: str) -> str | None:
+    if name in _PAPER_ARRAYS:
+        return "paper"
+    prefix = name.split(".", 1)[0]
+    return prefix if prefix in ("predictor", "pade") and "." in name else None
+
+
+def _sized_for_method(name: str, p: dict) -> bool:
+    """Whether ``name``'s length is checked against n for the method of ``p``."""
+    family, wanted = _array_family(name), _METHOD_ARRAYS.get(p.get("method"))
+    return family is None or wanted is None or family == wanted
+
+
 #: Cross-parameter rules: (parameters involved, check(params) -> message or None).
 def _rule_bl(p):
     if "deadzone.b_l" in p and p["deadzone.b_l"] >= 0:
@@ -497,6 +524,8 @@ def _rule_disturbance(p):
     if lengths[0] == 0:
         return "disturbance.amplitudes", "must have at least one term (amplitude 0 for none)"
     n = p.get("n", 3)
+    if p.get("disturbance.source") == "plant":
+        return None    # the terms are not used: their channels need not fit this n
     for j, channel in enumerate(p["disturbance.channels"]):
         error = _channel_error(j, channel, n)
         if error is not None:
@@ -522,6 +551,8 @@ def _rule_harmonic(p):
         return names[1], (f"must have as many entries as predictor.harmonic_frequencies "
                           f"({len(frequencies)}), got {len(channels)}")
     n = p.get("n", 3)
+    if not _sized_for_method("predictor.harmonic_channels", p):
+        n = math.inf   # another method's: the channels need not fit this n
     seen = set()
     for j, (w, channel) in enumerate(zip(frequencies, channels)):
         if not (math.isfinite(w) and w >= 0):
@@ -538,20 +569,40 @@ def _rule_harmonic(p):
 def _rule_choices(p):
     if "method" in p and p["method"] not in method_names():
         return "method", f"unknown method {p['method']!r}; known: {list(method_names())}"
-    if "plant" in p and p["plant"] not in plant_names():
-        return "plant", f"unknown plant {p['plant']!r}; known: {list(plant_names())}"
-    if "plant" in p and "n" in p and p["plant"] in plant_names() and p["n"] != 3:
-        return "n", f"plant {p['plant']!r} has order 3, got n = {p['n']}"
+    return _rule_plant_order(p)
+
+
+def _plant_of(p):
+    """The nominal plant ``p["plant"]`` names (cached), or None when unset or unresolved."""
+    if "plant" not in p:
+        return None
+    try:
+        return nominal_plant(p["plant"])
+    except PlantReferenceError:
+        return None
+
+
+def _rule_plant_order(p):
+    """``plant`` resolves to a plant, and its order is ``n``."""
+    if "plant" not in p:
+        return None
+    try:
+        plant = nominal_plant(p["plant"])
+    except PlantReferenceError as exc:
+        return "plant", exc.reason
+    if "n" in p and p["n"] != plant.n:
+        return "n", (f"plant {p['plant']!r} has order {plant.n}, got n = {p['n']} "
+                     f"(set n: {plant.n})")
     return None
 
 
 def _rule_plant_coefficients(p):
-    """The coefficients' number and range for the named plant (empty: its nominal ones)."""
-    values = p.get("plant_coefficients")
-    if not values or p.get("plant") not in plant_names():
+    """The coefficients' number and range the plant declares (empty: its nominal ones)."""
+    values, plant = p.get("plant_coefficients"), _plant_of(p)
+    if not values or plant is None:
         return None
     try:
-        check_coefficients(p["plant"], values)
+        check_coefficients(plant.coefficients, values, p["plant"])
     except ValueError as exc:
         return "plant_coefficients", str(exc).split(": ", 1)[1]
     return None
@@ -604,7 +655,7 @@ def _rule_predictor(p):
             return "predictor.regressor_mask", ("applies to the generic basis only "
                                                 "(predictor.basis: declared takes the plant's "
                                                 "own regressors); set it to [-1]")
-        if p.get("plant") in plant_names() and make_plant(p["plant"]).basis is None:
+        if _plant_of(p) is not None and _plant_of(p).basis is None:
             return "predictor.basis", (f"declared: plant {p['plant']!r} declares no regressor "
                                        "functions")
     if p.get("predictor.disturbance_model") == "ar" and all(
@@ -726,8 +777,14 @@ def validate(params: dict, extra_rules=()) -> dict:
     n = out.get("n")
     if n is not None:
         _check_one(SPEC_BY_NAME["n"], n, None)
+        if "plant" in out:
+            # n and the plant agree before the arrays are sized by n.
+            _check_one(SPEC_BY_NAME["plant"], out["plant"], None)
+            broken = _rule_plant_order(out)
+            if broken:
+                raise ConfigError(*broken)
     for name, value in out.items():
-        _check_one(SPEC_BY_NAME[name], value, n)
+        _check_one(SPEC_BY_NAME[name], value, n if _sized_for_method(name, out) else None)
     for rule in RULES + tuple(extra_rules):
         broken = rule(out)
         if broken:

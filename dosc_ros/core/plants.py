@@ -9,11 +9,42 @@ also reports the lumped terms the disturbance observers should follow.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 
 from .basis import RegressorBasis
+
+
+@dataclass(frozen=True)
+class Coefficient:
+    """One coefficient a plant's factory takes (the ``plant_coefficients`` parameter).
+
+    Attributes
+    ----------
+    name : str
+    nominal : float
+        The value the plant has when none is given.
+    above : float or None
+        Admissible values are ``> above`` (the robot's constants: ``> 0``); None: any
+        finite value.
+    """
+
+    name: str
+    nominal: float
+    above: float | None = None
+
+    def error(self, value) -> str | None:
+        """Why ``value`` is not admissible, or None."""
+        if not math.isfinite(value):
+            return f"{self.name} must be finite, got {value!r}"
+        if self.above is not None and not value > self.above:
+            return f"{self.name} must be > {self.above:g}, got {value!r}"
+        return None
+
+
+_KEEP = object()   # StrictFeedbackPlant._copy: keep this attribute
 
 
 class StrictFeedbackPlant:
@@ -44,11 +75,20 @@ class StrictFeedbackPlant:
         step over the sample; m > 1 integrates the same sample in m equal steps, for a
         plant driven where it is stiff (Example 1's ``0.1 x1 x2 exp(-x3)`` below
         ``x3 ~ -8``, whose rate RK4 at 1 ms no longer integrates stably).
+    coefficients : sequence of Coefficient
+        The coefficients its factory takes as ``coefficients=`` (names, nominal values,
+        admissible ranges), in order; empty (the default): it takes none.
+    disturbance_known : bool
+        Whether ``d`` is the plant's true disturbance, so that :meth:`observer_truth` is
+        the ground truth of the observers. False for a plant whose disturbance is not
+        known (``d`` then only drives the simulation, or is None): its runs record no
+        truth (NaN, an empty cell, ``"truth": {"available": false}``), never zeros.
     """
 
     def __init__(self, f, d, b: float, x0, name: str = "generic",
                  open_loop_stable: bool = False, basis: RegressorBasis | None = None,
-                 substeps: int = 1):
+                 substeps: int = 1, coefficients: Sequence[Coefficient] = (),
+                 disturbance_known: bool = True):
         x0 = [float(v) for v in x0]
         n = len(x0)
         if n < 2:
@@ -68,21 +108,44 @@ class StrictFeedbackPlant:
         if int(substeps) != substeps or substeps < 1:
             raise ValueError(f"plant substeps must be an integer >= 1, got {substeps!r}")
         self.substeps = int(substeps)
+        self.coefficients = tuple(coefficients)
+        if not all(isinstance(c, Coefficient) for c in self.coefficients):
+            raise ValueError("plant coefficients must be Coefficient declarations")
+        self.disturbance_known = bool(disturbance_known)
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
         self._rk4 = _compile_plant_rk4(n)
 
+    def _copy(self, d=_KEEP, x0=None, substeps=None) -> "StrictFeedbackPlant":
+        return StrictFeedbackPlant(self._f, self._d if d is _KEEP else d, self.b,
+                                   self.x0 if x0 is None else x0, name=self.name,
+                                   open_loop_stable=self.open_loop_stable, basis=self.basis,
+                                   substeps=self.substeps if substeps is None else substeps,
+                                   coefficients=self.coefficients,
+                                   disturbance_known=self.disturbance_known)
+
     def with_disturbance(self, d) -> "StrictFeedbackPlant":
         """The same plant (``f``, ``b``, ``x0``, name) with the disturbance ``d`` instead."""
-        return StrictFeedbackPlant(self._f, d, self.b, self.x0, name=self.name,
-                                   open_loop_stable=self.open_loop_stable, basis=self.basis,
-                                   substeps=self.substeps)
+        return self._copy(d=d)
 
     def with_substeps(self, substeps: int) -> "StrictFeedbackPlant":
         """The same plant integrated in ``substeps`` RK4 steps per :meth:`step`."""
-        return StrictFeedbackPlant(self._f, self._d, self.b, self.x0, name=self.name,
-                                   open_loop_stable=self.open_loop_stable, basis=self.basis,
-                                   substeps=substeps)
+        return self._copy(substeps=substeps)
+
+    def with_x0(self, x0) -> "StrictFeedbackPlant":
+        """The same plant started from ``x0`` (of length n)."""
+        if len(list(x0)) != self.n:
+            raise ValueError(f"plant x0 has {len(list(x0))} entries, the plant's order is "
+                             f"{self.n}")
+        return self._copy(x0=x0)
+
+    @property
+    def truth_reason(self) -> str | None:
+        """Why the plant has no observer ground truth (one line), or None when it has."""
+        if self.disturbance_known:
+            return None
+        return (f"plant {self.name!r} declares its disturbance unknown "
+                "(disturbance_known=False): no ground truth for the observers")
 
     def f(self, x) -> list[float]:
         """The unknown nonlinearities ``f_1..f_n`` at state ``x``."""
@@ -288,6 +351,8 @@ def _example1_d(t: float) -> list[float]:
 #: ``f_3 = a6 x1 x2 exp(-x3) + a7 x3 cos(x1 x2)``.
 EXAMPLE1_COEFFICIENTS = {"a1": 1.0, "a2": 1.0, "a3": 1.0, "a4": 1.0, "a5": 1.0, "a6": 0.1,
                          "a7": 0.5}
+#: The same, as the plant declares them (any finite value).
+EXAMPLE1_DECLARED = tuple(Coefficient(k, v) for k, v in EXAMPLE1_COEFFICIENTS.items())
 
 
 def _example1_f_with(a) -> Callable:
@@ -326,14 +391,17 @@ def example1_plant(x0=(0.5, 0.0, 0.0), coefficients=None) -> StrictFeedbackPlant
     """
     f = _example1_f
     if coefficients is not None:
-        f = _example1_f_with(check_coefficients("example1", coefficients))
+        f = _example1_f_with(check_coefficients(EXAMPLE1_DECLARED, coefficients, "example1"))
     return StrictFeedbackPlant(f, _example1_d, 1.0, x0, name="example1",
-                               open_loop_stable=False, basis=EXAMPLE1_BASIS)
+                               open_loop_stable=False, basis=EXAMPLE1_BASIS,
+                               coefficients=EXAMPLE1_DECLARED)
 
 
 # --- Example 2: one-link robot ----------------------------------------------
 
 ROBOT_CONSTANTS = {"D": 1.0, "B": 1.0, "M": 1.0, "K_m": 10.0, "H": 0.5, "N": 10.0}
+#: The robot's constants as the plant declares them: physical constants, each > 0.
+ROBOT_DECLARED = tuple(Coefficient(k, v, above=0.0) for k, v in ROBOT_CONSTANTS.items())
 
 
 def _robot_terms(x, xp):
@@ -356,7 +424,7 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
     ``plant_coefficients`` parameter does); keyword constants override single ones.
     """
     if coefficients is not None:
-        given = check_coefficients("example2", coefficients)
+        given = check_coefficients(ROBOT_DECLARED, coefficients, "example2")
         constants = {**dict(zip(ROBOT_CONSTANTS, given)), **constants}
     unknown = set(constants) - set(ROBOT_CONSTANTS)
     if unknown:
@@ -379,51 +447,52 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
 
     name = "example2" if (w1, w2, w3) == (1.0, 2.0, 1.0) else "example2-shifted-disturbance"
     return StrictFeedbackPlant(f, d, 1.0 / (M * D), x0, name=name, open_loop_stable=True,
-                               basis=ROBOT_BASIS)
+                               basis=ROBOT_BASIS, coefficients=ROBOT_DECLARED)
 
 
-#: Plants by configuration name. A new plant is one entry: name -> factory(x0).
+def example2_shifted_plant(x0=(0.0, 0.0, 0.0), coefficients=None) -> StrictFeedbackPlant:
+    """Example 2 with its disturbance at other frequencies (0.37, 1.7, 2.9 rad/s)."""
+    return example2_plant(x0, disturbance_frequencies=(0.37, 1.7, 2.9),
+                          coefficients=coefficients)
+
+
+#: The built-in plants, by name. They are declared as entry points of the group
+#: ``dosc_ros.plants`` (setup.py) like any installed plant; this table is the fallback of a
+#: checkout that is not installed. A plant of one's own is named ``module:attribute`` or
+#: given an entry point (:mod:`dosc_ros.core.plant_registry`), not added here.
 PLANTS: dict[str, Callable[..., StrictFeedbackPlant]] = {
     "example1": example1_plant,
     "example2": example2_plant,
-    "example2-shifted-disturbance": lambda x0=(0.0, 0.0, 0.0), coefficients=None:
-        example2_plant(x0, disturbance_frequencies=(0.37, 1.7, 2.9),
-                       coefficients=coefficients),
-}
-
-#: The coefficients a plant's factory takes as ``coefficients=`` (the ``plant_coefficients``
-#: parameter), by plant name: coefficient name -> nominal value, in order. A plant without
-#: an entry takes none.
-PLANT_COEFFICIENTS: dict[str, dict[str, float]] = {
-    "example1": EXAMPLE1_COEFFICIENTS,
-    "example2": ROBOT_CONSTANTS,
-    "example2-shifted-disturbance": ROBOT_CONSTANTS,
+    "example2-shifted-disturbance": example2_shifted_plant,
 }
 
 
-def check_coefficients(name: str, coefficients) -> list[float]:
-    """``coefficients`` of plant ``name`` as floats, or ValueError naming what is wrong.
+def check_coefficients(declared: Sequence[Coefficient], coefficients,
+                       plant: str = "the plant") -> list[float]:
+    """``coefficients`` as floats, checked against a plant's ``declared`` ones.
 
-    Their number must match :data:`PLANT_COEFFICIENTS` and each must be finite; the
-    robot's constants (Example 2) must also be > 0.
+    Raises
+    ------
+    ValueError
+        ``plant_coefficients: ...`` naming the plant and what is wrong: a plant that takes
+        none, the wrong number, or a value outside a coefficient's admissible range.
     """
-    nominal = PLANT_COEFFICIENTS.get(name)
     values = [float(v) for v in coefficients]
-    if nominal is None:
-        raise ValueError(f"plant_coefficients: plant {name!r} takes no coefficients")
-    if len(values) != len(nominal):
-        raise ValueError(f"plant_coefficients: plant {name!r} takes {len(nominal)} "
-                         f"({', '.join(nominal)}), got {len(values)}")
-    for key, value in zip(nominal, values):
-        if not math.isfinite(value):
-            raise ValueError(f"plant_coefficients: {key} must be finite, got {value!r}")
-        if nominal is ROBOT_CONSTANTS and not value > 0:
-            raise ValueError(f"plant_coefficients: {key} must be > 0, got {value!r}")
+    if not declared:
+        raise ValueError(f"plant_coefficients: plant {plant!r} takes no coefficients")
+    if len(values) != len(declared):
+        raise ValueError(f"plant_coefficients: plant {plant!r} takes {len(declared)} "
+                         f"({', '.join(c.name for c in declared)}), got {len(values)}")
+    for coefficient, value in zip(declared, values):
+        error = coefficient.error(value)
+        if error is not None:
+            raise ValueError(f"plant_coefficients: {error}")
     return values
 
 
 def make_plant(name: str, x0=None, coefficients=None) -> StrictFeedbackPlant:
-    """Build a registered plant by name, optionally with its own ``x0`` and coefficients.
+    """Build a built-in plant by name (:data:`PLANTS`), optionally with its own ``x0`` and
+    coefficients; :func:`dosc_ros.core.plant_registry.make_plant` takes any reference.
 
     ``coefficients`` empty or None keeps the plant's nominal ones.
     """

@@ -45,7 +45,7 @@ from .forecaster import ARForecaster
 from .harmonic import HarmonicForecaster, frequencies_by_channel
 from .lumped_observer import LumpedObserver
 from .parameters import ConfigError
-from .plants import PLANTS, make_plant
+from .plant_registry import PlantReferenceError, nominal_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -1075,7 +1075,11 @@ def check_identification_allowed(params: dict) -> None:
                           "set predictor.plant_open_loop_stable: true only for a plant that is "
                           "stable with u = 0")
     name = params.get("plant")
-    if name in PLANTS and not make_plant(name).open_loop_stable:
+    try:
+        declared_stable = name is None or nominal_plant(name).open_loop_stable
+    except PlantReferenceError:
+        declared_stable = True     # the plant rule reports the reference itself
+    if not declared_stable:
         raise ConfigError("predictor.identification",
                           f"plant {name!r} is registered as not open-loop stable, so the "
                           "identification phase is refused (the configuration's "

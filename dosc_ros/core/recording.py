@@ -450,22 +450,24 @@ def write_atomically(path, write) -> Path:
 
 def write_csv(path, columns, data) -> None:
     """Write ``columns`` then the rows of ``data`` (an array, or ``(start, block)`` pairs
-    as :meth:`ChunkedRows.blocks` yields them), atomically."""
+    as :meth:`ChunkedRows.blocks` yields them), atomically; NaN is an empty cell."""
     def write(stream):
         writer = csv.writer(stream)
         writer.writerow(columns)
         blocks = [(0, data)] if isinstance(data, np.ndarray) else data
         for _, block in blocks:
-            writer.writerows([repr(float(v)) for v in row] for row in block.tolist())
+            # NaN (no value: an absent truth, a row never written) is an empty cell.
+            writer.writerows([repr(v) if v == v else "" for v in row]
+                             for row in block.tolist())
     write_atomically(path, write)
 
 
 def read_csv(path) -> tuple[list[str], np.ndarray]:
-    """Read a trajectory CSV back: (header, rows)."""
+    """Read a trajectory CSV back: (header, rows); an empty cell is NaN."""
     with open(path, newline="", encoding="utf-8") as stream:
         reader = csv.reader(stream)
         header = next(reader)
-        rows = [[float(v) for v in row] for row in reader]
+        rows = [[float(v) if v else math.nan for v in row] for row in reader]
     return header, np.array(rows, dtype=float).reshape(-1, len(header))
 
 

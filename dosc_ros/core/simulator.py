@@ -18,6 +18,7 @@ import numpy as np
 from .actuator import Actuator
 from .builders import (make_controller_from_params, make_deadzone_from_params,
                        make_delay_from_params, make_plant_from_params)
+from .plant_registry import PlantReferenceError, nominal_plant
 from .recording import Trajectory, trajectory_metrics
 
 
@@ -103,6 +104,12 @@ class Loop:
         state_is_finite, truth_of, append = (controller.state_is_finite, plant.observer_truth,
                                              traj.append)
         step, reference, deadzone, bound = plant.step, self.reference, self.deadzone, self.bound
+        if not plant.disturbance_known:
+            # No ground truth: the record's Dtrue columns stay NaN, never zeros.
+            absent = [math.nan] * n
+
+            def truth_of(t, x, v, u, deadzone):
+                return absent
         isfinite = math.isfinite
         # A controller that takes the applied torque (the predictor's "measured") is given
         # what the plant integrates, as the ROS controller node reads it off plant/state.
@@ -161,6 +168,8 @@ class Loop:
                            diagnosis, k, wall)
         if interrupted:
             result.extras["interrupted"] = True
+        if not plant.disturbance_known:
+            result.extras["truth_reason"] = plant.truth_reason
         return result
 
 
@@ -189,9 +198,25 @@ def summarise(result: RunResult, params: dict, **fields) -> dict:
         "realtime_factor": (result.steps * params["dt"] / result.wall_s
                             if result.wall_s > 0 else None),
         **metrics,
+        "truth": truth_summary(result.extras["truth_reason"] if "truth_reason" in result.extras
+                               else _plant_truth_reason(params)),
     }
     summary.update(fields)
     return summary
+
+
+def _plant_truth_reason(params: dict) -> str | None:
+    """Why the plant ``params`` names has no ground truth (None: it has, or it is not a
+    plant this core builds, whose record says for itself)."""
+    try:
+        return nominal_plant(params["plant"]).truth_reason
+    except (KeyError, PlantReferenceError):
+        return None
+
+
+def truth_summary(reason: str | None) -> dict:
+    """``summary.json``'s ``truth``: ``{"available": true}``, or false with the reason."""
+    return {"available": True} if reason is None else {"available": False, "reason": reason}
 
 
 def as_array(values) -> np.ndarray:
