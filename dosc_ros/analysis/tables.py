@@ -54,13 +54,16 @@ def grid(outcomes) -> tuple[list[str], list[str], dict]:
     return methods, columns, cells
 
 
-def table_header_lines(example: int, criterion: TrackingCriterion, escape: float | None,
-                       duration: float, dt: float, bound: float = 1e3) -> list[str]:
-    """What the table's numbers mean: the example, run length, criterion and escape time."""
-    return [f"Example {example}: rms_error_last10s (or the divergence time) and the verdict "
+def table_header_lines(example: int | str, criterion: TrackingCriterion,
+                       escape: float | None, duration: float, dt: float,
+                       bound: float = 1e3) -> list[str]:
+    """What the table's numbers mean: the example (its number, or a label such as
+    ``plant my_module:my_arm``), run length, criterion and escape time."""
+    subject = example if isinstance(example, str) else f"Example {example}"
+    return [f"{subject}: rms_error_last10s (or the divergence time) and the verdict "
             f"of each run; duration {duration:g} s, dt {dt * 1000:g} ms.",
             f"Criterion: {criterion.describe()}.",
-            describe_escape(f"Example {example}", escape, bound) + "."]
+            describe_escape(subject, escape, bound) + "."]
 
 
 def markdown_table(outcomes) -> str:

@@ -100,7 +100,7 @@ def main(args) -> int:
     config, criterion = settings["config"], settings["criterion"]
     out_dir = make_out_dir(settings["out"])
     escape = escape_time_of_config(config)
-    print(describe_escape(f"Example {args.example}", escape, settings["bound"]))
+    print(describe_escape(settings["label"], escape, settings["bound"]))
     print(f"Criterion: {criterion.describe()}; {settings['duration']:g} s runs, "
           f"dt {settings['dt'] * 1e3:g} ms", flush=True)
     tasks = [MarginTask(args.example, settings["params"], method, criterion,
@@ -109,9 +109,9 @@ def main(args) -> int:
              for method in settings["methods"]]
     with engine_errors():
         results = search_margins(tasks, jobs=settings["jobs"], scheduler=settings["scheduler"],
-                                 label=f"margin example {args.example}")
-    lines = [f"Example {args.example} delay margins",
-             describe_escape(f"Example {args.example}", escape, settings["bound"]),
+                                 label=f"margin {settings['label']}")
+    lines = [f"{settings['label']} delay margins",
+             describe_escape(settings["label"], escape, settings["bound"]),
              f"Criterion: {criterion.describe()}; {settings['duration']:g} s runs, "
              f"dt {settings['dt'] * 1e3:g} ms; bisection to {resolution:g} s from "
              f"{start:g} s, up to {max_tau:g} s.", ""]

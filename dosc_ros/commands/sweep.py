@@ -82,8 +82,9 @@ def parse_jobs(value: int | None) -> int:
 
 def add_common_arguments(parser, out_root: str) -> None:
     """Arguments shared by sweep and margin."""
-    parser.add_argument("--example", type=int, choices=(1, 2), required=True,
-                        help="the paper's example (its config/exampleN.yaml)")
+    parser.add_argument("--example", type=int, choices=(1, 2), default=None,
+                        help="the paper's example (its config/exampleN.yaml); optional with "
+                             "--config")
     parser.add_argument("--methods", type=str, default=DEFAULT_METHODS,
                         help=f"comma-separated registered methods (default {DEFAULT_METHODS})")
     parser.add_argument("--duration", type=str, default="30",
@@ -98,7 +99,8 @@ def add_common_arguments(parser, out_root: str) -> None:
     parser.add_argument("--config", type=str, default=None,
                         help="a ROS 2 params file replacing config/exampleN.yaml")
     parser.add_argument("--out", type=str, default=None,
-                        help=f"output folder (default {out_root}/example<N>)")
+                        help=f"output folder (default {out_root}/example<N>, or "
+                             f"{out_root}/<plant> with --config alone)")
     parser.set_defaults(out_root=out_root)
 
 
@@ -110,6 +112,8 @@ def resolve_common(args) -> dict:
 
     if args.config is not None and not Path(args.config).is_file():
         raise CommandLineError(f"--config: cannot read {args.config!r}: no such file")
+    if args.example is None and args.config is None:
+        raise CommandLineError("give --example 1|2 or --config FILE")
     config = config_for_example(args.example, args.config)
     methods = parse_methods(args.methods)
     duration = parse_positive(args.duration, "--duration")
@@ -121,7 +125,19 @@ def resolve_common(args) -> dict:
             "duration": duration or base["duration"], "dt": dt,
             "criterion": criterion, "jobs": parse_jobs(args.jobs),
             "bound": base["divergence_bound"],
-            "out": args.out or f"{args.out_root}/example{args.example}"}
+            "label": subject_label(args.example, base["plant"]),
+            "out": args.out or f"{args.out_root}/" + (f"example{args.example}" if args.example
+                                                      else _folder_name(base["plant"]))}
+
+
+def subject_label(example: int | None, plant: str) -> str:
+    """What a sweep or margin is of: ``Example N``, or ``plant <reference>`` (--config alone)."""
+    return f"Example {example}" if example else f"plant {plant}"
+
+
+def _folder_name(plant: str) -> str:
+    """A plant reference as one folder name (``my_module:my_arm`` -> ``my_module-my_arm``)."""
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in plant)
 
 
 def own_constant_delay(config: str) -> float | None:
@@ -152,7 +168,7 @@ def main(args) -> int:
     config, criterion = settings["config"], settings["criterion"]
     out_dir = make_out_dir(settings["out"])
     escape = escape_time_of_config(config)
-    print(describe_escape(f"Example {args.example}", escape, settings["bound"]))
+    print(describe_escape(settings["label"], escape, settings["bound"]))
     grid_taus: list[float | None] = list(taus)
     if args.own_delay:
         own = own_constant_delay(config)
@@ -170,10 +186,10 @@ def main(args) -> int:
           f"{settings['duration']:g} s each, on {where}", flush=True)
     with engine_errors():
         outcomes = run_many(specs, jobs=settings["jobs"], scheduler=settings["scheduler"],
-                            label=f"sweep example {args.example}")
+                            label=f"sweep {settings['label']}")
     for outcome in outcomes:
         outcome["verdict"] = criterion.verdict(outcome, escape)
-    header = table_header_lines(args.example, criterion, escape, settings["duration"],
+    header = table_header_lines(settings["label"], criterion, escape, settings["duration"],
                                 settings["dt"], settings["bound"])
     # Each file whole, signals deferred until they are, a full disk told in one line.
     with SignalGuard("dosc-ros sweep") as writing, output_errors(out_dir):
@@ -181,7 +197,7 @@ def main(args) -> int:
         write_table_csv(out_dir / "table.csv", outcomes)
         write_runs_csv(out_dir / "runs.csv", outcomes)
         draw_error_vs_tau(out_dir / "error_vs_tau.png", outcomes, criterion, escape,
-                          title=f"Example {args.example}: tracking error against the delay")
+                          title=f"{settings['label']}: tracking error against the delay")
     print(f"Criterion: {criterion.describe()}")
     print(markdown_table(outcomes))
     for line in verdict_legend(criterion):

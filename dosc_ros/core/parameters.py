@@ -429,9 +429,9 @@ def _check_one(spec: ParamSpec, value, n: int | None):
 
 
 #: Which family of n-sized arrays each method reads (the paper's k, h, g, Lambda, sigma, p,
-#: l, eps; ``predictor.*``; ``pade.*``). A method's arrays are sized by n for that method
-#: only: a user of order n != 3 gives the arrays of the method they run, and the other
-#: methods' keep their (n = 3) defaults unread. A method not listed has every array checked.
+#: l, eps; ``predictor.*``; ``pade.*``). Another method's array left at its (n = 3) default
+#: is not read, so it need not fit n: a user of order n != 3 gives the arrays of the method
+#: they run. Every array given is checked; a method not listed has every array checked.
 _METHOD_ARRAYS = {"paper": "paper", "no-compensation": "paper", "no-observer": "paper",
                   "predictor": "predictor", "predictor-true-f": "predictor", "pade": "pade"}
 _PAPER_ARRAYS = ("k", "h", "g", "Lambda", "sigma", "p", "l", "eps")
@@ -445,9 +445,12 @@ def _array_family(name: str) -> str | None:
 
 
 def _sized_for_method(name: str, p: dict) -> bool:
-    """Whether ``name``'s length is checked against n for the method of ``p``."""
+    """Whether ``name``'s length is checked against n for the method of ``p`` (False only
+    for another method's array at its default)."""
     family, wanted = _array_family(name), _METHOD_ARRAYS.get(p.get("method"))
-    return family is None or wanted is None or family == wanted
+    value = p.get(name)
+    return family is None or wanted is None or family == wanted or \
+        not isinstance(value, (list, tuple)) or list(value) != SPEC_BY_NAME[name].default
 
 
 #: Cross-parameter rules: (parameters involved, check(params) -> message or None).
@@ -524,8 +527,9 @@ def _rule_disturbance(p):
     if lengths[0] == 0:
         return "disturbance.amplitudes", "must have at least one term (amplitude 0 for none)"
     n = p.get("n", 3)
-    if p.get("disturbance.source") == "plant":
-        return None    # the terms are not used: their channels need not fit this n
+    if p.get("disturbance.source") == "plant" and \
+            list(p["disturbance.channels"]) == SPEC_BY_NAME["disturbance.channels"].default:
+        return None    # the unread default terms (n = 3): they need not fit another n
     for j, channel in enumerate(p["disturbance.channels"]):
         error = _channel_error(j, channel, n)
         if error is not None:
@@ -551,8 +555,10 @@ def _rule_harmonic(p):
         return names[1], (f"must have as many entries as predictor.harmonic_frequencies "
                           f"({len(frequencies)}), got {len(channels)}")
     n = p.get("n", 3)
-    if not _sized_for_method("predictor.harmonic_channels", p):
-        n = math.inf   # another method's: the channels need not fit this n
+    unread = _array_family(names[1]) != _METHOD_ARRAYS.get(p.get("method"), "predictor") or \
+        p.get("predictor.disturbance_model", "harmonic") != "harmonic"
+    if unread and channels == SPEC_BY_NAME[names[1]].default:
+        n = math.inf   # the unread default terms (n = 3): they need not fit another n
     seen = set()
     for j, (w, channel) in enumerate(zip(frequencies, channels)):
         if not (math.isfinite(w) and w >= 0):
