@@ -1040,9 +1040,11 @@ def predictor_settings_from_params(params: dict) -> PredictorSettings:
         ar_backtest_origins=params[p + "ar_backtest_origins"],
         ar_lag_correction=params[p + "ar_lag_correction"],
         ar_blend_time=params[p + "ar_blend_time"],
+        # Read only by the harmonic model (the n = 3 default terms need not fit another n).
         harmonic_frequencies=frequencies_by_channel(params[p + "harmonic_frequencies"],
                                                     params[p + "harmonic_channels"],
-                                                    len(params[p + "k"])),
+                                                    len(params[p + "k"]))
+        if params[p + "disturbance_model"] == "harmonic" else (),
         harmonic_forgetting_time=params[p + "harmonic_forgetting_time"],
         harmonic_ridge=params[p + "harmonic_ridge"],
         harmonic_gate=params[p + "harmonic_gate"],

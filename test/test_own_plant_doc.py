@@ -1,0 +1,68 @@
+"""docs/own-plant.md, section 1, run as written: its commands on a copy of examples/, and
+the figures its table quotes for them."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "own-plant.md"
+
+
+def section_one() -> str:
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index("## 1. A Python plant of your own (any order)")
+    end = text.find("\n## ", start + 1)
+    return text[start:] if end < 0 else text[start:end]
+
+
+def command_lines() -> list[str]:
+    """The lines of section 1's first ``sh`` block."""
+    block = re.search(r"```sh\n(.*?)```", section_one(), re.S)
+    assert block, "section 1 has no sh block"
+    return [line.strip() for line in block.group(1).splitlines() if line.strip()]
+
+
+def test_the_section_names_only_files_that_exist():
+    for name in re.findall(r"\(\.\./(examples/[^)]+)\)", section_one()):
+        assert (REPO / name).is_file(), name
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_the_commands_of_section_one_run_as_written(ros_domain, tmp_path):
+    pytest.importorskip("rclpy")
+    shutil.copytree(REPO / "examples", tmp_path / "examples")
+    cwd = tmp_path
+    lines = command_lines()
+    assert lines[0] == "cd examples" and all(line.startswith("dosc-ros ") for line in lines[1:])
+    for line in lines:
+        words = shlex.split(line)
+        if words[0] == "cd":
+            cwd = cwd / words[1]
+            continue
+        done = subprocess.run([sys.executable, "-m", "dosc_ros.cli", *words[1:]], cwd=cwd,
+                              capture_output=True, text=True, timeout=540)
+        assert done.returncode == 0, f"{line}\n{done.stderr}"
+    results = cwd / "results" / "arm4"
+    # The table of section 1 quotes these two runs.
+    table = section_one()
+    for folder, method in (("paper", "`paper`"), ("predictor", "`predictor`")):
+        summary = json.loads((results / folder / "summary.json").read_text())
+        row = next(line for line in table.splitlines() if line.startswith(f"| {method} ("))
+        quoted = float(row.split("|")[2])
+        assert summary["finished"] and f"{summary['rms_error_last10s']:.3g}" == f"{quoted:.3g}"
+    run = json.loads((results / "run" / "summary.json").read_text())
+    assert run["mode"] == "lockstep" and run["finished"]
+    assert (results / "sweep" / "table.md").read_text().startswith(
+        "plant my_plant4:flexible_arm: rms_error_last10s")
+    assert json.loads((results / "margin" / "margin.json").read_text())["margins"]
+    assert (results / "study" / "study.md").is_file()
