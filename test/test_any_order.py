@@ -11,6 +11,7 @@ rms of y - y_d over the last 10 s <= 0.05.
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -207,11 +208,11 @@ def test_a_study_of_an_order_4_plant_perturbs_its_declared_coefficients(tmp_path
         "high: 0.1, mode: relative}\n", encoding="utf-8")
     done = command("study", "study.yaml", "--jobs", "2", "--out", "study", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    rows = [json.loads(line) for line in
-            (tmp_path / "study" / "runs.jsonl").read_text().splitlines()]
-    assert len(rows) == 2
-    assert "plant_coefficients[c]" in rows[0] or "plant_coefficients[c]" in json.dumps(rows[0])
-    sys.modules.pop("my_plant4", None)
+    with open(tmp_path / "study" / "results.csv", newline="", encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 2 and all(row["finished"] == "True" for row in rows)
+    drawn = [float(row["plant_coefficients[c]"]) for row in rows]   # by its declared name
+    assert all(0.9 <= c <= 1.1 for c in drawn) and drawn[0] != drawn[1]
 
 
 @pytest.mark.slow

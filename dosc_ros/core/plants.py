@@ -204,7 +204,9 @@ class StrictFeedbackPlant:
         ``f_i(x) + d_i(t)`` for ``i < n``; for ``i = n`` also the input terms the
         controller does not model: ``(b - 1) u + D(v) - m v``, where ``u`` is the
         applied (delayed) torque and ``v`` the current command (with b = 1, as
-        in both examples, this is the spec's ``D(v) - m v``).
+        in both examples, this is the spec's ``D(v) - m v``). With ``disturbance_known``
+        False these values are not the truth (its ``d`` is not the plant's): a record of its
+        runs shows none (:attr:`truth_reason`).
         """
         f = self._f(x)
         d = self._d(t)
