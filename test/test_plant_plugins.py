@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -269,3 +270,18 @@ class _NoDeadZone:
     def __call__(self, v):
         return v
 
+
+
+def test_the_readmes_module_is_a_plant_by_module_attribute(tmp_path, monkeypatch):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    source = readme.split("```python\n# my_module.py\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "my_module.py").write_text(source, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        params = validate({**defaults(), "plant": "my_module:my_arm", "x0": [0.1, 0.0, 0.0],
+                           "duration": 0.1})
+        plant = make_plant(params["plant"], params["x0"])
+        assert plant.name == "my-arm" and plant.n == 3 and plant.b == 2.0
+        assert simulate(params).steps == 100
+    finally:
+        sys.modules.pop("my_module", None)

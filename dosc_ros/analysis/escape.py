@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 
 from ..core.components import make_plant_from_params
 from ..core.config import load_suite_params
-from ..core.plants import open_loop_escape_time
+from ..core.open_loop import open_loop_escape_time
 
 
 @lru_cache(maxsize=None)

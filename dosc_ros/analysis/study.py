@@ -51,7 +51,7 @@ from ..core.config import example_config_path, load_suite_params
 from ..core.methods import METHODS
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.plant_registry import declared_coefficients
-from ..core.plants import open_loop_escape_time
+from ..core.open_loop import open_loop_escape_time
 from ..core.simulator import Loop, simulate, summarise
 from .criterion import TrackingCriterion
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 from .deadzone import DeadZone
 from .delay import ConstantDelay, SinusoidalDelay
 from .plant_registry import make_plant
-from .plants import SinusoidDisturbance
+from .disturbance import SinusoidDisturbance
 from .reference import SinusoidReference
 
 

@@ -12,9 +12,10 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import numpy as np
 
 from .basis import RegressorBasis
+from .disturbance import SinusoidDisturbance  # noqa: F401 - re-exported (its home was here)
+from .open_loop import open_loop_escape_time  # noqa: F401 - re-exported (its home was here)
 
 
 @dataclass(frozen=True)
@@ -281,56 +282,6 @@ def _compile_plant_rk4(n: int) -> Callable:
     return namespace["rk4"]
 
 
-class SinusoidDisturbance:
-    """``d_i(t) = sum of a_k sin(w_k t + phi_k)`` over the terms ``k`` of channel ``i``.
-
-    Parameters
-    ----------
-    n : int
-        Number of channels (the plant order), >= 1.
-    amplitudes, frequencies, phases : sequence of float
-        ``a_k``, ``w_k`` (rad/s), ``phi_k`` (rad) of each term, equal lengths, finite.
-    channels : sequence of int
-        The channel ``i`` (1-based, ``1 <= i <= n``) each term adds to; a channel
-        without a term is 0.
-
-    Raises
-    ------
-    ValueError
-        Naming the argument that is out of range or of the wrong length.
-    """
-
-    returns_float_list = True
-
-    def __init__(self, n: int, amplitudes, frequencies, phases, channels):
-        if n < 1:
-            raise ValueError(f"SinusoidDisturbance: n must be >= 1, got {n}")
-        columns = {"amplitudes": list(amplitudes), "frequencies": list(frequencies),
-                   "phases": list(phases), "channels": list(channels)}
-        size = len(columns["amplitudes"])
-        for name, values in columns.items():
-            if len(values) != size:
-                raise ValueError(f"SinusoidDisturbance: {name} has {len(values)} entries, "
-                                 f"amplitudes has {size}")
-            for value in values:
-                if not math.isfinite(float(value)):
-                    raise ValueError(f"SinusoidDisturbance: {name} must be finite, "
-                                     f"got {value!r}")
-        for value in columns["channels"]:
-            if float(value) != int(value) or not 1 <= int(value) <= n:
-                raise ValueError(f"SinusoidDisturbance: channels must be integers in 1..{n}, "
-                                 f"got {value!r}")
-        self.n = n
-        self.terms = [[(float(a), float(w), float(p))
-                       for a, w, p, c in zip(*columns.values()) if int(c) == i + 1]
-                      for i in range(n)]
-
-    def __call__(self, t: float) -> list[float]:
-        sin = math.sin
-        return [sum(a * sin(w * t + p) for a, w, p in channel) if channel else 0.0
-                for channel in self.terms]
-
-
 # --- Example 1: third-order numerical system -------------------------------
 # [reading] f_1 = -x1 - sin x1; f_2 = x1^2 + x1 x2 + x2 cos x1 ("X7" read as x1^2);
 # f_3 = 0.1 x1 x2 exp(-x3) + 0.5 x3 cos(x1 x2) (the exponent is garbled in the OCR).
@@ -502,67 +453,3 @@ def make_plant(name: str, x0=None, coefficients=None) -> StrictFeedbackPlant:
         raise ValueError(f"plant: unknown plant {name!r}; known: {sorted(PLANTS)}")
     options = {"coefficients": list(coefficients)} if coefficients else {}
     return PLANTS[name](**options) if x0 is None else PLANTS[name](tuple(x0), **options)
-
-
-def open_loop_escape_time(plant: StrictFeedbackPlant, bound: float = 1e3,
-                          horizon: float = 100.0) -> float | None:
-    """First time ``max_i |x_i|`` exceeds ``bound`` with ``u = 0`` from ``x0``.
-
-    Before the first command arrives (``t < tau`` for a constant delay) the
-    actuator applies nothing, so the plant runs open loop: a constant delay
-    at or beyond this time lets the state pass ``bound`` whatever any causal
-    controller does. Pass the simulator's ``divergence_bound`` as ``bound`` to
-    get the time at which a run is declared diverged; ``bound = inf`` gives
-    the finite escape (blow-up) time itself.
-
-    Parameters
-    ----------
-    plant : StrictFeedbackPlant
-    bound : float
-        Threshold on ``max_i |x_i|``, > 0 (may be ``inf``).
-    horizon : float
-        How far to look, > 0 (s).
-
-    Returns
-    -------
-    float or None
-        The time, or None if the state stays within ``bound`` up to ``horizon``.
-
-    Notes
-    -----
-    scipy's adaptive integrator with an event locates the crossing
-    independently of the controller's sample period. A solution that blows
-    up makes the integrator fail (step size underflow, overflow or a
-    non-finite state) before reaching ``bound``: that is an escape too, at
-    the last time the integrator reached.
-    """
-    from scipy.integrate import solve_ivp
-
-    if not bound > 0:
-        raise ValueError(f"open_loop_escape_time: bound must be > 0, got {bound!r}")
-    if not (math.isfinite(horizon) and horizon > 0):
-        raise ValueError(f"open_loop_escape_time: horizon must be finite and > 0, "
-                         f"got {horizon!r}")
-    reached = [0.0]
-
-    def rhs(t, x):
-        reached[0] = max(reached[0], float(t))
-        return plant.rhs(t, x, 0.0)
-
-    def escape(t, x):
-        return bound - float(np.max(np.abs(x)))
-    escape.terminal = True
-    events = escape if math.isfinite(bound) else None
-    try:
-        with np.errstate(over="ignore", invalid="ignore"):
-            sol = solve_ivp(rhs, (0.0, horizon), plant.x0, events=events, rtol=1e-9,
-                            atol=1e-9, max_step=0.05)
-    except (OverflowError, FloatingPointError):
-        # The state overflowed inside a step: it escaped by the time reached.
-        return reached[0]
-    if events is not None and sol.t_events[0].size:
-        return float(sol.t_events[0][0])
-    if sol.status == -1 or not np.all(np.isfinite(sol.y[:, -1])):
-        # Integration failed short of the horizon: the solution blows up there.
-        return float(sol.t[-1])
-    return None
