@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -28,71 +29,35 @@ from dosc_ros.core.simulator import simulate, summarise
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
-CHAIN_MODULE = '''
-import math
-
-from dosc_ros.core.basis import RegressorBasis
-from dosc_ros.core.plants import StrictFeedbackPlant
-
-
-def chain(n, x0=None):
-    def f(x):
-        return [-x[0]] + [0.1 * math.sin(x[i - 1]) - x[i] for i in range(1, n)]
-
-    def d(t):
-        return [0.1 * math.sin(t + i) for i in range(n)]
-
-    def terms(x, xp):
-        return [[x[0]]] + [[x[i], xp.sin(x[i - 1])] for i in range(1, n)]
-
-    names = [["x1"]] + [[f"x{i + 1}", f"sin x{i}"] for i in range(1, n)]
-    return StrictFeedbackPlant(f, d, 1.0, x0 or [0.5] + [0.0] * (n - 1), name=f"chain{n}",
-                               basis=RegressorBasis(names, terms))
-
-
-def chain2(x0=None):
-    return chain(2, x0)
-
-
-def chain4(x0=None):
-    return chain(4, x0)
-
-
-def chain6(x0=None):
-    return chain(6, x0)
-'''
-
-
-def chain_params(n: int, k: float = 5.0, eps: float = 0.05) -> dict:
-    """The chain of order n, every per-step array of length n (n - 1 for g, eps)."""
-    return {"n": n, "plant": f"chain_plants:chain{n}", "x0": [0.5] + [0.0] * (n - 1),
-            "tau.offset": 0.02, "omega_init": "alpha", "k": [k] * n, "h": [2.0] * n,
-            "g": [1.0] * (n - 1), "Lambda": [0.01] * n, "sigma": [5.0] * n, "p": [8.0] * n,
-            "l": [20.0] * n, "eps": [eps] * (n - 1), "predictor.basis": "declared",
-            "predictor.k": [3.0] * n, "predictor.eps": [0.02] * (n - 1)}
-
-
 #: The Padé comparator's arrays at n = 4.
 PADE4 = {"pade.k": [5.0] * 4, "pade.Lambda": [0.01] * 4, "pade.sigma": [5.0] * 4,
          "pade.c": [8.0] * 4, "pade.l": [20.0] * 4, "pade.beta": [0.05] * 3}
 
 
+def _chain_orders():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        import chain_orders
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    return chain_orders
+
+
+chain_orders = _chain_orders()
+#: examples/chain_orders.py: the chain's parameters at order n.
+chain_params = chain_orders.chain_params
+
+
 def write_params_file(path: Path, flat: dict) -> Path:
-    tree: dict = {}
-    for name, value in flat.items():
-        node = tree
-        *parents, leaf = name.split(".")
-        for parent in parents:
-            node = node.setdefault(parent, {})
-        node[leaf] = value
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": tree}}), encoding="utf-8")
+    path.write_text(yaml.safe_dump(chain_orders.as_params_file(flat)), encoding="utf-8")
     return path
 
 
 @pytest.fixture
 def chain_dir(tmp_path, monkeypatch):
-    """A folder holding the user's module, importable here and (as cwd) by the commands."""
-    (tmp_path / "chain_plants.py").write_text(CHAIN_MODULE, encoding="utf-8")
+    """A folder holding the user's module (examples/chain_plants.py), importable here and
+    (as cwd) by the commands."""
+    shutil.copy(EXAMPLES / "chain_plants.py", tmp_path / "chain_plants.py")
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     yield tmp_path

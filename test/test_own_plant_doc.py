@@ -24,11 +24,28 @@ def section_one() -> str:
     return text[start:] if end < 0 else text[start:end]
 
 
-def command_lines() -> list[str]:
-    """The lines of section 1's first ``sh`` block."""
-    block = re.search(r"```sh\n(.*?)```", section_one(), re.S)
-    assert block, "section 1 has no sh block"
-    return [line.strip() for line in block.group(1).splitlines() if line.strip()]
+def command_lines(which: int = 0) -> list[str]:
+    """The lines of section 1's ``sh`` block number ``which``."""
+    blocks = re.findall(r"```sh\n(.*?)```", section_one(), re.S)
+    assert len(blocks) > which, "section 1 has too few sh blocks"
+    return [line.strip() for line in blocks[which].splitlines() if line.strip()]
+
+
+def run_block(lines: list[str], cwd: Path) -> Path:
+    """Run ``cd DIR`` and ``dosc-ros ...``/``python ...`` lines as written; the last cwd."""
+    assert lines[0] == "cd examples"
+    for line in lines:
+        words = shlex.split(line)
+        if words[0] == "cd":
+            cwd = cwd / words[1]
+            continue
+        assert words[0] in ("dosc-ros", "python"), line
+        program = [sys.executable, "-m", "dosc_ros.cli"] if words[0] == "dosc-ros" else \
+            [sys.executable]
+        done = subprocess.run([*program, *words[1:]], cwd=cwd, capture_output=True, text=True,
+                              timeout=540)
+        assert done.returncode == 0, f"{line}\n{done.stderr}"
+    return cwd
 
 
 def test_the_section_names_only_files_that_exist():
@@ -41,17 +58,9 @@ def test_the_section_names_only_files_that_exist():
 def test_the_commands_of_section_one_run_as_written(ros_domain, tmp_path):
     pytest.importorskip("rclpy")
     shutil.copytree(REPO / "examples", tmp_path / "examples")
-    cwd = tmp_path
     lines = command_lines()
-    assert lines[0] == "cd examples" and all(line.startswith("dosc-ros ") for line in lines[1:])
-    for line in lines:
-        words = shlex.split(line)
-        if words[0] == "cd":
-            cwd = cwd / words[1]
-            continue
-        done = subprocess.run([sys.executable, "-m", "dosc_ros.cli", *words[1:]], cwd=cwd,
-                              capture_output=True, text=True, timeout=540)
-        assert done.returncode == 0, f"{line}\n{done.stderr}"
+    assert all(line.startswith("dosc-ros ") for line in lines[1:])
+    cwd = run_block(lines, tmp_path)
     results = cwd / "results" / "arm4"
     # The table of section 1 quotes these two runs.
     table = section_one()
@@ -66,3 +75,15 @@ def test_the_commands_of_section_one_run_as_written(ros_domain, tmp_path):
         "plant my_plant4:flexible_arm: rms_error_last10s")
     assert json.loads((results / "margin" / "margin.json").read_text())["margins"]
     assert (results / "study" / "study.md").is_file()
+
+
+@pytest.mark.slow
+def test_the_chain_block_runs_as_written_and_gives_the_order_4_row(tmp_path):
+    shutil.copytree(REPO / "examples", tmp_path / "examples")
+    cwd = run_block(command_lines(1), tmp_path)
+    assert all((cwd / f"chain{n}.yaml").is_file() for n in (2, 4, 5, 6, 8, 10))
+    row = next(line for line in section_one().splitlines() if line.startswith("| 4 |"))
+    quoted = [float(cell.split(",")[0]) for cell in row.split("|")[2:4]]
+    for folder, value in zip(("paper", "predictor"), quoted):
+        summary = json.loads((cwd / "results" / "chain4" / folder / "summary.json").read_text())
+        assert summary["finished"] and f"{summary['rms_error_last10s']:.3g}" == f"{value:.3g}"
