@@ -13,6 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/studies', sorted(glob('config/studies/*.yaml'))),
+        ('share/' + package_name + '/config/models', sorted(glob('config/models/*.xml'))),
     ],
     install_requires=[
         'numpy',
@@ -25,6 +26,7 @@ setup(
         'pyarrow',
         'jsonschema',
         'rosbags>=0.10',
+        'mujoco>=3.1',
     ],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],
@@ -45,6 +47,7 @@ setup(
             'plant_node = dosc_ros.nodes.plant_node:main',
             'actuator_node = dosc_ros.nodes.actuator_node:main',
             'controller_node = dosc_ros.nodes.controller_node:main',
+            'mujoco_plant_node = dosc_ros.nodes.mujoco_plant_node:main',
         ],
     },
 )

@@ -8,7 +8,7 @@
 #   DOSC_VENV         venv location (default: <repo>/.venv)
 #   DOSC_PYTHON       interpreter used to create the venv (default: python3)
 #   DOSC_ROS_WHEELS   ROS 2 wheels installed when rclpy is not importable
-#                     (default: ros-rclpy ros-std-msgs ros-rmw-fastrtps-cpp, Kilted)
+#                     (default: ros-rclpy ros-std-msgs ros-rmw-fastrtps-cpp ros-sensor-msgs, Kilted)
 #   DOSC_FORCE_REINSTALL=1   redo the editable install even if the stamp matches
 #
 # If the system python3 can already `import rclpy` (a sourced ROS 2 installation),
@@ -48,7 +48,8 @@ pip_install() {
         | { grep -v 'is ignored: it is neither a file nor a directory' || true; } >&2
 }
 # shellcheck disable=SC2206
-ros_wheels=(${DOSC_ROS_WHEELS:-ros-rclpy~=9.1 ros-std-msgs~=5.5 ros-rmw-fastrtps-cpp~=9.3})
+ros_wheels=(${DOSC_ROS_WHEELS:-ros-rclpy~=9.1 ros-std-msgs~=5.5 ros-rmw-fastrtps-cpp~=9.3
+            ros-sensor-msgs~=5.5})
 
 # 1. venv ------------------------------------------------------------------
 if [[ ! -x "$py" ]]; then
@@ -74,6 +75,7 @@ missing = []
 try:
     import rclpy  # noqa: F401
     import std_msgs.msg  # noqa: F401
+    import sensor_msgs.msg  # noqa: F401  (JointState: the MuJoCo plant node)
 except Exception:
     missing.append('ros')
 if u.find_spec('colcon_core') is None or u.find_spec('colcon_ros') is None:
@@ -93,7 +95,7 @@ if [[ " $missing " == *" ros "* ]]; then
     fi
     log "installing ROS 2 wheels: ${ros_wheels[*]}"
     pip_install "${ros_wheels[@]}"
-    "$py" -c 'import rclpy, std_msgs.msg' \
+    "$py" -c 'import rclpy, std_msgs.msg, sensor_msgs.msg' \
         || { log "rclpy still not importable after installing the wheels"; exit 1; }
 fi
 

@@ -17,6 +17,7 @@ ENTRY_POINTS = {
     'plant_node': 'dosc_ros.nodes.plant_node:main',
     'actuator_node': 'dosc_ros.nodes.actuator_node:main',
     'controller_node': 'dosc_ros.nodes.controller_node:main',
+    'mujoco_plant_node': 'dosc_ros.nodes.mujoco_plant_node:main',
 }
 NODE_SCRIPTS = ('plant_node', 'actuator_node', 'controller_node')
 

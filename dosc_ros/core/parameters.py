@@ -331,6 +331,18 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("predictor.ar_blend_time", "double", 0.0,
               "predictor: seconds over which a channel blends between hold and forecast when "
               "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),
+    # --- a MuJoCo model as the plant (dosc_ros/mujoco_plant; docs/mujoco.md) ---
+    ParamSpec("mujoco.model", "string", "",
+              "the MJCF file of a MuJoCo plant (mujoco_plant_node, dosc_ros.mujoco_plant); a "
+              "relative path is looked up in the current directory, then in the package's "
+              "folder (config/models/); empty: the shipped config/models/one_link_arm.xml",
+              _PC),
+    ParamSpec("mujoco.joint", "string", "",
+              "the MuJoCo model's joint served (hinge or slide, driven by one actuator); "
+              "empty: the model's only actuated joint", _PC),
+    ParamSpec("mujoco.substeps", "integer", 1,
+              "MuJoCo steps per sample (the model's timestep is set to dt / substeps)",
+              ("plant",), minimum=1),
     # --- the Padé comparator (docs/pade.md; dosc_ros/core/pade.py): the gains the paper
     # prints for [53] in Example 1, mapped onto this design; k_last, beta_last it does not print.
     ParamSpec("pade.k", "double_array", [20.0, 30.0, 40.0],

@@ -57,15 +57,20 @@ def divergence_check(x, bound: float) -> str | None:
 
 
 class Loop:
-    """One sampled-data loop over the three core objects (the offline simulator)."""
+    """One sampled-data loop over the three core objects (the offline simulator).
 
-    def __init__(self, params: dict):
+    ``plant`` and ``controller``, when given, are used instead of those ``params`` builds
+    (a plant from outside the registry, such as a MuJoCo model).
+    """
+
+    def __init__(self, params: dict, plant=None, controller=None):
         self.params = params
-        self.plant = make_plant_from_params(params)
+        self.plant = make_plant_from_params(params) if plant is None else plant
         self.deadzone = make_deadzone_from_params(params)
         self.delay = make_delay_from_params(params)
         self.actuator = Actuator(self.deadzone, self.delay)
-        self.controller = make_controller_from_params(params)
+        self.controller = make_controller_from_params(params) if controller is None \
+            else controller
         self.dt = params["dt"]
         self.bound = params["divergence_bound"]
         self.reference = self.controller.reference

@@ -1,0 +1,181 @@
+"""The MuJoCo plant (dosc_ros.mujoco_plant): loading, refusals, describe(), stepping."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from dosc_ros.core.config import read_params_file  # noqa: E402
+from dosc_ros.core.parameters import ConfigError  # noqa: E402
+from dosc_ros.core.plants import SinusoidDisturbance, StrictFeedbackPlant  # noqa: E402
+from dosc_ros.mujoco_plant import (MujocoJoint, MujocoPlant, describe, load_model,  # noqa: E402
+                                   one_link_arm)
+from dosc_ros.mujoco_plant.adapter import ONE_LINK_ARM  # noqa: E402
+from dosc_ros.mujoco_plant.offline import load_params, make_loop  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _mjcf(tmp_path, body: str, actuator: str = "") -> str:
+    path = tmp_path / "model.xml"
+    path.write_text(f"""<mujoco><option timestep="0.001" integrator="RK4"/>
+      <worldbody>{body}</worldbody><actuator>{actuator}</actuator></mujoco>""")
+    return str(path)
+
+
+LINK = """<body name="a"><joint name="j1" type="hinge" axis="0 1 0" damping="0.5"/>
+  <inertial pos="0 0 -0.5" mass="2" diaginertia="0.01 0.01 0.01"/></body>"""
+MOTOR = '<general joint="j1" dyntype="filter" dynprm="0.5" gainprm="3"/>'
+
+
+def test_describe_reads_the_shipped_arm():
+    desc = describe(load_model(ONE_LINK_ARM))
+    assert (desc.joint, desc.joint_type, desc.actuator, desc.n) == ("shoulder", "hinge",
+                                                                   "motor", 3)
+    # The MJCF: 1 kg at 1 m, diaginertia 0.02 about the COM, armature 0.03, damping 1,
+    # filter T = 2 s, gain 2, gear 1, gravity 9.81.
+    assert desc.inertia == pytest.approx(1.0 + 0.02 + 0.03, abs=1e-12)
+    assert (desc.damping, desc.time_constant, desc.gain, desc.gear) == (1.0, 2.0, 2.0, 1.0)
+    assert desc.gravity_sin == pytest.approx(9.81, abs=1e-12)
+    assert desc.gravity_cos == pytest.approx(0.0, abs=1e-12)
+    assert desc.b == 2.0 / (desc.inertia * 2.0)
+    assert desc.scales == (1.0, 1.0, 1.0 / desc.inertia)
+    assert desc.fields == ("position", "velocity", "effort")
+    assert desc.basis.names == ((), ("sin x1", "x2"), ("x3",))
+
+
+@pytest.mark.parametrize("name", ["mujoco_arm.yaml", "mujoco_arm_predictor.yaml"])
+def test_config_numbers_are_what_describe_reads(name):
+    blocks = read_params_file(ROOT / "config" / name)
+    flat = {k: v for block in blocks.values() for k, v in block.items()}
+    desc = describe(load_model(flat["mujoco.model"]), flat["mujoco.joint"])
+    assert flat["joint_state.scales"] == list(desc.scales)
+    assert flat["joint_state.fields"] == list(desc.fields)
+    assert flat["joint_state.joint"] == desc.joint
+    assert flat["n"] == desc.n
+    assert flat["plant_interface"] == "joint_state"
+    if flat["method"] == "predictor":
+        assert flat["predictor.b"] == desc.b
+        assert flat["predictor.basis"] == "declared"
+
+
+def _commands(count, seed=3):
+    rng = np.random.default_rng(seed)
+    return [float(v) for v in rng.normal(0.0, 3.0, count)]
+
+
+def test_stepping_is_bit_for_bit_repeatable():
+    d = SinusoidDisturbance(3, [0.2, 0.3], [2.0, 1.0], [0.0, math.pi / 2], [2, 3])
+    runs = []
+    for _ in range(2):
+        sim = MujocoJoint(load_model(ONE_LINK_ARM), "", 0.001, 2, d, (0.1, 0.0, 0.0))
+        out = []
+        for k, u in enumerate(_commands(500)):
+            sim.step(k * 0.001, u)
+            out.append(sim.joint_state())
+        runs.append(out)
+    assert runs[0] == runs[1]
+
+
+def _sf_reference(desc, d=None):
+    """The strict-feedback ODE describe() says the model is, as a core plant (RK4)."""
+    inertia, c, g, T = desc.inertia, desc.damping, desc.gravity_sin, desc.time_constant
+    return StrictFeedbackPlant(
+        lambda x: [0.0, -(g / inertia) * math.sin(x[0]) - (c / inertia) * x[1], -x[2] / T],
+        d, desc.b, (0.3, -0.2, 0.5))
+
+
+@pytest.mark.parametrize("disturbed, bound", [(False, 1e-12), (True, 1e-6)])
+def test_the_model_follows_describes_strict_feedback_form(disturbed, bound):
+    """MuJoCo's arm and the ODE of describe()'s numbers agree along a driven trajectory."""
+    d = SinusoidDisturbance(3, [0.2, 0.3], [2.0, 1.0], [0.0, math.pi / 2], [2, 3]) \
+        if disturbed else None
+    plant = MujocoPlant(ONE_LINK_ARM, dt=0.001, disturbance=d, x0=(0.3, -0.2, 0.5))
+    reference = _sf_reference(plant.description, d)
+    assert plant.x0 == pytest.approx([0.3, -0.2, 0.5], abs=1e-15)
+    x, xr = plant.x0, list(reference.x0)
+    worst = 0.0
+    for k, u in enumerate(_commands(3000)):
+        t = k * 0.001
+        x = plant.step(t, x, u, 0.001)
+        xr = reference.step(t, xr, u, 0.001)
+        worst = max(worst, max(abs(a - b) for a, b in zip(x, xr)))
+    # Both are RK4 at 1 ms: without a disturbance they agree to rounding. MuJoCo holds the
+    # disturbance over each step (at its midpoint), the reference samples it in its RK4
+    # stages: an O(dt^2) difference. An error in the mapping would be O(1).
+    assert worst < bound, worst
+
+
+def test_a_disturbance_on_channel_1_is_refused():
+    d = SinusoidDisturbance(3, [0.1], [1.0], [0.5], [1])
+    plant = MujocoPlant(ONE_LINK_ARM, dt=0.001, disturbance=d)
+    with pytest.raises(ValueError, match="channel 1"):
+        plant.step(0.0, plant.x0, 0.0, 0.001)
+
+
+def test_a_motor_without_filter_is_a_second_order_plant(tmp_path):
+    path = _mjcf(tmp_path, LINK, '<motor joint="j1" gear="2"/>')
+    desc = describe(load_model(path))
+    assert desc.n == 2 and desc.time_constant is None
+    assert desc.b == pytest.approx(2.0 / desc.inertia)
+    assert desc.basis.names == ((), ("sin x1", "x2"))
+    assert desc.gravity_sin == pytest.approx(2 * 9.81 * 0.5)
+
+
+@pytest.mark.parametrize("body, actuator, joint, parameter, words", [
+    (LINK, "", "", "mujoco.model", "no actuator"),
+    (LINK + LINK.replace('"a"', '"b"').replace("j1", "j2"),
+     MOTOR + MOTOR.replace("j1", "j2"), "", "mujoco.joint", "several joints"),
+    (LINK + LINK.replace('"a"', '"b"').replace("j1", "j2"), MOTOR, "j2", "mujoco.model",
+     "no actuator drives it"),
+    (LINK, MOTOR, "nope", "mujoco.joint", "no joint 'nope'"),
+    (LINK.replace('type="hinge" axis="0 1 0"', 'type="ball"'),
+     '<general joint="j1" gear="1 0 0 0 0 0"/>', "", "mujoco.joint", "neither a hinge"),
+    (LINK, '<position joint="j1" kp="10"/>', "", "mujoco.model", "biastype"),
+    (LINK, '<general joint="j1" dyntype="integrator"/>', "", "mujoco.model", "dyntype"),
+])
+def test_a_model_it_cannot_serve_is_refused_in_one_line(tmp_path, body, actuator, joint,
+                                                        parameter, words):
+    path = _mjcf(tmp_path, body, actuator)
+    with pytest.raises(ConfigError) as info:
+        describe(load_model(path), joint)
+    assert info.value.name == parameter
+    assert words in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_missing_or_broken_file_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="mujoco.model: no such file"):
+        load_model("no/such/model.xml")
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><joint type='hinge'/></worldbody></mujoco>")
+    with pytest.raises(ConfigError, match="does not compile") as info:
+        load_model(str(bad))
+    assert "\n" not in str(info.value)
+
+
+def test_the_factory_and_the_adapter_keep_the_plant_interface():
+    plant = one_link_arm()
+    assert isinstance(plant, StrictFeedbackPlant)
+    assert plant.n == 3 and plant.x0 == [0.0, 0.0, 0.0]
+    assert plant.disturbance_known is False and "no ground truth" in plant.truth_reason
+    assert all(math.isnan(v) for v in plant.observer_truth(0.0, plant.x0, 0.0, 0.0, None))
+    x1 = plant.step(0.0, plant.x0, 1.0, 0.001)
+    with pytest.raises(ValueError, match="did not return"):
+        plant.step(0.001, [9.0, 0.0, 0.0], 1.0, 0.001)
+    again = plant.step(0.0, plant.x0, 1.0, 0.001)   # t = 0 starts afresh
+    assert again == x1
+    with pytest.raises(ValueError, match="coefficients"):
+        one_link_arm(coefficients=[1.0])
+
+
+def test_the_paper_method_runs_offline_on_the_arm_and_records_no_truth():
+    params = dict(load_params(ROOT / "config" / "mujoco_arm.yaml"), duration=1.0)
+    result = make_loop(params).run()
+    assert result.finished and result.steps == 1000
+    traj = result.trajectory
+    assert np.all(np.isnan(traj.column("Dtrue2"))) and np.all(np.isfinite(traj.column("Dhat2")))
