@@ -179,3 +179,29 @@ def test_the_paper_method_runs_offline_on_the_arm_and_records_no_truth():
     assert result.finished and result.steps == 1000
     traj = result.trajectory
     assert np.all(np.isnan(traj.column("Dtrue2"))) and np.all(np.isfinite(traj.column("Dhat2")))
+
+
+@pytest.mark.slow
+def test_bench_mujoco_runs_both_configs_and_prints_its_figures(capsys):
+    """A short `dosc-ros bench mujoco` (the 30 s figures are in docs/mujoco.md)."""
+    import argparse
+
+    from dosc_ros.benchmarks import mujoco_bench
+    args = argparse.Namespace(duration=2.0, configs="mujoco_arm.yaml,mujoco_arm_predictor.yaml",
+                              out=None)
+    assert mujoco_bench.main(args) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith("mujoco_arm.yaml") and " paper " in lines[0]
+    assert lines[1].startswith("mujoco_arm_predictor.yaml") and " predictor " in lines[1]
+    for line in lines:
+        assert "finished" in line and "rms(last 10 s) = " in line and "max|v| = " in line
+
+
+def test_describe_command_prints_the_params_lines(capsys):
+    from dosc_ros.mujoco_plant.__main__ import main
+    assert main([ONE_LINK_ARM]) == 0
+    out = capsys.readouterr().out
+    assert "  scales: [1.0, 1.0, 0.9523809523809523]" in out and "  b: 0.9523809523809523" in out
+    assert main(["no/such.xml"]) == 2
+    assert "mujoco.model: no such file" in capsys.readouterr().err

@@ -43,8 +43,8 @@ def resolve_model_path(path: str) -> Path:
     if not path:
         raise ConfigError("mujoco.model", "is empty: give the MJCF file of the model")
     given = Path(path).expanduser()
-    candidates = [given] if given.is_absolute() else [Path.cwd() / given,
-                                                      config_dir().parent / given]
+    candidates = [given] if given.is_absolute() else list(dict.fromkeys(
+        [Path.cwd() / given, config_dir().parent / given]))
     for candidate in candidates:
         if candidate.is_file():
             return candidate
