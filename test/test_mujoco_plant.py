@@ -205,3 +205,14 @@ def test_describe_command_prints_the_params_lines(capsys):
     assert "  scales: [1.0, 1.0, 0.9523809523809523]" in out and "  b: 0.9523809523809523" in out
     assert main(["no/such.xml"]) == 2
     assert "mujoco.model: no such file" in capsys.readouterr().err
+
+
+def test_docs_mujoco_example_runs(monkeypatch, capsys):
+    """docs/mujoco.md's short example, run as written from the clone's root."""
+    import re
+    text = (ROOT / "docs" / "mujoco.md").read_text(encoding="utf-8")
+    section = text.split("## A short example", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    monkeypatch.chdir(ROOT)
+    exec(compile(code, "docs/mujoco.md", "exec"), {})  # noqa: S102
+    assert capsys.readouterr().out.strip().splitlines()[-1] == "True 2000"
