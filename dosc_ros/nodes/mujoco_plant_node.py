@@ -17,9 +17,10 @@ one is for the current sample. After the command of sample N - 1 (``N = round(du
 dt)``) it steps to state N, which it keeps (a state with k >= N is not the run's), and is
 finished.
 
-Real time (``mode: realtime``): a wall-clock timer at ``dt`` steps the model with the newest
-command (zero-order hold; 0 before the first) and publishes a JointState per step (stamp:
-the node's clock); it is finished after N steps.
+Real time (``mode: realtime``): it publishes state 0, then a wall-clock timer at ``dt`` steps
+the model with the newest command (zero-order hold; 0 before the first) and publishes a
+JointState per step (stamp: the node's clock, ``/clock`` with ``use_sim_time``); it is
+finished after N steps.
 
 A command that is not one finite number is refused, counted and logged (one line naming the
 topic). A model it cannot serve is refused at start with one line naming the parameter.
@@ -109,6 +110,7 @@ class MujocoPlantNode(Node):
             self.publish_state()
         else:
             self.step_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
+            self.publish_state()
         self.get_logger().info(f"MuJoCo model {p['mujoco.model'] or 'one_link_arm'}: joint "
                                f"{self.joint!r}, n = {self.plant.n}, {self.mode}, "
                                f"{self.steps} samples of {self.dt:g} s")
