@@ -30,6 +30,13 @@ from ..core.parameters import ConfigError
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
 _FILTERS = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
 _NO_DYNAMICS = int(mujoco.mjtDyn.mjDYN_NONE)
+#: MuJoCo's warnings of a state or control it replaced (it zeroes a bad control and resets
+#: the model on a bad state, silently to the caller): a step that raises one has diverged.
+_UNSTABLE = {int(getattr(mujoco.mjtWarning, name)): text for name, text in (
+    ("mjWARN_BADCTRL", "a non-finite or huge control"),
+    ("mjWARN_BADQPOS", "a non-finite or huge position"),
+    ("mjWARN_BADQVEL", "a non-finite or huge velocity"),
+    ("mjWARN_BADQACC", "a non-finite or huge acceleration"))}
 
 
 def resolve_model_path(path: str) -> Path:
@@ -304,6 +311,8 @@ class MujocoJoint:
         ------
         ValueError
             If ``u`` is not finite, or the disturbance's channel 1 is not 0.
+        ArithmeticError
+            If MuJoCo found the model unstable in the step (and reset it).
         """
         if not math.isfinite(u):
             raise ValueError(f"MujocoJoint: the command must be finite, got {u!r}")
@@ -320,7 +329,12 @@ class MujocoJoint:
                 if self.n == 3:
                     ctrl = u + d[2] / desc.b
             data.ctrl[a] = ctrl
+            before = [data.warning[w].number for w in _UNSTABLE]
             mujoco.mj_step(model, data)
+            for (w, text), count in zip(_UNSTABLE.items(), before):
+                if data.warning[w].number != count:
+                    raise ArithmeticError(f"MuJoCo found {text} at t = {t + j * h:g} s (the "
+                                          "simulation is unstable)")
         # The derived quantities (qfrc_actuator) at the new state: mj_step leaves those of
         # the state it started from.
         mujoco.mj_forward(model, data)

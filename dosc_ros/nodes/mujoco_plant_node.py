@@ -166,12 +166,16 @@ class MujocoPlantNode(Node):
 
     def advance(self, u: float) -> None:
         """Step sample ``k`` with ``u`` held; finished after sample N - 1 or a divergence."""
-        self.sim.step(sample_time(self.k, self.dt), u)
+        try:
+            self.sim.step(sample_time(self.k, self.dt), u)
+            reason = None if self.sim.is_finite() else "its state is not finite"
+        except ArithmeticError as exc:
+            reason = str(exc)
         self.k += 1
-        if not self.sim.is_finite():
+        if reason is not None:
             self.diverged = sample_time(self.k, self.dt)
-            self.get_logger().error(f"the MuJoCo model's state is not finite at t = "
-                                    f"{self.diverged:g} s; stopped")
+            self.get_logger().error(f"the MuJoCo model diverged by t = {self.diverged:g} s "
+                                    f"({reason}); stopped")
             self.finished = True
         elif self.k >= self.steps:
             self.finished = True
