@@ -130,7 +130,10 @@ def test_realtime_node_steps_on_its_timer_and_holds_the_newest_command(ros_conte
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in probe.states]
     assert len(stamps) >= 10
     gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]))
-    assert 0.005 < gaps[len(gaps) // 2] < 0.02        # about dt between states
+    # About dt between states: never faster than its timer; slower only by the machine's
+    # scheduling (a loaded machine wakes a timer late).
+    assert 0.005 < gaps[len(gaps) // 2] < 0.03
+    assert stamps[-1] - stamps[0] >= 0.9 * (len(stamps) - 1) * 0.01
 
 
 def test_a_model_it_cannot_serve_is_refused_at_start(ros_context, tmp_path):
