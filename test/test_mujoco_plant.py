@@ -222,3 +222,28 @@ def test_docs_mujoco_example_runs(monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
     exec(compile(code, "docs/mujoco.md", "exec"), {})  # noqa: S102
     assert capsys.readouterr().out.strip().splitlines()[-1] == "True 2000"
+
+
+def test_a_slide_joint_and_a_chosen_joint_of_several(tmp_path):
+    slide = """<body name="s"><joint name="lift" type="slide" axis="0 0 1" damping="2"/>
+      <inertial pos="0 0 0" mass="3" diaginertia="0.1 0.1 0.1"/></body>"""
+    desc = describe(load_model(_mjcf(tmp_path, slide,
+                                     MOTOR.replace("j1", "lift"))))
+    assert (desc.joint_type, desc.n, desc.inertia, desc.damping) == ("slide", 3, 3.0, 2.0)
+    assert desc.gravity_cos == pytest.approx(3 * 9.81) and desc.gravity_sin == 0.0
+    assert desc.basis.names == ((), ("x2",), ("x3",))
+    two = LINK + LINK.replace('"a"', '"b"').replace("j1", "j2")
+    path = _mjcf(tmp_path, two, MOTOR + MOTOR.replace("j1", "j2").replace('"3"', '"5"'))
+    assert describe(load_model(path), "j2").gain == 5.0
+    plant = MujocoPlant(path, "j2", dt=0.001)
+    x = plant.step(0.0, plant.x0, 1.0, 0.001)
+    assert x[2] > 0.0 and plant.sim.data.qpos[0] == 0.0   # j2 driven, j1 at rest
+
+
+def test_from_params_takes_x0_and_the_disturbance_source():
+    from dosc_ros.mujoco_plant import from_params
+    params = load_params(ROOT / "config" / "mujoco_arm.yaml")
+    plant = from_params(dict(params, x0=[0.2, 0.0, 0.0]))
+    assert plant.x0 == [0.2, 0.0, 0.0] and plant.sim.disturbance is not None
+    quiet = from_params(dict(params, **{"disturbance.source": "plant"}))
+    assert quiet.sim.disturbance is None
