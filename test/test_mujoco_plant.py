@@ -143,6 +143,9 @@ def test_a_motor_without_filter_is_a_second_order_plant(tmp_path):
     (LINK.replace('type="hinge" axis="0 1 0"', 'type="ball"'),
      '<general joint="j1" gear="1 0 0 0 0 0"/>', "", "mujoco.joint", "neither a hinge"),
     (LINK, '<position joint="j1" kp="10"/>', "", "mujoco.model", "biastype"),
+    (LINK.replace('damping="0.5"', 'stiffness="3"'), MOTOR, "", "mujoco.model", "stiffness"),
+    (LINK.replace('damping="0.5"', 'frictionloss="0.1"'), MOTOR, "", "mujoco.model",
+     "frictionloss"),
     (LINK, '<general joint="j1" dyntype="integrator"/>', "", "mujoco.model", "dyntype"),
 ])
 def test_a_model_it_cannot_serve_is_refused_in_one_line(tmp_path, body, actuator, joint,

@@ -101,6 +101,11 @@ def choose_joint_and_actuator(model: mujoco.MjModel, joint: str = "") -> tuple[i
     jname = _name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
     if int(model.jnt_type[j]) not in (_HINGE, _SLIDE):
         raise ConfigError("mujoco.joint", f"joint {jname!r} is neither a hinge nor a slide")
+    dof = int(model.jnt_dofadr[j])
+    if model.jnt_stiffness[j] != 0 or model.dof_frictionloss[dof] != 0:
+        raise ConfigError("mujoco.model", f"joint {jname!r}: stiffness and frictionloss must be "
+                                          "0 (describe() has no term for a spring or dry "
+                                          "friction)")
     actuators = driven.get(j, [])
     if len(actuators) != 1:
         what = "no actuator drives it" if not actuators else \
