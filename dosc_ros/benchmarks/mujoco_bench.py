@@ -24,6 +24,8 @@ def add_arguments(parser) -> None:
                         help="simulated seconds of each run (default 30)")
     parser.add_argument("--configs", type=str, default=",".join(CONFIGS),
                         help="params files (names under config/, or paths), comma-separated")
+    parser.add_argument("--tau", type=float, default=None,
+                        help="a constant delay (s) for every config instead of its own")
     parser.add_argument("--out", type=str, default=None,
                         help="write each run's outputs into OUT/<config name>/")
 
@@ -34,11 +36,16 @@ def _config_path(name: str) -> Path:
     return path if path.is_file() else config_dir() / name
 
 
-def run_config(path, duration: float) -> tuple[dict, object]:
-    """One offline run of ``path`` over ``duration`` s: (its summary fields, its result)."""
+def run_config(path, duration: float, tau: float | None = None) -> tuple[dict, object]:
+    """One offline run of ``path`` over ``duration`` s (with a constant delay ``tau`` if
+    given): (its summary fields, its result)."""
+    from ..core.parameters import validate
     from ..core.simulator import summarise
     from ..mujoco_plant.offline import load_params, make_loop
     params = dict(load_params(path), duration=duration)
+    if tau is not None:
+        validate({"tau.offset": tau})
+        params.update({"tau.offset": float(tau), "tau.amplitude": 0.0})
     loop = make_loop(params)
     result = loop.run()
     summary = summarise(result, params, mode="offline", config=str(path),
@@ -46,18 +53,24 @@ def run_config(path, duration: float) -> tuple[dict, object]:
     return summary, result
 
 
+def _number(value, spec: str) -> str:
+    """``value`` formatted, or ``n/a`` (a run that stopped before the figure exists)."""
+    return "n/a" if value is None else format(value, spec)
+
+
 def main(args) -> int:
     rows = []
     for name in [c.strip() for c in args.configs.split(",") if c.strip()]:
         path = _config_path(name)
-        summary, result = run_config(path, args.duration)
+        summary, result = run_config(path, args.duration, getattr(args, "tau", None))
         rms = summary.get("rms_error_last10s")
         tracked = result.finished and rms is not None and rms <= 0.05
         state = "finished" if result.finished else f"diverged at t = {result.diverged_at:g} s"
         rows.append(f"{path.name:30s} {summary['method']:10s} tau = {summary['tau']!s:8s} "
-                    f"{state:24s} rms(last 10 s) = {rms:.4g}  max|v| = "
-                    f"{summary['max_abs_v']:.4g}  tracked = {tracked}  wall = "
-                    f"{result.wall_s:.1f} s ({summary['realtime_factor']:.3g}x real time)")
+                    f"{state:24s} rms(last 10 s) = {_number(rms, '.4g')}  max|v| = "
+                    f"{_number(summary.get('max_abs_v'), '.4g')}  tracked = {tracked}  wall = "
+                    f"{result.wall_s:.1f} s ({_number(summary['realtime_factor'], '.3g')}x "
+                    "real time)")
         print(rows[-1], flush=True)
         if args.out:
             from ..commands.outputs import write_run_outputs
