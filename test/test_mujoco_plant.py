@@ -118,8 +118,9 @@ def test_a_disturbance_on_channel_1_is_refused():
         plant.step(0.0, plant.x0, 0.0, 0.001)
 
 
-def test_an_unstable_step_is_a_divergence_not_a_silent_reset():
-    plant = MujocoPlant(ONE_LINK_ARM, dt=0.001)
+def test_an_unstable_step_is_a_divergence_not_a_silent_reset(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)                  # MuJoCo writes its MUJOCO_LOG.TXT here
+    plant = MujocoPlant(str(ROOT / ONE_LINK_ARM), dt=0.001)
     with pytest.raises(ArithmeticError, match="MuJoCo found a non-finite or huge control"):
         plant.step(0.0, plant.x0, 1e300, 0.001)
 
