@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.recording import open_new_file
+
 
 def _pyplot():
     import matplotlib
@@ -26,7 +28,8 @@ def save_png(fig, path, dpi: int) -> Path:
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        fig.savefig(tmp, dpi=dpi, format="png")
+        with open_new_file(tmp, binary=True) as stream:
+            fig.savefig(stream, dpi=dpi, format="png")
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

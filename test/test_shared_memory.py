@@ -10,7 +10,8 @@ import sys
 import pytest
 
 from dosc_ros.commands import run
-from dosc_ros.ros.shared_memory import StaleFiles, files_in_use, remove, stale_files
+from dosc_ros.ros.shared_memory import (
+    SHM_DIR, StaleFiles, file_key, files_in_use, remove, stale_files)
 
 OLD = 3600.0
 
@@ -34,7 +35,7 @@ def test_only_old_fast_dds_files_that_no_process_uses_are_stale(tmp_path):
         view = mmap.mmap(stream.fileno(), 4096)
         try:
             in_use = files_in_use()
-            assert str(opened) in in_use and str(mapped) in in_use
+            assert file_key(opened) in in_use and file_key(mapped) in in_use
             found = stale_files(tmp_path, min_age=60.0)
         finally:
             view.close()
@@ -46,6 +47,50 @@ def test_only_old_fast_dds_files_that_no_process_uses_are_stale(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "fastdds_port7413", "fastdds_young", "other_program_segment",
         "sem.fastdds_port7411_mutex"]
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm")
+def test_files_of_a_live_participant_are_in_use_by_every_spelling_of_the_folder(
+        ros_context, tmp_path, monkeypatch):
+    """Issue 22 item 3: through a symlink to /dev/shm, or relative to /dev, live files
+    were listed as stale (paths compared as spelled); now by device and inode."""
+    import rclpy
+    from std_msgs.msg import Float64
+
+    from dosc_ros.ros.executors import make_executor, spin_until
+
+    node = rclpy.create_node("shm_probe", context=ros_context)
+    executor = make_executor(ros_context)
+    try:
+        publisher = node.create_publisher(Float64, "shm_probe", 10)
+        node.create_subscription(Float64, "shm_probe", lambda msg: None, 10)
+        executor.add_node(node)
+        spin_until(executor, lambda: publisher.get_subscription_count() > 0, 5.0)
+        only_self = tmp_path / "proc"
+        only_self.mkdir()
+        (only_self / str(os.getpid())).symlink_to(f"/proc/{os.getpid()}")
+        ours = files_in_use(only_self)          # what this process's participant maps
+        live = {name for name in os.listdir(SHM_DIR)
+                if name.startswith(("fastdds_", "sem.fastdds_"))
+                and file_key(SHM_DIR / name) in ours}
+        if not live:
+            pytest.skip("the middleware made no shared-memory files here")
+        link = tmp_path / "shm_link"
+        link.symlink_to(SHM_DIR)
+        monkeypatch.chdir(SHM_DIR.parent)
+        for spelling in (SHM_DIR, link, type(SHM_DIR)("shm")):
+            stale = {path.name for path in stale_files(spelling, min_age=0.0).paths}
+            assert not stale & live, (spelling, sorted(stale & live))
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+
+
+def test_a_symlink_named_like_a_fast_dds_file_is_not_stale(tmp_path):
+    victim = make(tmp_path, "users_file")
+    (tmp_path / "fastdds_link").symlink_to(victim)
+    assert stale_files(tmp_path, min_age=0.0).paths == ()
 
 
 def test_min_age_is_checked():

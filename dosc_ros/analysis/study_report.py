@@ -26,6 +26,7 @@ import pandas as pd
 from scipy.stats import binomtest
 
 from ..core.config import write_params_file
+from ..core.recording import open_new_file
 from ..plotting import save_png
 
 from .criterion import BEYOND_ESCAPE, DIVERGED, NOT_TRACKED, TRACKED, verdict_legend
@@ -67,7 +68,8 @@ def write_results(out_dir, frame: pd.DataFrame) -> list[Path]:
                          ("results.csv", lambda p: frame.to_csv(p, index=False))):
         path = out_dir / name
         tmp = out_dir / f".{name}.tmp"
-        writer(tmp)
+        with open_new_file(tmp, binary=True) as stream:   # never through a planted symlink
+            writer(stream)
         os.replace(tmp, path)
         written.append(path)
     return written

@@ -29,9 +29,11 @@ import fcntl
 import os
 import shutil
 import signal
+import stat
 import sys
 from pathlib import Path
 
+from ..core.recording import open_new_file
 from ..errors import CommandLineError
 from ..plotting import RUN_FIGURES
 
@@ -84,11 +86,20 @@ class FolderLock:
     def acquire(self) -> None:
         """Take the lock; :class:`OutputError` (one line, the holder's pid) if it is held."""
         while True:
-            try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:   # never through a symlink: it would truncate and write the user's file
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK,
+                             0o644)
             except OSError as exc:
+                if os.path.islink(self.path):
+                    raise OutputError(f"--out: {str(self.path)!r} is a symlink, not a lock "
+                                      "file of dosc-ros; remove it (its target is left "
+                                      "alone) or choose another folder") from None
                 raise OutputError(f"--out: cannot write into {str(self.folder)!r}: "
                                   f"{_reason(exc)}") from None
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                os.close(fd)
+                raise OutputError(f"--out: {str(self.path)!r} is not a regular file; remove "
+                                  "it or choose another folder")
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -186,7 +197,7 @@ def previous_run_files(out_dir) -> list[Path]:
 
 
 def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
-                  say=None, other_bytes: dict | None = None) -> Path:
+                  say=None, other_bytes: dict | None = None, figures: bool = True) -> Path:
     """Lock and create (or take over) the output folder of one run, before the run starts.
 
     Parameters
@@ -202,6 +213,8 @@ def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
         ``say(line)`` for the one line saying what was cleared.
     other_bytes : dict, optional
         What else the run writes into the folder: its name (``the bag``) -> estimated bytes.
+    figures : bool
+        False (``--no-figures``): no room is kept for the figures.
 
     Raises
     ------
@@ -236,23 +249,33 @@ def claim_out_dir(path, overwrite: bool = False, csv_bytes: int = 0,
         say(f"--overwrite: removed {len(old)} file(s) of the earlier run in {out}")
     remove_stale_work(out)
     probe(out)
+    check_disk(out, csv_bytes, other_bytes, figures, path)
+    return out
+
+
+def check_disk(out, csv_bytes: int, other_bytes: dict | None = None, figures: bool = True,
+               label=None) -> None:
+    """Refuse (:class:`OutputError`) a run whose files do not fit on ``out``'s disk: the
+    trajectory of ``csv_bytes``, ``other_bytes`` (name -> bytes) and, unless ``figures``
+    is False (``--no-figures``), room for the figures."""
     others = {name: size for name, size in (other_bytes or {}).items() if size}
-    need = csv_bytes + sum(others.values()) + FIGURE_BYTES
+    figure_bytes = FIGURE_BYTES if figures else 0
+    need = csv_bytes + sum(others.values()) + figure_bytes
     free = shutil.disk_usage(out).free
     if csv_bytes and need > free:
         rest = "".join(f", {name} about {size / 1e6:.3g} MB" for name, size in others.items())
-        raise OutputError(f"--out: {str(path)!r} has {free / 1e6:.3g} MB free; this run's "
-                          f"trajectory.csv needs about {csv_bytes / 1e6:.3g} MB "
-                          f"({CSV_BYTES_PER_VALUE} bytes a value){rest} and the figures about "
-                          f"{FIGURE_BYTES / 1e6:g} MB")
-    return out
+        figure_text = (f" and the figures about {FIGURE_BYTES / 1e6:g} MB" if figures
+                       else " (no figures)")
+        raise OutputError(f"--out: {str(label or out)!r} has {free / 1e6:.3g} MB free; this "
+                          f"run's trajectory.csv needs about {csv_bytes / 1e6:.3g} MB "
+                          f"({CSV_BYTES_PER_VALUE} bytes a value){rest}{figure_text}")
 
 
 def probe(out_dir) -> None:
     """Write, sync and remove a small file in ``out_dir``; :class:`OutputError` if it fails."""
     target = Path(out_dir) / PROBE_NAME
     try:
-        with open(target, "wb") as stream:
+        with open_new_file(target, binary=True) as stream:
             stream.write(b"\0" * 4096)
             stream.flush()
             os.fsync(stream.fileno())

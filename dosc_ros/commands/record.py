@@ -7,18 +7,23 @@ given a `run_id` takes only `<ns>/plant/start_run` with that id, a `std_msgs/Str
 and when the plant reports its end writes trajectory.csv, summary.json and the
 ROS 2 bag (<out>/bag, rosbag2 with MCAP storage) to --out. A recorder that joins
 a run late gets the samples the nodes' writers still hold (20 s at 1 kHz). Use
-the suite's ROS_DOMAIN_ID and discovery settings. Exit status: 0 finished,
-3 diverged, 1 stalled or no suite found, 130 interrupted.
+the suite's ROS_DOMAIN_ID and discovery settings. A folder holding another run's files is
+refused unless --overwrite, and the disk must have room for the run's files, as with
+`run`. A suite stopped outside this command (its plant node leaves the ROS graph) is
+said so, not taken for a silent node. Exit status: 0 finished, 3 diverged, 1 stalled,
+stopped or no suite found, 2 bad input or output folder, 130 interrupted.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import tempfile
+import time
 
 from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from .common import make_out_dir
-from .outputs import WORK_PREFIX
+from .outputs import (WORK_PREFIX, check_disk, check_memory, claim_out_dir,
+                      csv_size_estimate, disk_needs, working_set_bytes)
 
 ROLES = ("plant", "actuator", "controller")
 
@@ -30,6 +35,44 @@ def add_arguments(parser) -> None:
     parser.add_argument("--timeout", type=float, default=30.0,
                         help="seconds to wait for the nodes and for the plant to start")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="remove an earlier run's files (trajectory.csv, summary.json, the "
+                             "figures, the bag) from --out first (else such a folder is "
+                             "refused)")
+
+
+#: Seconds the plant node must be missing from the graph before the suite counts as stopped.
+LEFT_GRAPH_SECONDS = 1.0
+
+
+class SuiteWatch:
+    """``alive()`` of the record's supervisor: raises ``KeyboardInterrupt`` once this
+    command got SIGINT / SIGTERM / SIGHUP (noted by :meth:`note`, never raised inside an
+    executor callback), and names the plant node once it has left the ROS graph for
+    :data:`LEFT_GRAPH_SECONDS` (the suite was stopped outside this command)."""
+
+    def __init__(self, node, namespace: str):
+        self.node, self.namespace = node, namespace
+        self.signum = None
+        self.missing_since = None
+        self.left = False
+
+    def note(self, signum, frame):
+        self.signum = signum
+
+    def __call__(self):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        present = ("plant", self.namespace) in self.node.get_node_names_and_namespaces()
+        if present:
+            self.missing_since = None
+            return None
+        now = time.monotonic()
+        self.missing_since = self.missing_since or now
+        if now - self.missing_since < LEFT_GRAPH_SECONDS:
+            return None
+        self.left = True
+        return "plant", "it left the ROS graph"
 
 
 def node_parameter_values(node, executor, target: str, timeout: float) -> dict:
@@ -82,7 +125,10 @@ def main(args) -> int:
     from .simulate import report_line, write_outputs
 
     namespace = "/" + args.namespace.strip("/")
-    out_dir = make_out_dir(args.out)
+    # Locked, another run's files refused (or removed with --overwrite), probed; the disk
+    # is checked once the nodes said how long the run is.
+    out_dir = claim_out_dir(args.out, args.overwrite,
+                            say=lambda line: print(line, file=sys.stderr))
     # The recorder's tables go to disk here (a few chunks in memory), as in `run`.
     work = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
     context = rclpy.Context()
@@ -91,17 +137,31 @@ def main(args) -> int:
     helper = rclpy.create_node("record_params", context=context)
     executor.add_node(helper)
     recorder = None
+    watch = SuiteWatch(helper, namespace)
+    previous = {}
     try:
         params = suite_parameters(helper, executor, namespace, args.timeout)
         steps = sample_count(params["duration"], params["dt"])
+        n, figures = params["n"], not args.no_figures
+        check_memory(working_set_bytes(7 * n + 4, figures=figures),
+                     f"duration {params['duration']:g} s at dt {params['dt']:g} s")
+        check_disk(out_dir, csv_size_estimate(steps, n), disk_needs(steps, n), figures,
+                   args.out)
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
                             namespace=namespace, node_name="dosc_record", spill=work.name)
         executor.add_node(recorder)
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
-        supervisor = Supervisor(recorder, executor, params)
+        # From here a signal is only noted (the supervisor's loop raises it between spins).
+        previous = {signum: signal.signal(signum, watch.note)
+                    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+        supervisor = Supervisor(recorder, executor, params, alive=watch)
         outcome = supervisor.run(start_timeout=args.timeout, send_start=False)
+        if watch.left and outcome.state == "died":
+            outcome.state = "stopped"
+            outcome.fault = ("the suite was stopped outside dosc-ros record (by its user, "
+                             "or killed): " + outcome.fault.replace(" died at ", " left at "))
         result = outcome.result
         summary = summarise(result, params, mode=params["mode"], namespace=namespace,
                             outcome=outcome.state, fault=outcome.fault, recorded_by="record")
@@ -121,6 +181,8 @@ def main(args) -> int:
         print(f"dosc-ros record: error: {outcome.fault}", file=sys.stderr)
         return EXIT_FAILED
     finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         executor.shutdown(timeout_sec=1.0)
         if recorder is not None:
             recorder.close_records()

@@ -114,7 +114,8 @@ def main(args) -> int:
     out_dir = claim_out_dir(args.out, args.overwrite, csv_size_estimate(steps, params["n"]),
                             say=lambda line: print(line, file=sys.stderr),
                             other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag,
-                                                   records=record_bytes_per_sample(params["n"])))
+                                                   records=record_bytes_per_sample(params["n"])),
+                            figures=not args.no_figures)
     code, _summary_fields = run_suite(params, out_dir, namespace=namespace,
                                       discovery_timeout=discovery_timeout,
                                       figures=not args.no_figures, example=args.example,

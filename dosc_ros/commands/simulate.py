@@ -54,7 +54,8 @@ def main(args) -> int:
                  f"duration {params['duration']:g} s at dt {params['dt']:g} s")
     out_dir = claim_out_dir(args.out, args.overwrite, csv_size_estimate(steps, params["n"]),
                             say=lambda line: print(line, file=sys.stderr),
-                            other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag))
+                            other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag),
+                            figures=not args.no_figures)
     progress = SimTimeProgress(f"simulate {args.config or f'example {args.example}'}",
                                params["duration"], params["dt"])
     with SignalGuard("dosc-ros simulate",

@@ -14,6 +14,7 @@ from pathlib import Path
 import yaml
 
 from .parameters import ConfigError, defaults, node_parameters, validate
+from .recording import open_new_file
 
 NODES = ("plant", "actuator", "controller")
 
@@ -179,6 +180,7 @@ def write_params_file(path, params: dict, comment: str = "") -> Path:
     text = header + yaml.safe_dump(params_document(params), sort_keys=True,
                                    default_flow_style=None, width=100)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
+    with open_new_file(tmp) as stream:     # never through a symlink planted at the name
+        stream.write(text)
     os.replace(tmp, path)
     return path

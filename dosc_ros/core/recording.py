@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -427,6 +428,19 @@ def temporary_path(path) -> Path:
     return path.with_name(path.name + ".tmp")
 
 
+def open_new_file(path, binary: bool = False):
+    """Open ``path`` for writing as a new file of its own: a file or symlink already there
+    is removed (the link, never its target) and the file created with ``O_EXCL |
+    O_NOFOLLOW``, so a symlink planted at a temporary name cannot redirect the write."""
+    path = Path(path)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+    if binary:
+        return os.fdopen(fd, "wb")
+    return os.fdopen(fd, "w", newline="", encoding="utf-8")
+
+
 def write_atomically(path, write) -> Path:
     """Call ``write(stream)`` on ``<path>.tmp``, flush it to disk, rename it to ``path``.
 
@@ -437,7 +451,7 @@ def write_atomically(path, write) -> Path:
     path = Path(path)
     tmp = temporary_path(path)
     try:
-        with open(tmp, "w", newline="", encoding="utf-8") as stream:
+        with open_new_file(tmp) as stream:
             write(stream)
             stream.flush()
             os.fsync(stream.fileno())

@@ -5,7 +5,9 @@ in its own process group (so a signal reaches it and anything it spawned),
 with its output in ``<out>/logs/<role>.log``, and on Linux with a
 parent-death signal so that even a killed entry script leaves no node
 behind. :meth:`NodeProcesses.stop` sends SIGINT, waits, then SIGTERM, waits,
-then SIGKILL, each wait bounded.
+then SIGKILL, each wait bounded and shared by all children (a child still starting up,
+which ignores SIGINT, gets SIGTERM at once): an early Ctrl-C ends them within a second
+or two, not a grace period per child in turn.
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import yaml
 
 from ..core.config import node_params
+from ..core.recording import open_new_file
 
 from . import scheduling
 
@@ -50,6 +54,18 @@ def node_command(role: str, params_file, namespace: str, extra_ros_args=()) -> l
     return args + list(extra_ros_args)
 
 
+def ignores_sigint(pid: int) -> bool:
+    """Whether process ``pid`` ignores SIGINT (``SigIgn`` of ``/proc/<pid>/status``)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("SigIgn:"):
+                    return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
 class NodeProcesses:
     """The three node processes of one run (a context manager that always stops them)."""
 
@@ -67,7 +83,7 @@ class NodeProcesses:
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for role in self.roles:
-            log = open(self.log_dir / f"{role}.log", "wb")
+            log = open_new_file(self.log_dir / f"{role}.log", binary=True)
             self._logs.append(log)
             self.procs[role] = subprocess.Popen(
                 node_command(role, self.params_file, self.namespace, self.extra_ros_args),
@@ -95,19 +111,28 @@ class NodeProcesses:
         return None
 
     def stop(self, grace: float = 5.0) -> dict[str, int | None]:
-        """End every child: SIGINT, then SIGTERM, then SIGKILL; return their exit codes."""
+        """End every child: SIGINT, then SIGTERM, then SIGKILL; return their exit codes.
+
+        Each step signals all children at once and waits for them together, up to one
+        deadline. A child that still ignores SIGINT (it has not installed its handler yet)
+        is sent SIGTERM in the first step: it has nothing to finish.
+        """
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             running = [p for p in self.procs.values() if p.poll() is None]
             if not running:
                 break
             for proc in running:
+                first = sig
+                if sig == signal.SIGINT and ignores_sigint(proc.pid):
+                    first = signal.SIGTERM
                 try:
-                    os.killpg(proc.pid, sig)
+                    os.killpg(proc.pid, first)
                 except ProcessLookupError:
                     pass
+            deadline = time.monotonic() + wait
             for proc in running:
                 try:
-                    proc.wait(timeout=wait)
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
         for log in self._logs:
@@ -148,7 +173,7 @@ def write_params_file(path, params: dict) -> Path:
             here[parts[-1]] = list(value) if isinstance(value, list) else value
         document[f"/**/{role}"] = {"ros__parameters": tree}
     path = Path(path)
-    with open(path, "w", encoding="utf-8") as stream:
+    with open_new_file(path) as stream:   # never through a symlink planted at the name
         stream.write("# Written by `dosc-ros run`: the validated parameters each node was "
                      "started with.\n")
         # No anchors: rcl's params-file parser refuses YAML aliases ("Will not support

@@ -10,12 +10,15 @@ full ROS 2 installation ``fastdds shm clean`` removes them; the wheels do not sh
 
 A file here is stale when no process maps it or holds it open (``/proc/<pid>/maps`` and
 ``/proc/<pid>/fd``) and it has not changed for ``min_age`` seconds (a participant that is
-starting may have created a file and not mapped it yet).
+starting may have created a file and not mapped it yet). Files are compared by device and
+inode, never by the spelling of a path: ``--dir`` reached through a symlink or a relative
+path sees the same files in use.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,28 +37,49 @@ class StaleFiles:
     size: int
 
 
-def files_in_use(proc: Path = Path("/proc")) -> set[str]:
-    """Every path any process of this machine maps or holds open (those it may read)."""
+FileKey = tuple[int, int]
+
+
+def file_key(path) -> FileKey | None:
+    """``(st_dev, st_ino)`` of the file at ``path`` (symlinks followed), None if it is gone."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return None
+    return info.st_dev, info.st_ino
+
+
+def _maps_key(fields: list[str]) -> FileKey | None:
+    """The device and inode of one ``/proc/<pid>/maps`` line (None for an anonymous map)."""
+    try:
+        major, minor = (int(part, 16) for part in fields[3].split(":"))
+        inode = int(fields[4])
+    except (ValueError, IndexError):
+        return None
+    return (os.makedev(major, minor), inode) if inode else None
+
+
+def files_in_use(proc: Path = Path("/proc")) -> set[FileKey]:
+    """The device and inode of every file any process of this machine maps or holds open."""
     used = set()
     for pid in (entry for entry in _listdir(proc) if entry.isdigit()):
         try:
             with open(proc / pid / "maps", encoding="utf-8", errors="replace") as maps:
                 for line in maps:
-                    fields = line.split(None, 5)
-                    if len(fields) == 6:
-                        used.add(fields[5].strip().removesuffix(" (deleted)"))
+                    key = _maps_key(line.split(None, 5))
+                    if key is not None:
+                        used.add(key)
         except OSError:
             pass   # a process that ended, or one we may not read
         for fd in _listdir(proc / pid / "fd"):
-            try:
-                used.add(os.readlink(proc / pid / "fd" / fd))
-            except OSError:
-                pass
+            key = file_key(proc / pid / "fd" / fd)   # stat follows the link to the file
+            if key is not None:
+                used.add(key)
     return used
 
 
 def stale_files(directory: Path = SHM_DIR, min_age: float = MIN_AGE,
-                in_use: set[str] | None = None, now: float | None = None) -> StaleFiles:
+                in_use: set[FileKey] | None = None, now: float | None = None) -> StaleFiles:
     """Fast DDS files in ``directory`` that no process uses and that are ``min_age`` s old.
 
     Raises
@@ -73,10 +97,12 @@ def stale_files(directory: Path = SHM_DIR, min_age: float = MIN_AGE,
             continue
         path = directory / name
         try:
-            info = path.stat()
+            info = path.lstat()
         except OSError:
             continue
-        if str(path) in in_use or now - info.st_mtime < min_age:
+        if not stat.S_ISREG(info.st_mode):
+            continue       # a symlink or folder named like one is not Fast DDS's
+        if (info.st_dev, info.st_ino) in in_use or now - info.st_mtime < min_age:
             continue
         found.append(path)
         size += info.st_size

@@ -1,0 +1,110 @@
+"""Issue 22: output folders holding other people's files (symlinks at the lock, the
+temporaries and the outputs), ``record`` into a used folder, misleading lines."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dosc_ros.commands.outputs import LOCK_NAME, OutputError, claim_out_dir, release_out_dirs
+from dosc_ros.core.config import example_config_path, load_suite_params
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def dosc_ros(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "dosc_ros.cli", *[str(a) for a in args]],
+                          capture_output=True, text=True, timeout=timeout, cwd=REPO,
+                          env={**os.environ, "MPLBACKEND": "Agg"})
+
+
+def error_lines(proc):
+    return [line for line in proc.stderr.splitlines() if line.strip()]
+
+
+def users_file(tmp_path) -> Path:
+    victim = tmp_path / "precious.txt"
+    victim.write_text("the user's own data\n")
+    return victim
+
+
+# ------------------------------------------------------------------ item 2: symlinks
+def test_a_symlinked_lock_is_refused_and_its_target_kept(tmp_path):
+    victim = users_file(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_NAME).symlink_to(victim)
+    proc = dosc_ros("simulate", "--example", 1, "--duration", 0.01, "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    lines = error_lines(proc)
+    assert len(lines) == 1 and LOCK_NAME in lines[0] and "symlink" in lines[0], proc.stderr
+    assert victim.read_text() == "the user's own data\n"
+    assert (out / LOCK_NAME).is_symlink()            # left for the user to look at
+
+
+def test_a_dangling_symlinked_lock_creates_nothing(tmp_path):
+    target = tmp_path / "elsewhere" / "created-by-the-lock"
+    target.parent.mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / LOCK_NAME).symlink_to(target)
+    with pytest.raises(OutputError, match="symlink"):
+        claim_out_dir(out)
+    release_out_dirs()
+    assert not target.exists()
+
+
+def test_symlinks_at_the_temporary_and_output_names_are_never_written_through(tmp_path):
+    victim = users_file(tmp_path)
+    dangling = tmp_path / "nowhere" / "made-by-a-write"
+    dangling.parent.mkdir()
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("trajectory.csv.tmp", "summary.json.tmp", "tracking.png.tmp",
+                 "ros_params.yaml.tmp", ".dosc-write-probe.tmp"):
+        (out / name).symlink_to(victim)
+    (out / "summary.json").symlink_to(dangling)       # a dangling link at an output name
+    proc = dosc_ros("simulate", "--example", 1, "--duration", 0.02, "--out", out,
+                    "--overwrite")   # the .tmp links count as an earlier run's leftovers
+    assert proc.returncode == 0, proc.stderr
+    assert victim.read_text() == "the user's own data\n"
+    assert not dangling.exists()
+    for name in ("trajectory.csv", "summary.json", "tracking.png"):
+        assert (out / name).is_file() and not (out / name).is_symlink(), name
+    assert json.loads((out / "summary.json").read_text())["steps"] == 20
+    assert not list(out.glob("*.tmp"))
+
+
+def test_each_writer_replaces_a_symlink_at_its_temporary_name_never_its_target(tmp_path):
+    """Below the command's clean-up: the writers themselves (O_EXCL | O_NOFOLLOW)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dosc_ros.commands.outputs import PROBE_NAME, probe
+    from dosc_ros.core.config import write_params_file
+    from dosc_ros.core.recording import write_atomically
+    from dosc_ros.plotting import save_png
+    from dosc_ros.ros.processes import write_params_file as write_node_params
+
+    victim = users_file(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    links = {"a.txt.tmp", "fig.png.tmp", "p.yaml.tmp", PROBE_NAME, "nodes.yaml"}
+    for name in links:
+        (out / name).symlink_to(victim)
+    write_atomically(out / "a.txt", lambda stream: stream.write("new"))
+    save_png(plt.figure(), out / "fig.png", dpi=10)
+    write_params_file(out / "p.yaml", {"dt": 0.001})
+    write_node_params(out / "nodes.yaml", load_suite_params(example_config_path(1), {}))
+    probe(out)
+    assert victim.read_text() == "the user's own data\n"
+    assert (out / "a.txt").read_text() == "new"
+    for name in ("a.txt", "fig.png", "p.yaml", "nodes.yaml"):
+        assert (out / name).is_file() and not (out / name).is_symlink(), name
+    assert not [p.name for p in out.iterdir() if p.is_symlink()]
