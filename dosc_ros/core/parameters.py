@@ -691,10 +691,74 @@ def _rule_positive_delay(p):
     return None
 
 
+# --- bounds on the work a parameter implies (issue 22 item 5) ----------------------------
+#: RK4 steps one sample's prediction may take: (tau.offset + |tau.amplitude|) / max_step.
+#: Measured: 2e4 steps took 11 ms a sample (Example 1, predictor); 1e6 is about half a
+#: second a sample and 8 MB per array of step inputs (predictor.max_step 1e-300 asked for
+#: 1e300 and died with "Maximum allowed size exceeded").
+MAX_PREDICTION_STEPS = 10 ** 6
+#: RK4 steps of the plant per sample (plant_substeps): 1e5 is about 2 s a sample.
+MAX_PLANT_SUBSTEPS = 10 ** 5
+#: RBF centres (rbf.centres): n x centres Gaussians four times a sample; measured 55 ms a
+#: sample at 1e5 (Example 1), so 1e6 is about half a second a sample and 24 MB a weight set.
+MAX_RBF_CENTRES = 10 ** 6
+#: States the controller may queue (state_queue_depth), each held in memory.
+MAX_STATE_QUEUE = 10 ** 6
+#: Terms evaluated every sample: reference sinusoids, disturbance terms, identification
+#: frequencies, harmonic frequencies (whose fit is a 2K x 2K system updated every sample).
+MAX_TERMS = {"reference.amplitudes": 10 ** 4, "disturbance.amplitudes": 10 ** 4,
+             "predictor.identification_frequencies": 10 ** 4,
+             "predictor.harmonic_frequencies": 10 ** 3}
+#: The AR forecaster: its order (a p x p solve per fit), the samples of its window and the
+#: back-test origins it keeps (each a forecast over the horizon).
+MAX_AR_ORDER, MAX_AR_WINDOW_SAMPLES, MAX_AR_BACKTEST = 10 ** 3, 10 ** 6, 10 ** 5
+
+
+def _rule_work_bounds(p):
+    """Refuse a parameter whose implied work (steps a sample, centres, terms, memory) is
+    beyond what a run can do, naming what it implies and the limit."""
+    step, offset = p.get("predictor.max_step"), p.get("tau.offset")
+    if step is not None and step > 0 and offset is not None:
+        horizon = offset + abs(p.get("tau.amplitude", 0.0))
+        steps = horizon / step
+        if steps > MAX_PREDICTION_STEPS:
+            return "predictor.max_step", (
+                f"the prediction over the delay (up to {horizon:g} s) would take "
+                f"{horizon:g} / {step:g} = {steps:.3g} RK4 steps every sample, more than the "
+                f"limit of {MAX_PREDICTION_STEPS:.0e}: raise max_step to >= "
+                f"{horizon / MAX_PREDICTION_STEPS:.3g}")
+    bounded = (("plant_substeps", p.get("plant_substeps"), MAX_PLANT_SUBSTEPS,
+                "RK4 steps of the plant every sample"),
+               ("state_queue_depth", p.get("state_queue_depth"), MAX_STATE_QUEUE,
+                "plant states queued in memory"),
+               ("predictor.ar_order", p.get("predictor.ar_order"), MAX_AR_ORDER,
+                "AR coefficients fitted (a p x p solve every fit)"),
+               ("predictor.ar_backtest_origins", p.get("predictor.ar_backtest_origins"),
+                MAX_AR_BACKTEST, "back-test forecasts kept"))
+    for name, value, limit, what in bounded:
+        if isinstance(value, int) and value > limit:
+            return name, f"{value} {what}, more than the limit of {limit:.0e}"
+    centres = p.get("rbf.centres")
+    if centres is not None and len(list(centres)) > MAX_RBF_CENTRES:
+        return "rbf.centres", (f"{len(list(centres))} centres (n x centres Gaussians four "
+                               f"times a sample), more than the limit of {MAX_RBF_CENTRES:.0e}")
+    for name, limit in MAX_TERMS.items():
+        if p.get(name) is not None and len(list(p[name])) > limit:
+            return name, (f"{len(list(p[name]))} terms evaluated every sample, more than the "
+                          f"limit of {limit:.0e}")
+    window, period = p.get("predictor.ar_window"), p.get("predictor.ar_sample_period")
+    if window is not None and period is not None and period > 0 \
+            and window / period > MAX_AR_WINDOW_SAMPLES:
+        return "predictor.ar_window", (f"ar_window / ar_sample_period = {window / period:.3g} "
+                                       f"samples held for the fit, more than the limit of "
+                                       f"{MAX_AR_WINDOW_SAMPLES:.0e}")
+    return None
+
+
 RULES: tuple[Callable[[dict], tuple | None], ...] = (
     _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices,
     _rule_predictor, _rule_disturbance, _rule_harmonic, _rule_positive_delay, _rule_run_id,
-    _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0)
+    _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0, _rule_work_bounds)
 
 
 def validate(params: dict, extra_rules=()) -> dict:

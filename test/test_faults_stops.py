@@ -1,0 +1,87 @@
+"""Issue 22: how runs stop and what they say: an early Ctrl-C, a real-time stall,
+``record`` after its suite was stopped by the user."""
+
+from __future__ import annotations
+
+import os
+import re
+import selectors
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from dosc_ros.ros import processes
+
+pytestmark = pytest.mark.ros
+
+SLEEPER = [sys.executable, "-c", "import time; time.sleep(120)"]
+
+
+def test_stop_signals_every_child_at_once_and_terminates_those_still_ignoring_sigint(
+        tmp_path, monkeypatch):
+    """The children ignore SIGINT until their node installs its handler (as while they
+    import): each used to be waited on for the whole grace in turn."""
+    monkeypatch.setattr(processes, "node_command", lambda *args, **kw: SLEEPER)
+    nodes = processes.NodeProcesses(tmp_path / "p.yaml", "/dosc", tmp_path / "logs")
+    nodes.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while not all(processes.ignores_sigint(pid) for pid in nodes.pids.values()):
+            assert time.monotonic() < deadline, "children never ignored SIGINT"
+            time.sleep(0.01)
+        began = time.monotonic()
+        codes = nodes.stop(grace=5.0)
+        took = time.monotonic() - began
+    finally:
+        for pid in nodes.pids.values():
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert codes == {role: -signal.SIGTERM for role in processes.ROLES}
+    assert took < 5.0, f"stop waited {took:.1f} s: a grace period was spent on a child"
+
+
+def read_until(proc, needle: str, timeout: float) -> str:
+    selector = selectors.DefaultSelector()
+    selector.register(proc.stderr, selectors.EVENT_READ)
+    text, deadline = "", time.monotonic() + timeout
+    try:
+        while needle not in text and time.monotonic() < deadline and proc.poll() is None:
+            if selector.select(timeout=0.2):
+                text += proc.stderr.readline()
+    finally:
+        selector.close()
+    return text
+
+
+@pytest.mark.slow
+def test_an_early_ctrl_c_ends_run_and_its_nodes_within_seconds(ros_domain, tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
+                             "--duration", "30", "--no-figures", "--no-bag", "--out",
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        said = read_until(proc, "pids", 60.0)
+        pids = {int(p) for p in re.findall(r"'\w+': (\d+)", said)}
+        assert len(pids) == 3, said
+        began = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        _, rest = proc.communicate(timeout=60)
+        took = time.monotonic() - began
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=30)
+    print(f"early Ctrl-C: run exited {proc.returncode} after {took:.2f} s")
+    assert proc.returncode == 130, said + rest
+    assert "Traceback" not in rest, rest
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    # Before: 12-18 s (5 s per child in turn); the stop itself now waits no grace period.
+    assert took < 6.0, f"{took:.1f} s"
