@@ -154,7 +154,7 @@ def test_local_cluster_gives_the_numbers_of_serial_runs_and_worst_cases_reproduc
         # A call that raises on a worker is reported naming its task.
         with pytest.raises(TaskFailed, match="task root-2 failed: ValueError: math domain"):
             engine.run(math.sqrt, [4.0, 9.0, -1.0], keys=["root-0", "root-1", "root-2"])
-    assert counts == {"runs": 4, "reused": 0, "ran": 4, "foreign": 0}
+    assert counts == {"runs": 4, "reused": 0, "ran": 4, "foreign": 0, "bad": 0}
     serial = []
     for run in study.runs():     # the same runs, serially, straight through the simulator
         outcome = execute((run.key, run.params, study.criterion.threshold))

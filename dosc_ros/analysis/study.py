@@ -59,6 +59,10 @@ SUMMARY_FIELDS = ("verdict", "finished", "diverged_at", "rms_error", "rms_error_
                   "max_abs_error_last10s", "max_abs_v", "steps", "escape_time", "diagnosis",
                   "wall_s")
 
+#: The most runs a study may have: each run's parameter set is held in memory (measured about
+#: 7 KB: 0.7 GB at the limit) and each run takes seconds to minutes of a core.
+MAX_STUDY_RUNS = 100_000
+
 TOP_KEYS = ("name", "base", "methods", "duration", "dt", "threshold", "worst", "set", "grid",
             "random")
 AXIS_MODES = ("values", "scale", "offset", "linspace")
@@ -444,6 +448,8 @@ def _axis(text: str, spec) -> Axis:
             start = _number(values[0], f"{field_name}.linspace[0]")
             stop = _number(values[1], f"{field_name}.linspace[1]")
             count = _integer(values[2], f"{field_name}.linspace[2]", 1)
+            if count > MAX_STUDY_RUNS:
+                raise ConfigError(f"{field_name}.linspace[2]", _too_many(count, "points"))
             mode, values = "set", [float(v) for v in np.linspace(start, stop, count)]
         elif mode == "values":
             mode = "set"
@@ -584,6 +590,8 @@ def load_study(path) -> Study:
         _mapping(random, "random", ("samples", "seed", "parameters", "include_nominal"),
                  required=("samples", "seed", "parameters"))
         samples = _integer(random["samples"], "random.samples", 1)
+        if samples > MAX_STUDY_RUNS:
+            raise ConfigError("random.samples", _too_many(samples, "draws"))
         include_nominal = random.get("include_nominal", False)
         if not isinstance(include_nominal, bool):
             raise ConfigError("random.include_nominal", f"must be true or false, got "
@@ -597,12 +605,31 @@ def load_study(path) -> Study:
     name = document.get("name", path.stem)
     if not isinstance(name, str) or not name.strip():
         raise ConfigError("name", f"must be a non-empty string, got {name!r}")
+    if not _plain_name(name):
+        # The default folder is results/study/<name>: "../x" would write outside it.
+        raise ConfigError("name", f"must be one plain file name (no /, \\, '..' or '.'; it "
+                                  f"names the study's folder), got {name!r}")
+    total = len(methods) * math.prod(len(axis.values) for axis in axes) * \
+        max(1, samples + (1 if samples and include_nominal else 0))
+    if total > MAX_STUDY_RUNS:
+        raise ConfigError("study", _too_many(total, "runs (methods x grid points x draws)"))
     study = Study(name=name, source=str(path), base_config=str(config), base_label=label,
                   base=base, methods=list(methods), axes=axes, perturbations=perturbations,
                   samples=samples, seed=seed, include_nominal=include_nominal,
                   criterion=TrackingCriterion(threshold), worst=worst)
     check_buildable(study.runs())   # every run validated, and built once per kind, now
     return study
+
+
+def _too_many(count: int, what: str) -> str:
+    return (f"{count} {what}, more than the limit of {MAX_STUDY_RUNS} runs a study may have "
+            "(each run's parameters are held in memory, about 7 KB a run)")
+
+
+def _plain_name(name: str) -> bool:
+    """One path component of its own: no separator, not ``.`` or ``..``, no NUL."""
+    return (name not in (".", "..") and "/" not in name and "\\" not in name
+            and "\0" not in name and name == name.strip())
 
 
 def check_buildable(runs) -> None:
@@ -633,21 +660,63 @@ def check_buildable(runs) -> None:
 JOURNAL = "runs.jsonl"
 
 
+_NUMBER, _NULL_NUMBER = (int, float), (int, float, type(None))
+#: The fields of a journal line (:func:`execute`) and the JSON types each may hold: a line
+#: with another field or type (bool is not a number here) is not taken.
+JOURNAL_SCHEMA = {
+    "key": (str,), "tau": _NUMBER, "tau_constant": (bool,), "verdict": (str,),
+    "finished": (bool,), "diverged_at": _NULL_NUMBER, "rms_error": _NULL_NUMBER,
+    "rms_error_last10s": _NULL_NUMBER, "max_abs_error_last10s": _NULL_NUMBER,
+    "max_abs_v": _NULL_NUMBER, "steps": (int,), "escape_time": _NULL_NUMBER,
+    "diagnosis": (str, type(None)), "wall_s": _NULL_NUMBER,
+}
+JOURNAL_REQUIRED = ("key", "tau", "verdict")
+
+
+def journal_entry_error(entry) -> str | None:
+    """Why a decoded journal line is not a run's outcome (:data:`JOURNAL_SCHEMA`), or None."""
+    if not isinstance(entry, dict):
+        return f"not an object: {type(entry).__name__}"
+    for name in JOURNAL_REQUIRED:
+        if name not in entry:
+            return f"no {name!r}"
+    for name, value in entry.items():
+        allowed = JOURNAL_SCHEMA.get(name)
+        if allowed is None:
+            return f"unknown field {name!r}"
+        if not isinstance(value, allowed) or (isinstance(value, bool)
+                                              and bool not in allowed):
+            return f"{name!r} is a {type(value).__name__}"
+    return None
+
+
 def read_journal(path) -> dict:
-    """``{key: outcome}`` of the runs a journal holds (a torn last line is skipped)."""
-    done = {}
+    """``{key: outcome}`` of the runs a journal holds (:func:`read_journal_counted`)."""
+    return read_journal_counted(path)[0]
+
+
+def read_journal_counted(path) -> tuple[dict, int]:
+    """``({key: outcome}, bad)``: the runs a journal holds and the number of lines skipped,
+    those that are not JSON (a torn last line) or not an outcome of :data:`JOURNAL_SCHEMA`
+    (valid JSON of another shape or type, which would break the results table)."""
+    done, bad = {}, 0
     path = Path(path)
     if not path.is_file():
-        return done
-    with open(path, encoding="utf-8") as stream:
+        return done, bad
+    with open(path, encoding="utf-8", errors="replace") as stream:
         for line in stream:
+            if not line.strip():
+                continue
             try:
                 outcome = json.loads(line)
             except ValueError:
+                bad += 1
                 continue
-            if isinstance(outcome, dict) and "key" in outcome:
-                done[outcome["key"]] = outcome
-    return done
+            if journal_entry_error(outcome) is not None:
+                bad += 1
+                continue
+            done[outcome["key"]] = outcome
+    return done, bad
 
 
 def run_study(study: Study, out_dir, engine, label: str | None = None) -> tuple[list, dict]:
@@ -664,12 +733,13 @@ def run_study(study: Study, out_dir, engine, label: str | None = None) -> tuple[
         (:meth:`StudyRun.row`) and its figures (:data:`SUMMARY_FIELDS`).
     counts : dict
         ``runs``, ``reused`` (found in the journal), ``ran``, ``foreign`` (journal
-        entries of no run of this study, ignored).
+        entries of no run of this study, ignored), ``bad`` (lines skipped: not JSON, or
+        not of :data:`JOURNAL_SCHEMA`; the runs they were are run again).
     """
 
     runs = study.runs()
     journal = Path(out_dir) / JOURNAL
-    done = read_journal(journal)
+    done, bad = read_journal_counted(journal)
     keys = {run.key for run in runs}
     foreign = sum(1 for key in done if key not in keys)
     todo = [run for run in runs if run.key not in done]
@@ -695,4 +765,5 @@ def run_study(study: Study, out_dir, engine, label: str | None = None) -> tuple[
     for run in runs:
         outcome = {k: v for k, v in done[run.key].items() if k != "key"}
         rows.append({**run.row(), **outcome})
-    return rows, {"runs": len(runs), "reused": reused, "ran": len(todo), "foreign": foreign}
+    return rows, {"runs": len(runs), "reused": reused, "ran": len(todo), "foreign": foreign,
+                  "bad": bad}

@@ -77,6 +77,10 @@ def main(args) -> int:
     if counts["reused"]:
         print(f"resumed: {counts['reused']} runs taken from {out_dir}/runs.jsonl, "
               f"{counts['ran']} run now")
+    if counts.get("bad"):
+        print(f"note: {counts['bad']} line(s) of {out_dir}/runs.jsonl are not a run's outcome "
+              "(not JSON, or a field of the wrong type) and were skipped (a run they held ran "
+              "again)")
     if counts["foreign"]:
         print(f"note: {counts['foreign']} entries of {out_dir}/runs.jsonl belong to no run of "
               "this study (another version of it) and were ignored")
