@@ -108,3 +108,30 @@ def test_each_writer_replaces_a_symlink_at_its_temporary_name_never_its_target(t
     for name in ("a.txt", "fig.png", "p.yaml", "nodes.yaml"):
         assert (out / name).is_file() and not (out / name).is_symlink(), name
     assert not [p.name for p in out.iterdir() if p.is_symlink()]
+
+
+# ------------------------------------------------------------------ item 6: record's folder
+def old_run_folder(tmp_path) -> Path:
+    out = tmp_path / "record"
+    first = dosc_ros("simulate", "--example", 2, "--duration", 0.02, "--out", out)
+    assert first.returncode == 0, first.stderr
+    return out
+
+
+@pytest.mark.ros
+def test_record_into_a_folder_of_another_run_is_refused_then_cleared_with_overwrite(tmp_path):
+    from dosc_ros.plotting import RUN_FIGURES
+
+    out = old_run_folder(tmp_path)
+    before = (out / "trajectory.csv").read_bytes()
+    refused = dosc_ros("record", "--out", out, "--timeout", 1)
+    lines = error_lines(refused)
+    assert refused.returncode == 2 and len(lines) == 1, refused.stderr
+    assert "holds another run's files" in lines[0] and "--overwrite" in lines[0]
+    assert (out / "trajectory.csv").read_bytes() == before
+    assert all((out / name).is_file() for name in RUN_FIGURES)
+    # --overwrite clears them before the suite is looked for (none runs here).
+    cleared = dosc_ros("record", "--out", out, "--timeout", 1, "--overwrite")
+    assert "removed 12 file(s) of the earlier run" in cleared.stderr, cleared.stderr
+    assert "no parameter services of /dosc/plant" in cleared.stderr, cleared.stderr
+    assert not any((out / name).exists() for name in RUN_FIGURES + ("trajectory.csv",))

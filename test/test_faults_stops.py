@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import selectors
@@ -13,10 +14,13 @@ import time
 
 import pytest
 
+from dosc_ros.commands.run import missed_quality
 from dosc_ros.ros import processes
 
 pytestmark = pytest.mark.ros
 
+#: Seconds the actuator is stopped in the stall test.
+STALL = 2.0
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(120)"]
 
 
@@ -85,3 +89,53 @@ def test_an_early_ctrl_c_ends_run_and_its_nodes_within_seconds(ros_domain, tmp_p
             os.kill(pid, 0)
     # Before: 12-18 s (5 s per child in turn); the stop itself now waits no grace period.
     assert took < 6.0, f"{took:.1f} s"
+
+
+@pytest.mark.slow
+def test_a_real_time_stall_of_the_actuator_warns_and_is_not_clean(ros_domain, tmp_path):
+    """Issue 22 item 12: the actuator stopped (SIGSTOP) for STALL s of a real-time run: the
+    plant integrates those samples with the held torque (within silence_timeout: no node
+    is reported silent). Whether the loop then recovers (finished, exit 0, as measured in
+    the issue) or diverges (exit 3, as measured here under load) the missed samples are
+    said in a warning and summary.json's quality is degraded."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
+                             "--tau", "0.1", "--mode", "realtime", "--duration", "8",
+                             "--no-figures", "--no-bag", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    actuator = None
+    try:
+        said = read_until(proc, "loop started", 90.0)
+        assert "loop started" in said, said
+        actuator = int(re.search(r"'actuator': (\d+)", said).group(1))
+        os.kill(actuator, signal.SIGSTOP)
+        time.sleep(STALL)          # the fault itself: a stall of the actuator
+        os.kill(actuator, signal.SIGCONT)
+        _, rest = proc.communicate(timeout=120)
+    finally:
+        if actuator is not None:
+            try:
+                os.kill(actuator, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=30)
+    summary = json.loads((out / "summary.json").read_text())
+    print(f"stall: outcome {summary['outcome']}, missed {summary['missed']}, quality "
+          f"{summary['quality']}, exit {proc.returncode}")
+    assert (summary["outcome"], proc.returncode) in (("finished", 0), ("diverged", 3)), rest
+    assert summary["missed"] > 0.001 * summary["steps"], summary["missed"]
+    assert summary["quality"] == "degraded"
+    (note,) = summary["quality_notes"]
+    assert f"{summary['missed']} of {summary['steps']} samples missed their torque" in note
+    assert f"dosc-ros run: warning: {note}" in rest, rest
+
+
+def test_missed_samples_within_the_tolerance_are_clean():
+    params = {"missed_tolerance": 0.001}
+    assert missed_quality(params, 0, 8000) == ("clean", None)
+    assert missed_quality(params, 8, 8000) == ("clean", None)
+    quality, note = missed_quality(params, 9, 8000, 120)
+    assert quality == "degraded" and note.startswith("9 of 8000 samples missed their torque")
+    assert "the first at sample 120" in note and "missed_tolerance 0.001" in note

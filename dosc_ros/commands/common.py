@@ -105,9 +105,17 @@ def params_from_args(args) -> dict:
     if args.example is None and args.config is None:
         raise CommandLineError("give --example 1|2 or --config FILE")
     path = args.config if args.config is not None else example_config_path(args.example)
-    if args.config is not None and not Path(args.config).is_file():
-        raise CommandLineError(f"--config: cannot read {args.config!r}: no such file")
+    config_file_check(args.config)
     return load_suite_params(path, overrides)
+
+
+def config_file_check(config) -> None:
+    """``--config`` must name a file: say which way it does not (missing, a folder...)."""
+    if config is None or Path(config).is_file():
+        return
+    what = ("is a folder, not a params file" if Path(config).is_dir()
+            else "not a regular file" if Path(config).exists() else "no such file")
+    raise CommandLineError(f"--config: cannot read {config!r}: {what}")
 
 
 def add_scheduler_argument(parser) -> None:

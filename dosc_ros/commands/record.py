@@ -122,6 +122,7 @@ def main(args) -> int:
     from ..ros.executors import make_executor
     from ..ros.recorder import Recorder
     from ..ros.supervisor import Supervisor
+    from .run import missed_quality
     from .simulate import report_line, write_outputs
 
     namespace = "/" + args.namespace.strip("/")
@@ -163,8 +164,18 @@ def main(args) -> int:
             outcome.fault = ("the suite was stopped outside dosc-ros record (by its user, "
                              "or killed): " + outcome.fault.replace(" died at ", " left at "))
         result = outcome.result
+        extra = {}
+        if params["mode"] == "realtime":
+            plant = outcome.plant_status or {}
+            quality, note = missed_quality(params, plant.get("missed"), result.steps,
+                                           plant.get("first_missed"))
+            extra = {"missed": plant.get("missed"), "quality": quality,
+                     "quality_notes": [note] if note else []}
+            if note:
+                print(f"dosc-ros record: warning: {note}", file=sys.stderr)
         summary = summarise(result, params, mode=params["mode"], namespace=namespace,
-                            outcome=outcome.state, fault=outcome.fault, recorded_by="record")
+                            outcome=outcome.state, fault=outcome.fault, recorded_by="record",
+                            **extra)
         write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures)
         bag = write_run_bag(out_dir, result.trajectory, params,
                             statuses=outcome.recorder_status, namespace=namespace,

@@ -332,6 +332,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     foreign = _foreign_line(summary)
     if foreign:
         say(f"dosc-ros run: warning: {foreign}")
+    for note in summary.get("quality_notes") or ():
+        say(f"dosc-ros run: warning: {note}")
     if writing.requested():
         return EXIT_INTERRUPTED, summary
     if outcome.state == "finished":
@@ -380,6 +382,18 @@ def _foreign_line(summary: dict) -> str | None:
     return "; ".join(parts) or None
 
 
+def missed_quality(params: dict, missed, steps: int, first_missed=None) -> tuple:
+    """``(quality, note)`` of a real-time run: ``clean`` while the samples that missed their
+    torque are within ``missed_tolerance`` of the run's, else ``degraded`` and one line."""
+    tolerance = params.get("missed_tolerance", 0.001)
+    if not missed or missed <= tolerance * steps:
+        return "clean", None
+    return "degraded", (f"{missed} of {steps} samples missed their torque (integrated with "
+                        f"the held one; the first at sample {first_missed}), more than "
+                        f"missed_tolerance {tolerance:g} of the samples "
+                        f"({int(tolerance * steps)}): a stall of the loop")
+
+
 def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> dict:
     from ..core.simulator import summarise
 
@@ -411,6 +425,9 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
                     "truth_corrections", "slip_windows", "slip_windows_dropped",
                     "loop_start_monotonic"):
             fields[key] = plant.get(key)
+        fields["quality"], note = missed_quality(params, plant.get("missed"),
+                                                 outcome.result.steps, plant.get("first_missed"))
+        fields["quality_notes"] = [note] if note else []
         fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")
         actuator = (outcome.recorder_status or {}).get("actuator") or {}
         for key in ("released_ahead", "late_commands"):   # as of its last status

@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, CommandLineError
-from .common import (add_scheduler_argument, check_scheduler, engine_errors, make_out_dir,
-                     positive_float)
+from .common import (add_scheduler_argument, check_scheduler, config_file_check, engine_errors,
+                     make_out_dir, positive_float)
 from .outputs import SignalGuard, output_errors
 
 DEFAULT_TAUS = "0.02,0.1,1.0,1.5,2.0,3.0"
@@ -108,8 +107,7 @@ def resolve_common(args) -> dict:
     from ..analysis.runs import config_for_example
     from ..core.config import load_suite_params
 
-    if args.config is not None and not Path(args.config).is_file():
-        raise CommandLineError(f"--config: cannot read {args.config!r}: no such file")
+    config_file_check(args.config)
     config = config_for_example(args.example, args.config)
     methods = parse_methods(args.methods)
     duration = parse_positive(args.duration, "--duration")

@@ -362,6 +362,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("pade.beta_last", "double", 0.01,
               "pade: time constant eps_{n+1} > 0 of the filter of alpha_n; not printed by the "
               "paper (default: beta_{n-1})", _C, positive=True, live=True),
+    # --- a real-time run's quality (issue 22; dosc_ros/commands/run.py)
+    ParamSpec("missed_tolerance", "double", 0.001,
+              "real time: share of the samples (0..1) that may miss their torque (integrated "
+              "with the held one) in a run summary.json still calls clean; above it the run "
+              "warns and its quality is degraded", ("plant",), minimum=0.0),
 )
 
 SPEC_BY_NAME = {spec.name: spec for spec in SCHEMA}
@@ -746,6 +751,9 @@ def _rule_work_bounds(p):
         if p.get(name) is not None and len(list(p[name])) > limit:
             return name, (f"{len(list(p[name]))} terms evaluated every sample, more than the "
                           f"limit of {limit:.0e}")
+    if p.get("missed_tolerance", 0.0) > 1:
+        return "missed_tolerance", (f"must be a share of the samples, <= 1, got "
+                                    f"{p['missed_tolerance']!r}")
     window, period = p.get("predictor.ar_window"), p.get("predictor.ar_sample_period")
     if window is not None and period is not None and period > 0 \
             and window / period > MAX_AR_WINDOW_SAMPLES:
