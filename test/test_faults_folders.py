@@ -119,6 +119,7 @@ def old_run_folder(tmp_path) -> Path:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_record_into_a_folder_of_another_run_is_refused_then_cleared_with_overwrite(tmp_path):
     from dosc_ros.plotting import RUN_FIGURES
 

@@ -267,6 +267,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         plant_here = "plant" in roles
         supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
                                 plant_here=plant_here, on_interrupt=processes.to_default_class)
+        supervisor.local_roles = ROLES if composed else tuple(roles)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:

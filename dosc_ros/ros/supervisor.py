@@ -117,6 +117,7 @@ class Supervisor:
         self.params = params
         self.alive = alive or (lambda: None)
         self.silence = params["silence_timeout"]
+        self.local_roles = ()   # the nodes whose processes this host started (run sets it)
 
     def _resolve(self, relative: str) -> str:
         return f"{self.recorder.get_namespace().rstrip('/')}/{relative}"
@@ -212,7 +213,25 @@ class Supervisor:
             return
         missing = self.missing_links()
         if missing:
+            starting = self.still_starting()
+            if starting:
+                raise SuiteError(
+                    f"start-up incomplete after {timeout:g} s: not on the ROS graph yet: the "
+                    f"{', '.join(starting)} node process(es), still starting up (a large "
+                    "configuration, such as many rbf.centres, takes long to read and build); "
+                    "raise --discovery-timeout")
             raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
+
+    def still_starting(self) -> list[str]:
+        """The nodes of this host (:attr:`local_roles`) whose process runs but which are not
+        on the ROS graph yet and sent no status: still reading their parameters or being
+        built. Nodes on the graph whose data does not come are a discovery or transport
+        fault (e.g. stale shared-memory files), not this."""
+        ns = self.recorder.get_namespace()
+        on_graph = {name for name, node_ns in self.recorder.get_node_names_and_namespaces()
+                    if node_ns == ns}
+        return [role for role in self.local_roles
+                if self.recorder.status[role] is None and role not in on_graph]
 
     def start(self) -> None:
         self.recorder.note_own_publishers()
