@@ -136,3 +136,19 @@ def test_record_into_a_folder_of_another_run_is_refused_then_cleared_with_overwr
     assert "removed 12 file(s) of the earlier run" in cleared.stderr, cleared.stderr
     assert "no parameter services of /dosc/plant" in cleared.stderr, cleared.stderr
     assert not any((out / name).exists() for name in RUN_FIGURES + ("trajectory.csv",))
+
+
+def test_no_figures_keeps_no_room_for_figures_in_the_disk_check(tmp_path, monkeypatch):
+    """Issue 22 item 13: with --no-figures the disk check reserved room for them anyway."""
+    import collections
+
+    from dosc_ros.commands import outputs
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(outputs.shutil, "disk_usage",
+                        lambda path: usage(10 ** 9, 0, 1000 + 10))   # the trajectory's room
+    with pytest.raises(OutputError, match="the figures about 0.4 MB"):
+        outputs.check_disk(tmp_path, csv_bytes=1000)
+    outputs.check_disk(tmp_path, csv_bytes=1000, figures=False)
+    with pytest.raises(OutputError, match=r"\(no figures\)"):
+        outputs.check_disk(tmp_path, csv_bytes=2000, figures=False)
