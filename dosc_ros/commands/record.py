@@ -97,6 +97,12 @@ def node_parameter_values(node, executor, target: str, timeout: float) -> dict:
     if not names:
         raise CommandLineError(f"{target} lists no parameters")
     values = wait(client.get_parameters(names)).values
+    if len(values) != len(names):
+        # One unreadable parameter (an empty array, as plant_coefficients: [] was) empties
+        # the whole answer: ask for each alone and leave out the ones that cannot be read.
+        single = {name: wait(client.get_parameters([name])).values for name in names}
+        return {name: parameter_value_to_python(got[0]) for name, got in single.items()
+                if len(got) == 1}
     return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
 
 

@@ -222,6 +222,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     outcome = None
     start_failed = False
     writes = False      # set once the run goes on to write its files (not an early return)
+    node_parameters = {}
     local = composed or tuple(roles) == ROLES   # every node here: their record files
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
                               # Across hosts the records go over DDS: a loop released
@@ -276,6 +277,14 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             say(f"dosc-ros run: error: {exc}{stale_shared_memory_hint(str(exc))}")
             start_failed = True
         else:
+            # Every node's parameters, whichever host runs it; refuse a suite whose nodes
+            # disagree on a parameter that must agree (another host's other params file).
+            node_parameters, disagree = suite_agreement(recorder, executor, params, namespace,
+                                                        ROLES if composed else roles,
+                                                        run_id, discovery_timeout)
+            if disagree:
+                say(f"dosc-ros run: error: {disagree}")
+                return EXIT_USAGE, None
             if plant_here:
                 supervisor.start()
                 say(f"loop started ({time.monotonic() - started_at:.1f} s after the nodes)")
@@ -312,6 +321,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             if outcome is None:
                 return (EXIT_FAILED if start_failed else EXIT_INTERRUPTED), None
             summary = _summary(outcome, params, example, namespace, env, codes, run_id)
+            summary["node_parameters"] = node_parameters
             write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures)
             if bag:
                 from ..ros.bag import write_run_bag
@@ -347,6 +357,64 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         return EXIT_INTERRUPTED, summary
     say(f"dosc-ros run: error: {outcome.fault}")
     return EXIT_FAILED, summary
+
+
+def suite_agreement(recorder, executor, params: dict, namespace: str, local_roles,
+                    run_id: str, timeout: float) -> tuple[dict, str | None]:
+    """``(node_parameters, disagreement)``: each node's effective parameters (role ->
+    values; those of this host's nodes as written to their params file, those of another
+    host's read through its parameter services) and one line naming every parameter that
+    must agree (:func:`~dosc_ros.core.config.agreeing_params`) on which a node differs
+    from this host's, with both values, else None.
+
+    A node's status carries the fingerprint of those parameters: only a node whose
+    fingerprint differs is asked for its values (a status without one, of an older node,
+    is taken as agreeing).
+    """
+    from ..core.config import agreeing_params, node_params, params_fingerprint
+    from ..errors import CommandLineError
+    from ..ros.parameters import to_python
+    from ..ros.processes import ROLES
+    from .record import node_parameter_values
+
+    ours = {**params, "run_id": run_id}
+    found, differences = {}, []
+    for role in ROLES:
+        status = recorder.status[role] or {}
+        mismatch = status.get("params_fingerprint") not in (None, params_fingerprint(ours,
+                                                                                      role))
+        if role in local_roles and not mismatch:
+            found[role] = node_params(ours, role)
+            continue
+        try:
+            values = node_parameter_values(recorder, executor, f"{namespace}/{role}",
+                                           min(timeout, 10.0))
+        except CommandLineError as exc:
+            found[role] = None
+            if mismatch:
+                differences.append(f"the {role} node's parameters differ from this host's "
+                                   f"(its fingerprint), and reading them failed: {exc}")
+            continue
+        theirs = {name: to_python(value) for name, value in values.items()
+                  if name in params}
+        found[role] = theirs
+        if not mismatch:
+            continue
+        want, got = agreeing_params(ours, role), agreeing_params(theirs, role)
+        named = [f"{name}: {_short(want.get(name))} here, {_short(got.get(name))} on the "
+                 f"{role} node" for name in sorted(set(want) & set(got))
+                 if want[name] != got[name]]       # (one it could not read is not named)
+        differences.append(f"the {role} node's parameters differ from this host's ("
+                           + ("; ".join(named) or "their fingerprints differ") + ")")
+    if not differences:
+        return found, None
+    return found, ("the suite's nodes disagree on parameters that must agree across hosts: "
+                   + "; ".join(differences) + "; give every host the same params file")
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def preflight(context, executor, namespace: str, run_id: str) -> list[str]:

@@ -7,14 +7,18 @@ Nested keys are flattened to dotted names, as ROS 2 does.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 from pathlib import Path
 
 import yaml
 
-from .parameters import ConfigError, defaults, node_parameters, validate
+from .parameters import SCHEMA, ConfigError, defaults, node_parameters, validate
 from .recording import open_new_file
+
+_SPEC_KIND = {spec.name: spec.kind for spec in SCHEMA}
 
 NODES = ("plant", "actuator", "controller")
 
@@ -155,6 +159,37 @@ def load_suite_params(path=None, overrides: dict | None = None) -> dict:
 def node_params(params: dict, node: str) -> dict:
     """The subset of ``params`` that ``node`` declares."""
     return {s.name: params[s.name] for s in node_parameters(node) if s.name in params}
+
+
+#: Parameters each host may set for itself (where a node streams its record, how the
+#: actuator releases, who starts the loop, its timeouts, the run id checked on its own):
+#: not compared across a suite. Every other parameter a node declares must agree.
+HOST_LOCAL_PARAMETERS = ("record_dir", "release_ahead", "autostart", "publish_clock",
+                         "run_id", "silence_timeout", "retry_period", "watchdog_timeout",
+                         "missed_tolerance")
+
+
+def agreeing_params(params: dict, node: str) -> dict:
+    """The parameters of ``node`` that must agree across the suite, in a canonical form
+    (doubles as floats, arrays as lists of floats), so that equal values compare equal
+    however they were given."""
+    out = {}
+    for name, value in node_params(params, node).items():
+        if name in HOST_LOCAL_PARAMETERS:
+            continue
+        kind = _SPEC_KIND[name]
+        if kind == "double_array":
+            value = [float(v) for v in value]
+        elif kind == "double":
+            value = float(value)
+        out[name] = value
+    return out
+
+
+def params_fingerprint(params: dict, node: str) -> str:
+    """A short hash of :func:`agreeing_params` (what a node publishes in its status)."""
+    text = json.dumps(agreeing_params(params, node), sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
 def params_document(params: dict) -> dict:

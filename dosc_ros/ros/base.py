@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
+from ..core.config import params_fingerprint
 from ..core.parameters import ConfigError, node_parameters
 from ..core.simulator import sample_time
 from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
@@ -337,11 +338,20 @@ class SuiteNode(Node):
         self._published_foreign = len(self.foreign_publishers)
         body = {"node": self.role, "state": state, "counters": self.counters,
                 "unmatched": unmatched, "run_id": self.run_id,
-                "foreign_publishers": self.foreign_publishers, **figures, **fields}
+                "foreign_publishers": self.foreign_publishers,
+                "params_fingerprint": self.params_fingerprint(), **figures, **fields}
         self._published_progress = self.progress()
         if state not in FINAL_STATES and self._published_progress is not None:
             body["k"] = self._published_progress
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
+
+    def params_fingerprint(self) -> str:
+        """The fingerprint of the parameters that must agree across the suite
+        (:func:`~dosc_ros.core.config.params_fingerprint`), made again after a change."""
+        if getattr(self, "_fingerprint_of", None) is not self.params:
+            self._fingerprint = params_fingerprint(self.params, self.role)
+            self._fingerprint_of = self.params
+        return self._fingerprint
 
     def status_figures(self) -> dict:
         """Running figures of this node added to each status (none by default)."""
