@@ -79,3 +79,22 @@ def test_agreeing_hosts_record_every_nodes_parameters(ros_domain, tmp_path):
         assert set(nodes) == {"plant", "actuator", "controller"}
         assert nodes["controller"]["k"] == [20.0, 30.0, 40.0]
         assert nodes["actuator"]["tau.offset"] == 0.1 and nodes["plant"]["dt"] == 0.001
+
+
+def test_a_host_without_the_plant_takes_the_run_id_the_plant_announces(ros_domain, tmp_path):
+    """Issue 22 item 8: the two-host commands of the docs give no --run-id."""
+    def start_plain(roles, out):
+        return subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example",
+                                 "1", "--tau", "0.1", "--duration", "0.3", "--nodes", roles,
+                                 "--no-figures", "--no-bag", "--out", str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    host_a = start_plain("plant,actuator", tmp_path / "a")
+    host_b = start_plain("controller", tmp_path / "b")
+    code_a, said_a = finish(host_a)
+    code_b, said_b = finish(host_b)
+    assert code_a == 0, said_a
+    assert code_b == 0, said_b
+    run_ids = {json.loads((tmp_path / h / "summary.json").read_text())["run_id"]
+               for h in "ab"}
+    assert len(run_ids) == 1, run_ids
+    assert f"run id {run_ids.pop()}: announced by the plant node (on another host)" in said_b

@@ -197,12 +197,15 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
     namespace = "/" + namespace.strip("/")
     # The run's identity: every loop and record message carries it, each node takes its own.
-    run_id = run_id or secrets.token_hex(8)
+    # A host without the plant and without --run-id takes the one the plant's host
+    # announces in its plant's status (the documented two-host commands give none).
+    adopt = run_id is None and "plant" not in roles and not composed
+    run_id = run_id or ("" if adopt else secrets.token_hex(8))
     # The plant and the controller stream their records here; the recorder reads them
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
     # output folder, whose disk was checked for them; the recorder spills its tables there.
     record_dir = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
-    params_file = write_params_file(out_dir / "ros_params.yaml", {**params, "run_id": run_id})
+    params_file = out_dir / "ros_params.yaml"      # written once the run id is known
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -245,6 +248,14 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         others = preflight(context, executor, namespace, run_id) if local else []
         if others:
             return refuse(", ".join(others[:4]))
+        if adopt:
+            run_id, problem = announced_run_id(context, executor, namespace,
+                                               discovery_timeout, stop_request.check)
+            if problem:
+                say(f"dosc-ros run: error: {problem}")
+                return EXIT_FAILED, None
+            say(f"run id {run_id}: announced by the plant node (on another host)")
+        write_params_file(params_file, {**params, "run_id": run_id})
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"], run_id=run_id,
                             context=context, namespace=namespace,
                             node_name="run_recorder" if local
@@ -415,6 +426,57 @@ def suite_agreement(recorder, executor, params: dict, namespace: str, local_role
 def _short(value) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+#: Plant states whose run id a host without the plant may take: the plant waits for
+#: its suite (a running plant's loop is another suite's, whose nodes are all matched).
+ADOPTABLE_STATES = ("ready", "waiting")
+
+
+def announced_run_id(context, executor, namespace: str, timeout: float,
+                     check=lambda: None) -> tuple[str, str | None]:
+    """``(run_id, problem)``: the run id in the status of a plant node on ``namespace``
+    that waits for its suite, within ``timeout`` s; ``problem`` says why there is none
+    (no such plant, or two of them)."""
+    import json
+
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from ..core.parameters import ConfigError, validate
+    from ..ros.executors import spin_until
+    from ..ros.qos import status_qos
+
+    seen = {}
+
+    def on_status(message):
+        try:
+            body = json.loads(message.data)
+            if body.get("state") in ADOPTABLE_STATES and body.get("run_id"):
+                validate({"run_id": body["run_id"]})
+                seen[body["run_id"]] = body["state"]
+        except (ValueError, AttributeError, ConfigError):
+            pass       # not a status of a plant of a run: not this host's concern
+
+    look = Node(f"dosc_run_id_look_{secrets.token_hex(4)}", namespace="/", context=context)
+    look.create_subscription(String, f"{namespace.rstrip('/')}/plant/status", on_status,
+                             status_qos())
+    executor.add_node(look)
+    try:
+        def found():
+            check()                     # a stop request ends the wait
+            return bool(seen)
+        spin_until(executor, found, timeout, check_every=0.1)
+    finally:
+        executor.remove_node(look)
+        look.destroy_node()
+    if len(seen) == 1:
+        return next(iter(seen)), None
+    if seen:
+        return "", (f"two plant nodes wait under {namespace} (run ids {', '.join(sorted(seen))}"
+                    "): give this host the run id of its suite (--run-id)")
+    return "", (f"no plant node waiting for its suite under {namespace} within {timeout:g} s "
+                "(none announced a run id): start the plant's host too, or give --run-id")
 
 
 def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
