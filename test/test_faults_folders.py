@@ -152,3 +152,20 @@ def test_no_figures_keeps_no_room_for_figures_in_the_disk_check(tmp_path, monkey
     outputs.check_disk(tmp_path, csv_bytes=1000, figures=False)
     with pytest.raises(OutputError, match=r"\(no figures\)"):
         outputs.check_disk(tmp_path, csv_bytes=2000, figures=False)
+
+
+def test_symlinks_at_the_bag_folders_are_replaced_not_followed(tmp_path):
+    """The bag's staging folder and ``bag/`` itself planted as links to a user's folder."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "keep.txt").write_text("mine")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".bag.writing").symlink_to(mine)
+    (out / "bag").symlink_to(mine)
+    proc = dosc_ros("simulate", "--example", 1, "--duration", 0.02, "--out", out,
+                    "--no-figures")
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in mine.iterdir()) == ["keep.txt"]
+    assert (out / "bag").is_dir() and not (out / "bag").is_symlink()
+    assert (out / "bag" / "metadata.yaml").is_file()

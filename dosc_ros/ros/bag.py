@@ -130,6 +130,9 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
     out_dir = Path(out_dir)
     final = out_dir / BAG_DIR
     staging = out_dir / f".{BAG_DIR}.writing"   # the bag appears whole, or not at all
+    for path in (staging, final):
+        if path.is_symlink():
+            path.unlink()          # a planted link: removed, its target never written
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     tmp = staging / BAG_DIR                      # rosbags names the file bag.mcap
