@@ -102,3 +102,14 @@ def test_the_journal_schema_takes_what_execute_writes_and_nothing_else():
     assert "steps" in journal_entry_error({**outcome, "steps": True})
     assert "unknown field" in journal_entry_error({**outcome, "extra": 1})
     assert "no 'key'" in journal_entry_error({"tau": 0.1})
+
+
+def test_a_symlinked_journal_is_refused_and_its_target_kept(tmp_path):
+    victim = tmp_path / "precious.jsonl"
+    victim.write_text("the user's own lines\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / JOURNAL).symlink_to(victim)
+    line = one_error_line(study(write_spec(tmp_path, small()), "--out", out, "--jobs", 1))
+    assert "runs.jsonl is a symlink" in line, line
+    assert victim.read_text() == "the user's own lines\n"

@@ -744,7 +744,12 @@ def run_study(study: Study, out_dir, engine, label: str | None = None) -> tuple[
     foreign = sum(1 for key in done if key not in keys)
     todo = [run for run in runs if run.key not in done]
     reused = len(runs) - len(todo)
-    with open(journal, "a+", encoding="utf-8") as stream:
+    if journal.is_symlink():      # appending would write through it into another file
+        raise ConfigError("--out", f"{journal} is a symlink, not a journal of dosc-ros; "
+                                   "remove it (its target is left alone) or choose another "
+                                   "folder")
+    fd = os.open(journal, os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o644)
+    with os.fdopen(fd, "a+", encoding="utf-8") as stream:
         stream.seek(0, os.SEEK_END)
         if stream.tell() > 0:
             stream.seek(stream.tell() - 1)
