@@ -114,7 +114,8 @@ def main(args) -> int:
     out_dir = claim_out_dir(args.out, args.overwrite, csv_size_estimate(steps, params["n"]),
                             say=lambda line: print(line, file=sys.stderr),
                             other_bytes=disk_needs(steps, params["n"], bag=not args.no_bag,
-                                                   records=record_bytes_per_sample(params["n"])))
+                                                   records=record_bytes_per_sample(params["n"])),
+                            figures=not args.no_figures)
     code, _summary_fields = run_suite(params, out_dir, namespace=namespace,
                                       discovery_timeout=discovery_timeout,
                                       figures=not args.no_figures, example=args.example,
@@ -196,14 +197,15 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
     namespace = "/" + namespace.strip("/")
     # The run's identity: every loop and record message carries it, each node takes its own.
-    run_id = run_id or secrets.token_hex(8)
+    # A host without the plant and without --run-id takes the one the plant's host
+    # announces in its plant's status (the documented two-host commands give none).
+    adopt = run_id is None and "plant" not in roles and not composed
+    run_id = run_id or ("" if adopt else secrets.token_hex(8))
     # The plant and the controller stream their records here; the recorder reads them
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
     # output folder, whose disk was checked for them; the recorder spills its tables there.
     record_dir = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
-    # The nodes stay up after the run (linger_after_run < 0): run stops them itself.
-    started_with = {**params, "run_id": run_id, "linger_after_run": -1.0}
-    params_file = write_params_file(out_dir / "ros_params.yaml", started_with)
+    params_file = out_dir / "ros_params.yaml"      # written once the run id is known
     steps = sample_count(params["duration"], params["dt"])
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -223,6 +225,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     outcome = None
     start_failed = False
     writes = False      # set once the run goes on to write its files (not an early return)
+    node_parameters = {}
     local = composed or tuple(roles) == ROLES   # every node here: their record files
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
                               # Across hosts the records go over DDS: a loop released
@@ -245,6 +248,15 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         others = preflight(context, executor, namespace, run_id) if local else []
         if others:
             return refuse(", ".join(others[:4]))
+        if adopt:
+            run_id, problem = announced_run_id(context, executor, namespace,
+                                               discovery_timeout, stop_request.check)
+            if problem:
+                say(f"dosc-ros run: error: {problem}")
+                return EXIT_FAILED, None
+            say(f"run id {run_id}: announced by the plant node (on another host)")
+        # The nodes stay up after the run (linger_after_run < 0): run stops them itself.
+        write_params_file(params_file, {**params, "run_id": run_id, "linger_after_run": -1.0})
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"], run_id=run_id,
                             context=context, namespace=namespace,
                             node_name="run_recorder" if local
@@ -268,6 +280,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         plant_here = "plant" in roles
         supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
                                 plant_here=plant_here, on_interrupt=processes.to_default_class)
+        supervisor.local_roles = ROLES if composed else tuple(roles)
         try:
             supervisor.wait_for_discovery(discovery_timeout)
         except ForeignSuiteError as exc:
@@ -276,6 +289,14 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             say(f"dosc-ros run: error: {exc}{stale_shared_memory_hint(str(exc))}")
             start_failed = True
         else:
+            # Every node's parameters, whichever host runs it; refuse a suite whose nodes
+            # disagree on a parameter that must agree (another host's other params file).
+            node_parameters, disagree = suite_agreement(recorder, executor, params, namespace,
+                                                        ROLES if composed else roles,
+                                                        run_id, discovery_timeout)
+            if disagree:
+                say(f"dosc-ros run: error: {disagree}")
+                return EXIT_USAGE, None
             if plant_here:
                 supervisor.start()
                 say(f"loop started ({time.monotonic() - started_at:.1f} s after the nodes)")
@@ -312,6 +333,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             if outcome is None:
                 return (EXIT_FAILED if start_failed else EXIT_INTERRUPTED), None
             summary = _summary(outcome, params, example, namespace, env, codes, run_id)
+            summary["node_parameters"] = node_parameters
             write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures,
                           params=params)
             if bag:
@@ -334,6 +356,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     foreign = _foreign_line(summary)
     if foreign:
         say(f"dosc-ros run: warning: {foreign}")
+    for note in summary.get("quality_notes") or ():
+        say(f"dosc-ros run: warning: {note}")
     if writing.requested():
         return EXIT_INTERRUPTED, summary
     if outcome.state == "finished":
@@ -346,6 +370,115 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         return EXIT_INTERRUPTED, summary
     say(f"dosc-ros run: error: {outcome.fault}")
     return EXIT_FAILED, summary
+
+
+def suite_agreement(recorder, executor, params: dict, namespace: str, local_roles,
+                    run_id: str, timeout: float) -> tuple[dict, str | None]:
+    """``(node_parameters, disagreement)``: each node's effective parameters (role ->
+    values; those of this host's nodes as written to their params file, those of another
+    host's read through its parameter services) and one line naming every parameter that
+    must agree (:func:`~dosc_ros.core.config.agreeing_params`) on which a node differs
+    from this host's, with both values, else None.
+
+    A node's status carries the fingerprint of those parameters: only a node whose
+    fingerprint differs is asked for its values (a status without one, of an older node,
+    is taken as agreeing).
+    """
+    from ..core.config import agreeing_params, node_params, params_fingerprint
+    from ..errors import CommandLineError
+    from ..ros.parameters import to_python
+    from ..ros.processes import ROLES
+    from .record import node_parameter_values
+
+    ours = {**params, "run_id": run_id}
+    found, differences = {}, []
+    for role in ROLES:
+        status = recorder.status[role] or {}
+        mismatch = status.get("params_fingerprint") not in (None, params_fingerprint(ours,
+                                                                                      role))
+        if role in local_roles and not mismatch:
+            found[role] = node_params(ours, role)
+            continue
+        try:
+            values = node_parameter_values(recorder, executor, f"{namespace}/{role}",
+                                           min(timeout, 10.0))
+        except CommandLineError as exc:
+            found[role] = None
+            if mismatch:
+                differences.append(f"the {role} node's parameters differ from this host's "
+                                   f"(its fingerprint), and reading them failed: {exc}")
+            continue
+        theirs = {name: to_python(value) for name, value in values.items()
+                  if name in params}
+        found[role] = theirs
+        if not mismatch:
+            continue
+        want, got = agreeing_params(ours, role), agreeing_params(theirs, role)
+        named = [f"{name}: {_short(want.get(name))} here, {_short(got.get(name))} on the "
+                 f"{role} node" for name in sorted(set(want) & set(got))
+                 if want[name] != got[name]]       # (one it could not read is not named)
+        differences.append(f"the {role} node's parameters differ from this host's ("
+                           + ("; ".join(named) or "their fingerprints differ") + ")")
+    if not differences:
+        return found, None
+    return found, ("the suite's nodes disagree on parameters that must agree across hosts: "
+                   + "; ".join(differences) + "; give every host the same params file")
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+#: Plant states whose run id a host without the plant may take: the plant waits for
+#: its suite (a running plant's loop is another suite's, whose nodes are all matched).
+ADOPTABLE_STATES = ("ready", "waiting")
+
+
+def announced_run_id(context, executor, namespace: str, timeout: float,
+                     check=lambda: None) -> tuple[str, str | None]:
+    """``(run_id, problem)``: the run id in the status of a plant node on ``namespace``
+    that waits for its suite, within ``timeout`` s; ``problem`` says why there is none
+    (no such plant, or two of them)."""
+    import json
+
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from ..core.parameters import ConfigError, validate
+    from ..ros.executors import spin_until
+    from ..ros.qos import status_qos
+
+    seen = {}
+
+    def on_status(message):
+        try:
+            body = json.loads(message.data)
+            if body.get("state") in ADOPTABLE_STATES and body.get("run_id"):
+                validate({"run_id": body["run_id"]})
+                seen[body["run_id"]] = body["state"]
+        except (ValueError, AttributeError, ConfigError):
+            pass       # not a status of a plant of a run: not this host's concern
+
+    look = Node(f"dosc_run_id_look_{secrets.token_hex(4)}", namespace="/", context=context)
+    look.create_subscription(String, f"{namespace.rstrip('/')}/plant/status", on_status,
+                             status_qos())
+    executor.add_node(look)
+    try:
+        def found():
+            check()                     # a stop request ends the wait
+            return bool(seen)
+        spin_until(executor, found, timeout, check_every=0.1)
+    finally:
+        executor.remove_node(look)
+        look.destroy_node()
+    if len(seen) == 1:
+        return next(iter(seen)), None
+    if seen:
+        return "", (f"two plant nodes wait under {namespace} (run ids {', '.join(sorted(seen))}"
+                    "): give this host the run id of its suite (--run-id)")
+    return "", (f"no plant node waiting for its suite under {namespace} within {timeout:g} s "
+                "(none announced a run id): start the plant's host too, or give --run-id")
 
 
 def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
@@ -382,6 +515,18 @@ def _foreign_line(summary: dict) -> str | None:
     return "; ".join(parts) or None
 
 
+def missed_quality(params: dict, missed, steps: int, first_missed=None) -> tuple:
+    """``(quality, note)`` of a real-time run: ``clean`` while the samples that missed their
+    torque are within ``missed_tolerance`` of the run's, else ``degraded`` and one line."""
+    tolerance = params.get("missed_tolerance", 0.001)
+    if not missed or missed <= tolerance * steps:
+        return "clean", None
+    return "degraded", (f"{missed} of {steps} samples missed their torque (integrated with "
+                        f"the held one; the first at sample {first_missed}), more than "
+                        f"missed_tolerance {tolerance:g} of the samples "
+                        f"({int(tolerance * steps)}): a stall of the loop")
+
+
 def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> dict:
     from ..core.simulator import summarise
 
@@ -413,6 +558,9 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
                     "truth_corrections", "slip_windows", "slip_windows_dropped",
                     "loop_start_monotonic"):
             fields[key] = plant.get(key)
+        fields["quality"], note = missed_quality(params, plant.get("missed"),
+                                                 outcome.result.steps, plant.get("first_missed"))
+        fields["quality_notes"] = [note] if note else []
         fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")
         actuator = (outcome.recorder_status or {}).get("actuator") or {}
         for key in ("released_ahead", "late_commands"):   # as of its last status

@@ -7,13 +7,18 @@ Nested keys are flattened to dotted names, as ROS 2 does.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 from pathlib import Path
 
 import yaml
 
-from .parameters import ConfigError, defaults, node_parameters, validate
+from .parameters import SCHEMA, ConfigError, defaults, node_parameters, validate
+from .recording import open_new_file
+
+_SPEC_KIND = {spec.name: spec.kind for spec in SCHEMA}
 
 NODES = ("plant", "actuator", "controller")
 #: rclpy's own node parameters and their defaults: every ``ros2 param dump`` holds them.
@@ -164,6 +169,37 @@ def node_params(params: dict, node: str) -> dict:
     return {s.name: params[s.name] for s in node_parameters(node) if s.name in params}
 
 
+#: Parameters each host may set for itself (where a node streams its record, how the
+#: actuator releases, who starts the loop, its timeouts, the run id checked on its own):
+#: not compared across a suite. Every other parameter a node declares must agree.
+HOST_LOCAL_PARAMETERS = ("record_dir", "release_ahead", "autostart", "publish_clock",
+                         "run_id", "silence_timeout", "retry_period", "watchdog_timeout",
+                         "missed_tolerance", "linger_after_run")
+
+
+def agreeing_params(params: dict, node: str) -> dict:
+    """The parameters of ``node`` that must agree across the suite, in a canonical form
+    (doubles as floats, arrays as lists of floats), so that equal values compare equal
+    however they were given."""
+    out = {}
+    for name, value in node_params(params, node).items():
+        if name in HOST_LOCAL_PARAMETERS:
+            continue
+        kind = _SPEC_KIND[name]
+        if kind == "double_array":
+            value = [float(v) for v in value]
+        elif kind == "double":
+            value = float(value)
+        out[name] = value
+    return out
+
+
+def params_fingerprint(params: dict, node: str) -> str:
+    """A short hash of :func:`agreeing_params` (what a node publishes in its status)."""
+    text = json.dumps(agreeing_params(params, node), sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
 def params_document(params: dict) -> dict:
     """A params-file document (one ``/**`` block, nested keys) holding ``params``.
 
@@ -187,6 +223,7 @@ def write_params_file(path, params: dict, comment: str = "") -> Path:
     text = header + yaml.safe_dump(params_document(params), sort_keys=True,
                                    default_flow_style=None, width=100)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
+    with open_new_file(tmp) as stream:     # never through a symlink planted at the name
+        stream.write(text)
     os.replace(tmp, path)
     return path
