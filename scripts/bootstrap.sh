@@ -48,7 +48,7 @@ pip_install() {
         | { grep -v 'is ignored: it is neither a file nor a directory' || true; } >&2
 }
 # shellcheck disable=SC2206
-ros_wheels=(${DOSC_ROS_WHEELS:-ros-rclpy~=9.1 ros-std-msgs~=5.5 ros-rmw-fastrtps-cpp~=9.3})
+ros_wheels=(${DOSC_ROS_WHEELS:-ros-rclpy~=9.1 ros-std-msgs~=5.5 ros-sensor-msgs~=5.5 ros-rmw-fastrtps-cpp~=9.3})
 
 # 1. venv ------------------------------------------------------------------
 if [[ ! -x "$py" ]]; then
@@ -74,6 +74,7 @@ missing = []
 try:
     import rclpy  # noqa: F401
     import std_msgs.msg  # noqa: F401
+    import sensor_msgs.msg  # noqa: F401  (the external plant's JointState)
 except Exception:
     missing.append('ros')
 if u.find_spec('colcon_core') is None or u.find_spec('colcon_ros') is None:
@@ -93,7 +94,7 @@ if [[ " $missing " == *" ros "* ]]; then
     fi
     log "installing ROS 2 wheels: ${ros_wheels[*]}"
     pip_install "${ros_wheels[@]}"
-    "$py" -c 'import rclpy, std_msgs.msg' \
+    "$py" -c 'import rclpy, std_msgs.msg, sensor_msgs.msg' \
         || { log "rclpy still not importable after installing the wheels"; exit 1; }
 fi
 

@@ -191,8 +191,8 @@ def test_the_recorders_trajectory_joins_and_fills_its_tables_as_before(tmp_path,
         def part(stem):
             return inner[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
         want = np.array([[k * dt, *x[k], inner[k, col["yd"]], x[k][0] - inner[k, col["yd"]],
-                          inner[k, col["v"]], tr[k, n], *part("mu")[k], *part("z")[k],
-                          *part("Dhat")[k], *tr[k, :n], *part("Wnorm")[k]]
+                          inner[k, col["v"]], tr[k, 0], *part("mu")[k], *part("z")[k],
+                          *part("Dhat")[k], *tr[k, 2:], *part("Wnorm")[k]]
                          for k in range(rows)])
         assert gaps == want_gaps and recorder.first_gap == want_first == 0
         assert got.data.tobytes() == want.tobytes()

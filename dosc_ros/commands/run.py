@@ -15,6 +15,7 @@ cannot take the files, 130 interrupted.
 
 from __future__ import annotations
 
+import argparse
 import os
 import secrets
 import signal
@@ -54,6 +55,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--composed", action="store_true",
                         help="the three nodes in one process on one executor (faster, "
                              "no isolation; default: three processes)")
+    parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
+                        help="last: remappings given to every node started here, "
+                             "--ros-args -r FROM:=TO ... (e.g. joint_states:=/joint_states "
+                             "for a plant in the root namespace; docs/own-plant-ros-node.md)")
     parser.add_argument("--scheduling", default=None,
                         help="the nodes' scheduling: comma-separated fifo (SCHED_FIFO where "
                              "permitted), affinity (a core per node, with fifo), gc, or none "
@@ -104,6 +109,8 @@ def main(args) -> int:
         raise CommandLineError(f"--{exc}") from exc
     params = validate({**params_from_args(args), **overrides})
     roles = parse_nodes(args.nodes)
+    remaps = parse_remaps(args.ros_args)
+    check_external_plant(params, roles)
     if args.run_id is not None:
         params = validate({**params, "run_id": args.run_id})   # refused naming run_id
     if args.composed and len(roles) != 3:
@@ -119,8 +126,41 @@ def main(args) -> int:
                                       discovery_timeout=discovery_timeout,
                                       figures=not args.no_figures, example=args.example,
                                       scheduling=scheduling, composed=args.composed,
-                                      bag=not args.no_bag, roles=roles, run_id=args.run_id)
+                                      bag=not args.no_bag, roles=roles, run_id=args.run_id,
+                                      remaps=remaps)
     return code
+
+
+def parse_remaps(words) -> tuple:
+    """``--ros-args -r FROM:=TO ...``: the remapping arguments for the nodes started here.
+
+    Only topic remappings: the namespace is ``--namespace``, the parameters are the run's.
+    """
+    words = list(words or ())
+    out = []
+    for at in range(0, len(words), 2):
+        flag, rule = words[at], words[at + 1] if at + 1 < len(words) else None
+        if flag not in ("-r", "--remap") or rule is None or ":=" not in rule \
+                or rule.startswith(("__ns:=", "__node:=", "__name:=")):
+            raise CommandLineError(f"--ros-args: expected -r FROM:=TO pairs (topic remappings; "
+                                   f"the namespace is --namespace), got {' '.join(words)!r}")
+        source, target = rule.split(":=", 1)
+        if not source or not target:
+            raise CommandLineError(f"--ros-args: remapping {rule!r} needs FROM:=TO")
+        out += ["-r", rule]
+    return tuple(out)
+
+
+def check_external_plant(params: dict, roles) -> None:
+    """``plant_interface: joint_state``: the plant is the user's own node, so this host
+    runs the actuator and the controller (their records make the trajectory)."""
+    if params.get("plant_interface") != "joint_state":
+        return
+    if tuple(roles) != ("actuator", "controller"):
+        raise CommandLineError(
+            "plant_interface: joint_state drives your own plant node (sensor_msgs/JointState "
+            "in, forward commands out): start it yourself and run --nodes actuator,controller "
+            f"(got --nodes {','.join(roles)}; docs/own-plant-ros-node.md)")
 
 
 def internals_width(n: int) -> int:
@@ -165,7 +205,7 @@ def stale_shared_memory_hint(error: str) -> str:
 def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout: float = 30.0,
               figures: bool = True, example=None, quiet: bool = False,
               scheduling=None, composed: bool = False, bag: bool = False,
-              roles=("plant", "actuator", "controller"), run_id=None):
+              roles=("plant", "actuator", "controller"), run_id=None, remaps=()):
     """Run the three node processes on ``params``; write the outputs; return (status, summary).
 
     The summary is None when the run was interrupted before anything was recorded.
@@ -177,6 +217,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     ``roles``: the nodes started here; with some of them on another host the recorder
     reads the recorded topics over DDS (the nodes' record files are on their own hosts),
     and every host gives the same ``run_id`` (else each refuses the other's messages).
+    With ``plant_interface: joint_state`` the plant is the user's (``roles`` the actuator
+    and the controller): their records make the trajectory, truth absent. ``remaps``:
+    ``-r FROM:=TO`` arguments for every node started here.
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -221,12 +264,15 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     outcome = None
     start_failed = False
     writes = False      # set once the run goes on to write its files (not an early return)
-    local = composed or tuple(roles) == ROLES   # every node here: their record files
+    external = params.get("plant_interface") == "joint_state"
+    # Every node here (or every node of ours, beside an external plant): their record files.
+    local = composed or tuple(roles) == ROLES or external
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
                               # Across hosts the records go over DDS: a loop released
                               # ahead would outrun that recorder (release_ahead).
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
-                                              if local else ("-p", "release_ahead:=false")),
+                                              if local else ("-p", "release_ahead:=false"))
+                              + tuple(remaps),
                               roles=("suite",) if composed else roles)
     try:
         domain = env.get("ROS_DOMAIN_ID", "0")
@@ -248,7 +294,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             node_name="run_recorder" if local
                             else "run_recorder_" + "_".join(roles),   # one per host
                             record_dir=record_dir.name if local else None,
-                            spill=record_dir.name)
+                            spill=record_dir.name, external=external)
         executor.add_node(recorder)
         processes.start()
         started_at = time.monotonic()
@@ -267,21 +313,25 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
         supervisor = Supervisor(recorder, executor, params, alive=ended, progress=progress,
                                 plant_here=plant_here, on_interrupt=processes.to_default_class)
         try:
-            supervisor.wait_for_discovery(discovery_timeout)
+            supervisor.wait_for_discovery(discovery_timeout, say=say if external else None)
         except ForeignSuiteError as exc:
             return refuse(exc.found)
         except SuiteError as exc:
             say(f"dosc-ros run: error: {exc}{stale_shared_memory_hint(str(exc))}")
             start_failed = True
         else:
-            if plant_here:
+            if external:
+                say(f"links to the plant matched; {supervisor.awaiting_first_state()}: "
+                    "the plant starts the loop with its first state")
+            elif plant_here:
                 supervisor.start()
                 say(f"loop started ({time.monotonic() - started_at:.1f} s after the nodes)")
             else:
                 say(f"the plant node (on another host) started the loop: its status said "
                     f"{supervisor.joined_at} when this host joined")
             try:
-                outcome = supervisor.run(send_start=plant_here)
+                outcome = supervisor.run(send_start=plant_here and not external,
+                                         start_timeout=max(10.0, discovery_timeout))
             finally:
                 if progress is not None:
                     progress.close()
@@ -342,7 +392,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     if outcome.state == "interrupted":
         return EXIT_INTERRUPTED, summary
     say(f"dosc-ros run: error: {outcome.fault}")
-    return EXIT_FAILED, summary
+    return (EXIT_USAGE if outcome.state == "refused" else EXIT_FAILED), summary
 
 
 def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
@@ -401,6 +451,11 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
         "foreign_publishers": {role: (status or {}).get("foreign_publishers") or []
                                for role, status in outcome.recorder_status.items()},
     }
+    if params.get("plant_interface") == "joint_state":   # the plant is the user's own
+        for key in ("rejected", "foreign_publishers"):
+            fields[key].pop("plant", None)
+        fields["rejected_unreported"] = [r for r in fields["rejected_unreported"]
+                                         if r != "plant"]
     fields["rejected"]["recorder"] = outcome.recorder_counters
     fields["foreign_publishers"]["recorder"] = outcome.recorder_foreign_publishers
     controller = (outcome.recorder_status or {}).get("controller") or {}
@@ -416,4 +471,12 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
             fields[key] = actuator.get(key)
     else:
         fields["repeats"] = plant.get("repeats")
+    if params.get("plant_interface") == "joint_state":
+        fields["plant_interface"] = "joint_state"
+        fields["truth"] = {"available": False, "reason": EXTERNAL_TRUTH_REASON}
     return summarise(outcome.result, params, **fields)
+
+
+#: Why an external plant's run has no disturbance truth (summary.json).
+EXTERNAL_TRUTH_REASON = ("an external plant (plant_interface: joint_state) declares no "
+                         "disturbance d(t): the D_hat are recorded, the truth is absent")

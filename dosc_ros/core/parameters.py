@@ -33,7 +33,8 @@ class ParamSpec:
     ----------
     name : str
     kind : str
-        ``double``, ``integer``, ``string``, ``bool`` or ``double_array``.
+        ``double``, ``integer``, ``string``, ``bool``, ``double_array`` or
+        ``string_array``.
     default : Any
     description : str
     nodes : tuple of str
@@ -91,6 +92,57 @@ def method_names() -> tuple:
 def plant_names() -> tuple:
     """The registered plant names."""
     return tuple(PLANTS)
+
+
+# --- an external plant over ROS 2's standard interfaces (docs/own-plant-ros-node.md) ---
+#: The ``sensor_msgs/JointState`` fields a state may come from (``extra1..extraM``: the
+#: entries of the further ``joint_states/extra`` topic, for a plant with more states).
+JOINT_STATE_FIELDS = ("position", "velocity", "effort")
+_PLANT_INTERFACE = (
+    ParamSpec("plant_interface", "string", "suite",
+              "suite: the plant speaks the suite's plant/state and actuator/torque "
+              "(Float64MultiArray); joint_state: an external plant publishes "
+              "sensor_msgs/JointState on joint_states and takes the torque as a forward "
+              "command (std_msgs/Float64MultiArray data = [u]) on effort_controller/commands",
+              _ALL, choices=("suite", "joint_state")),
+    ParamSpec("joint_state.joint", "string", "",
+              "joint_state: the joint whose entries are read (empty: the message must hold "
+              "exactly one joint)", ("plant", "controller")),
+    ParamSpec("joint_state.fields", "string_array", list(JOINT_STATE_FIELDS),
+              "joint_state: the field that gives x_i, n entries among position, velocity, "
+              "effort and extra1..extraM (entry m of joint_states/extra)", _C),
+    ParamSpec("joint_state.scales", "double_array", [1.0, 1.0, 1.0],
+              "joint_state: x_i = scale_i times its field (e.g. effort / inertia), n entries",
+              _C),
+)
+
+
+def _rule_plant_interface(p):
+    """With ``plant_interface: joint_state``: n fields, each a JointState field or an
+    ``extra<m>`` (m >= 1) and none twice, n finite nonzero scales."""
+    if p.get("plant_interface") != "joint_state":
+        return None
+    n = p.get("n", 3)
+    fields = p.get("joint_state.fields")
+    if fields is not None:
+        fields = list(fields)
+        if len(fields) != n:
+            return "joint_state.fields", f"must have n = {n} entries, got {len(fields)}"
+        for j, field in enumerate(fields):
+            if field not in JOINT_STATE_FIELDS and not re.fullmatch(r"extra[1-9][0-9]*", field):
+                return "joint_state.fields", (
+                    f"entry {j} must be one of {', '.join(JOINT_STATE_FIELDS)} or extra1, "
+                    f"extra2, ..., got {field!r}")
+            if fields.index(field) != j:
+                return "joint_state.fields", f"entry {j} repeats {field!r}"
+    scales = p.get("joint_state.scales")
+    if scales is not None:
+        if len(list(scales)) != n:
+            return "joint_state.scales", f"must have n = {n} entries, got {len(list(scales))}"
+        for j, scale in enumerate(scales):
+            if scale == 0:
+                return "joint_state.scales", f"entry {j} must be nonzero, got {scale!r}"
+    return None
 
 
 SCHEMA: tuple[ParamSpec, ...] = (
@@ -177,8 +229,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "message on plant/start)", ("plant",)),
     ParamSpec("record_dir", "string", "",
               "directory where the node streams its record (plant: disturbance truth, "
-              "controller: internals) for `dosc-ros run`; empty: none (the topics are "
-              "published while something reads them)", ("plant", "controller")),
+              "controller: internals, actuator: the torques sent to an external plant) for "
+              "`dosc-ros run`; empty: none (the topics are published while something reads "
+              "them)", _ALL),
     ParamSpec("publish_clock", "bool", True,
               "publish the simulated time on /clock (rosgraph_msgs/Clock)", ("plant",)),
     ParamSpec("release_ahead", "bool", True,
@@ -202,6 +255,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "the run this node belongs to (set by `dosc-ros run`: 8 to 32 lowercase hex "
               "digits); loop and record messages carry it and a node takes only its own run's; "
               "empty: no run identity (a standalone node takes any message)", _ALL),
+    *_PLANT_INTERFACE,
     # --- the predictor method (docs/predictor.md; dosc_ros/core/predictor.py) ---
     ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
               "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),
@@ -419,6 +473,10 @@ def _check_one(spec: ParamSpec, value, n: int | None):
             if len(values) != want:
                 raise ConfigError(name, f"must have {want} entries ({spec.length} with n = {n}), "
                                         f"got {len(values)}")
+    elif spec.kind == "string_array":
+        if isinstance(value, (str, bytes)) or not isinstance(value, Iterable) \
+                or not all(isinstance(item, str) for item in value):
+            raise ConfigError(name, f"must be a list of strings, got {value!r}")
     else:  # pragma: no cover - schema error
         raise AssertionError(spec.kind)
 
@@ -694,7 +752,7 @@ def _rule_positive_delay(p):
 RULES: tuple[Callable[[dict], tuple | None], ...] = (
     _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices,
     _rule_predictor, _rule_disturbance, _rule_harmonic, _rule_positive_delay, _rule_run_id,
-    _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0)
+    _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0, _rule_plant_interface)
 
 
 def validate(params: dict, extra_rules=()) -> dict:

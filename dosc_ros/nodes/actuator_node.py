@@ -46,6 +46,17 @@ after it (the restarted controller's own delay record starts empty too).
 Lock-step
 needs no watchdog: the plant does not advance without its torque, and its
 own silence watchdog reports the stall.
+
+External plant (``plant_interface: joint_state``): each torque also goes to the plant as
+a forward command, ``std_msgs/Float64MultiArray`` ``data = [u]`` on
+``effort_controller/commands``, labelled ``k=<k>`` (``dosc_ros/ros/joint_state.py``), once
+per sample; ``actuator/torque`` still carries it for the record, and with ``record_dir``
+the actuator records (k, t, u). No torque is released ahead (a ros2_control plant applies
+the newest command it gets): in lock-step each torque waits for its command (the ring),
+in real time each state is answered through its command. The actuator reads
+``joint_states`` too: in real time for the watchdog; in lock-step to check that the plant
+steps on command: a state k + 1 before the torque of sample k went out means it does not,
+and the actuator says so in one line (status ``refused``).
 """
 
 from __future__ import annotations
@@ -59,8 +70,10 @@ from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
+from ..ros.joint_state import COMMAND_LABEL, JOINT_STATE_TOPICS, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
-                            TORQUE_LOOKAHEAD, MessageError, sample_index)
+                            TORQUE_LOOKAHEAD, MessageError, doubles, sample_index)
+from ..ros.records import TORQUE_RECORD, RecordWriter
 
 
 class ActuatorNode(SuiteNode):
@@ -98,15 +111,42 @@ class ActuatorNode(SuiteNode):
         # Lock-step: how far ahead of the newest command a torque may go (the reader queues
         # must hold a window's messages: half their depth at most).
         depth = min(self.profile("loop").depth, self.profile("command").depth)
+        self.external = p["plant_interface"] == "joint_state"
         self.window = 0 if self.mode == "realtime" or not p["release_ahead"] \
-            else max(0, min(LOCKSTEP_WINDOW, depth // 2 - 1))
+            or self.external else max(0, min(LOCKSTEP_WINDOW, depth // 2 - 1))
         self.state_sub = None
-        if self.mode == "realtime":
+        self.record = None
+        if self.external:
+            self._init_forward_command(p)
+        elif self.mode == "realtime":
             self.state_sub = self.array_subscription(TOPICS["state"], self.on_state,
                                                      self.profile("loop"))
         self.publish_status("running", k=-1)
 
+    def _init_forward_command(self, p: dict) -> None:
+        """``plant_interface: joint_state``: the forward command to the plant, its states."""
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import MultiArrayDimension
+
+        self.forwarded_k = -1   # the newest sample whose forward command went out
+        self.refusal = None     # lock-step: why the plant does not step on command
+        self.sampler = StampSampler(self.dt, self.mode)
+        self._forward_msg = Float64MultiArray()
+        self._forward_dim = MultiArrayDimension(label="", size=1, stride=1)
+        self._forward_msg.layout.dim = [self._forward_dim]
+        self.forward_pub = self.create_publisher(
+            Float64MultiArray, JOINT_STATE_TOPICS["forward_command"],
+            self.writer_profile("command"))
+        state_qos = self.profile("loop")
+        self.state_sub = self.create_subscription(
+            JointState, JOINT_STATE_TOPICS["joint_states"], self.on_joint_state, state_qos)
+        if p["record_dir"]:
+            self.record = RecordWriter(p["record_dir"], TORQUE_RECORD)
+            self.record.open(["k", "t", "u"])
+
     def own_links(self) -> list:
+        if self.external:   # actuator/torque is for the record only: no reader needed
+            return [(self.command_sub, 1), (self.forward_pub, 1), (self.state_sub, 1)]
         links = [(self.command_sub, 1), (self.torque_pub, 1)]
         return links + ([(self.state_sub, 1)] if self.state_sub is not None else [])
 
@@ -122,6 +162,10 @@ class ActuatorNode(SuiteNode):
     def on_command(self, msg) -> None:
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"], msg)
+        if k is not None and k > self.last_sample:
+            self.reject("index", f"command for sample {k}, outside the run "
+                                 f"(0..{self.last_sample})")
+            return
         if k is None or not self.stamped_at_sample(k, data[1], "command") \
                 or not self.next_in_sequence(k, "command", self._answer_repeat):
             return
@@ -204,6 +248,47 @@ class ActuatorNode(SuiteNode):
     def _publish_torque_message(self) -> None:
         """Publish the torque message as it stands (also a repeat's answer, from the cache)."""
         self.torque_pub.publish(self._torque_encoder.encode(self._torque_msg.data))
+        if self.external:
+            self._forward()
+
+    def _forward(self) -> None:
+        """An external plant: the torque message's u as a forward command, labelled with its
+        sample; recorded once per sample (a repeat's answer goes again, from the cache)."""
+        data = self._torque_msg.data
+        k = int(data[0])
+        self._forward_dim.label = COMMAND_LABEL.format(k=k)
+        self._forward_msg.data = doubles([data[2]])
+        self.forward_pub.publish(self._forward_msg)
+        if k > self.forwarded_k:
+            self.forwarded_k = k
+            if self.record is not None:
+                self.record.write(doubles([data[0], data[1], data[2]]))
+
+    def on_joint_state(self, msg) -> None:
+        """An external plant's state: lock-step, check that it steps on command; real
+        time, the watchdog (a state the stamp does not place is left to the controller,
+        which counts it)."""
+        if self.refusal is not None:
+            return
+        try:
+            k = self.sampler.sample(stamp_ns(msg))
+        except MessageError:
+            return   # the controller refuses it and says why
+        if k > self.last_sample:
+            self.reject("index", f"{self.state_sub.topic_name}: state for sample {k}, outside "
+                                 f"the run (0..{self.last_sample})")
+            return
+        if self.mode != "realtime":
+            if k > self.forwarded_k + 1:
+                self.refusal = (
+                    f"lock-step needs a plant that steps on command: state k = {k} came "
+                    f"before the command for sample {k - 1} (the newest sent was "
+                    f"{self.forwarded_k}); run --mode realtime, or see "
+                    "docs/own-plant-ros-node.md")
+                self.get_logger().error(self.refusal)
+                self.publish_status("refused", k=self.forwarded_k, diagnosis=self.refusal)
+            return
+        self._watch(k)
 
     def _release_ahead(self, k: int) -> bool:
         """Real time: publish sample k's torque now if no command to come can change it.
@@ -237,6 +322,14 @@ class ActuatorNode(SuiteNode):
             k = sample_index(data[0], TOPICS["state"])
         except MessageError:
             return
+        if k > self.last_sample:
+            self.reject("index", f"state for sample {k}, outside the run "
+                                 f"(0..{self.last_sample})")
+            return
+        self._watch(k)
+
+    def _watch(self, k: int) -> None:
+        """Plant state k (real time): the watchdog, and the torques it lets out ahead."""
         now = time.monotonic()
         self.state_k = max(self.state_k, k)
         if self.first_state_at is None:
@@ -244,7 +337,9 @@ class ActuatorNode(SuiteNode):
         if not self.safe_stopped:
             since = max(self.first_state_at, self.last_command_at or self.first_state_at)
             if now - since <= self.watchdog_timeout:
-                for ahead in range(k, k + TORQUE_LOOKAHEAD + 1):
+                if self.external:
+                    return   # it applies the newest command it has: no torque goes ahead
+                for ahead in range(k, min(k + TORQUE_LOOKAHEAD, self.last_sample) + 1):
                     if not self._release_ahead(ahead):
                         break   # a later sample's release time is later still
                 return

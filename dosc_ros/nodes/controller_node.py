@@ -15,6 +15,17 @@ next command in lock-step too, with the torque that state reports the plant
 applied (the simulator gives it the same value); in a real-time gap of
 several samples that torque (the last sample's) stands for the whole gap.
 
+External plant (``plant_interface: joint_state``): the state comes from
+``sensor_msgs/JointState`` on ``joint_states`` (the joint ``joint_state.joint``, its
+``joint_state.fields`` times ``joint_state.scales``; ``dosc_ros/ros/joint_state.py``), the
+sample index from its stamp (lock-step: ``k dt`` exactly; real time: samples of dt since
+the first state). A message without the joint, with arrays of the wrong length or a
+non-finite value is refused and counted (``joint_state``), naming what was wrong. In
+lock-step a stamp that is not ``k dt`` or a state that skips a sample means the plant does
+not step on the suite's commands: the controller says so in one line (status ``refused``)
+and answers no more. The state it took goes out on ``controller/state`` (k, t, x) and, with
+``record_dir``, to its record, for the run's trajectory (the plant has no record of ours).
+
 Live tuning: the gains (``live`` in the schema) may be set through the
 standard parameter services; a change is validated as a whole parameter set
 and tried on a copy of the controller in the on-set callback (refused with
@@ -34,10 +45,11 @@ from ..core.builders import make_controller_from_params
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, doubles, estimate_fields,
-                            flatten_extras, internals_fields, state_fields)
+from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, stamp_ns
+from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, doubles, estimate_fields,
+                            flatten_extras, internals_fields, numbered, state_fields)
 from ..ros.parameters import suite_changes
-from ..ros.records import INTERNALS_RECORD, RecordWriter
+from ..ros.records import INTERNALS_RECORD, SEEN_STATE_RECORD, RecordWriter
 
 
 class ControllerNode(SuiteNode):
@@ -87,13 +99,72 @@ class ControllerNode(SuiteNode):
         state_qos = self.profile("loop")
         if self.mode == "realtime" and "loop" not in self.qos_overrides:
             state_qos.depth = p["state_queue_depth"]   # a reader-side queue (best effort)
-        self.state_sub = self.array_subscription(TOPICS["state"], self.on_state, state_qos)
+        self.external = p["plant_interface"] == "joint_state"
+        self.seen_record = None
+        if self.external:
+            self._init_joint_state(p, state_qos)
+        else:
+            self.state_sub = self.array_subscription(TOPICS["state"], self.on_state,
+                                                     state_qos)
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.accept_parameters)
         self.publish_status("running", k=-1)
 
+    def _init_joint_state(self, p: dict, state_qos) -> None:
+        """``plant_interface: joint_state``: the state from ``sensor_msgs/JointState``."""
+        from sensor_msgs.msg import JointState
+
+        if self._measured:
+            raise ConfigError("predictor.applied_input", "measured takes the torque the "
+                              "suite's plant reports on plant/state; with plant_interface: "
+                              "joint_state set it to committed")
+        self.joint_map = JointStateMap(p["joint_state.joint"], p["joint_state.fields"],
+                                       p["joint_state.scales"])
+        self.sampler = StampSampler(self.dt, self.mode)
+        self.refusal = None   # lock-step: why the plant does not step on command
+        self._extra = None    # the newest joint_states/extra values
+        self.state_sub = self.create_subscription(
+            JointState, JOINT_STATE_TOPICS["joint_states"], self.on_joint_state, state_qos)
+        self.extra_sub = None
+        if self.joint_map.needs_extra:
+            self.extra_sub = self.create_subscription(
+                Float64MultiArray, JOINT_STATE_TOPICS["extra"], self.on_extra, state_qos)
+        seen = ["k", "t"] + numbered("x", self.n)
+        self._seen_encoder = self.array_encoder(seen)
+        self.seen_pub = self.create_publisher(Float64MultiArray,
+                                              JOINT_STATE_TOPICS["seen_state"],
+                                              self.profile("record"))
+        if p["record_dir"]:
+            self.seen_record = RecordWriter(p["record_dir"], SEEN_STATE_RECORD)
+            self.seen_record.open(seen)
+
+    def record_writers(self) -> list:
+        return super().record_writers() + ([self.seen_record] if self.seen_record else [])
+
     def own_links(self) -> list:
-        return [(self.state_sub, 1), (self.command_pub, 1)]
+        links = [(self.state_sub, 1), (self.command_pub, 1)]
+        return links + ([(self.extra_sub, 1)] if getattr(self, "extra_sub", None) else [])
+
+    def unmatched_links(self) -> list[str]:
+        """As :meth:`SuiteNode.unmatched_links`; an external plant's topic says what it
+        waits for (``waiting for sensor_msgs/JointState on /dosc/joint_states (joint
+        'arm')``)."""
+        missing = super().unmatched_links()
+        if self.external and self.state_sub.get_publisher_count() < 1:
+            missing = [line for line in missing
+                       if not line.startswith(self.state_sub.topic_name + " ")]
+            missing.insert(0, self.awaiting())
+        return missing
+
+    def awaiting(self) -> str:
+        """What an external plant's controller waits for, in words."""
+        return (f"waiting for sensor_msgs/JointState on {self.state_sub.topic_name} "
+                f"({self.joint_map.describe()})")
+
+    def status_figures(self) -> dict:
+        if not self.external:
+            return {}
+        return {"state_topic": self.state_sub.topic_name, "awaiting": self.awaiting()}
 
     def progress(self) -> int:
         """The newest state answered (-1 before the first)."""
@@ -137,26 +208,85 @@ class ControllerNode(SuiteNode):
     def on_state(self, msg) -> None:
         data = msg.data
         k = self.read_sample(data, self._state_size, TOPICS["state"], msg)
-        if k is None:
-            return
-        if self.state not in ("running", "finished"):   # a repeat of the last is answered
-            self.reject("after_end", f"state for sample {k} while {self.state}")
+        if k is None or not self._in_run(k):
             return
         if not self.stamped_at_sample(k, data[1], "state") or not self.next_in_sequence(
                 k, "state", self._publish_command):
             return
+        self._answer(k, data[2:-1], data[-1])
+
+    def _in_run(self, k: int) -> bool:
+        """Whether state k may be answered: a sample of the run (0..N-1) while running."""
+        if k > self.last_sample:
+            self.reject("index", f"state for sample {k}, outside the run "
+                                 f"(0..{self.last_sample})")
+            if self.mode == "realtime" and self.state == "running" and self.last_k >= 0:
+                # The plant's clock is past the run (its last sample fell between two
+                # answered states): the run is over.
+                self.publish_status("finished", **{**self._status_fields, "k": self.last_k})
+            return False
+        if self.state not in ("running", "finished"):   # a repeat of the last is answered
+            self.reject("after_end", f"state for sample {k} while {self.state}")
+            return False
+        return True
+
+    # -- an external plant (plant_interface: joint_state) --------------------------
+    def on_extra(self, msg) -> None:
+        """``joint_states/extra``: the higher states of the next JointState."""
+        self._extra = list(msg.data)
+
+    def on_joint_state(self, msg) -> None:
+        topic = self.state_sub.topic_name
+        if self.refusal is not None:
+            self.reject("after_end", f"{topic}: state refused: {self.refusal}")
+            return
+        try:
+            x = self.joint_map.read(msg, topic, self._extra)
+            k = self.sampler.sample(stamp_ns(msg))
+        except MessageError as exc:
+            if self.mode != "realtime" and "sample time" in str(exc):
+                self._refuse_lockstep(f"the state's {exc}")
+            else:
+                self.reject("joint_state", exc)
+            return
+        if not self._in_run(k):
+            return
+        if self.mode != "realtime" and k > self.last_k + 1:
+            self._refuse_lockstep(f"state k = {k} came after state {self.last_k} with no "
+                                  f"command in between for sample {self.last_k + 1}")
+            return
+        if not self.next_in_sequence(k, "state", self._publish_command):
+            return
+        row = doubles([k, sample_time(k, self.dt), *x])
+        self.seen_pub.publish(self._seen_encoder.encode(row))
+        if self.seen_record is not None:
+            self.seen_record.write(row)
+        self._answer(k, x, None)
+
+    def _refuse_lockstep(self, why: str) -> None:
+        """Lock-step with a plant that does not step on command: say it once, answer no more."""
+        self.refusal = (f"lock-step needs a plant that steps on command (stamp k * dt, one "
+                        f"state per command): {why}; run --mode realtime, or see "
+                        "docs/own-plant-ros-node.md")
+        self.diagnosis = self.refusal
+        self.get_logger().error(self.refusal)
+        self.publish_status("refused", k=self.last_k, diagnosis=self.refusal)
+
+    def _answer(self, k: int, x, applied) -> None:
+        """Command sample k from state x (``applied``: the torque the plant reports)."""
+        data_applied = applied
         t = sample_time(k, self.dt)
         controller = self.controller
         if self._deferred_advance:
             if self._measured:
-                controller.advance((k - self.last_k) * self.dt, applied_input=data[-1])
+                controller.advance((k - self.last_k) * self.dt, applied_input=data_applied)
             else:
                 controller.advance((k - self.last_k) * self.dt)
             self._deferred_advance = False
         if self._pending:
             self._apply_pending(k)
         try:
-            out = controller.command(t, data[2:-1])
+            out = controller.command(t, x)
             failure = None
         except ArithmeticError as exc:   # as the simulator: an overflow is a divergence
             out, failure = None, f"controller computation overflowed at t = {t:g} ({exc})"

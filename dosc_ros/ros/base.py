@@ -49,7 +49,7 @@ REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate"
 #: a change is republished on ``<role>/status`` so monitors and ``summary.json`` see the counts.
 COUNTER_PERIOD = 0.25
 #: States after which a node's status ``k`` stays what the final word said.
-FINAL_STATES = ("finished", "diverged", "stalled")
+FINAL_STATES = ("finished", "diverged", "stalled", "refused")
 #: At most this many foreign publishers are named (a status stays small).
 MAX_NAMED_PUBLISHERS = 20
 #: rmw's node name of an endpoint whose node's name has not been discovered yet.

@@ -233,7 +233,7 @@ class ForeignMessage(MessageError):
 
 #: The states a node's status may report.
 STATUS_STATES = ("ready", "waiting", "running", "finished", "diverged", "stalled",
-                 "safe_stop")
+                 "safe_stop", "refused")
 _NUMBER = {"type": ["number", "null"]}
 _COUNT = {"type": ["integer", "null"], "minimum": 0}
 #: The JSON schema of ``<role>/status`` (the fields the recorder and the supervisor read;

@@ -27,6 +27,7 @@ _TYPES = {
     "string": ParameterType.PARAMETER_STRING,
     "bool": ParameterType.PARAMETER_BOOL,
     "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+    "string_array": ParameterType.PARAMETER_STRING_ARRAY,
 }
 _INT_MAX = 2 ** 63 - 1
 
@@ -55,7 +56,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def to_python(value):
-    """A parameter value as plain Python (arrays become lists of floats)."""
+    """A parameter value as plain Python (arrays become lists of floats, or of strings)."""
+    if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value) and value:
+        return list(value)
     if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
         return [float(v) for v in value]
     return value
@@ -85,10 +88,13 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
             default = [float(v) for v in default]
         elif spec.kind == "double" and isinstance(default, int):
             default = float(default)
-        if spec.kind == "double_array" and not default:
+        if spec.kind in ("double_array", "string_array") and not default:
             # rclpy types an empty list as a byte array: declare the type instead (the
             # value stays unset, i.e. empty, unless a params file gives one).
-            default = Parameter.Type.DOUBLE_ARRAY
+            default = Parameter.Type.DOUBLE_ARRAY if spec.kind == "double_array" \
+                else Parameter.Type.STRING_ARRAY
+        elif spec.kind == "string_array":
+            default = [str(v) for v in default]
         try:
             parameter = node.declare_parameter(spec.name, default, descriptor(spec))
         except InvalidParameterTypeException as exc:

@@ -22,6 +22,11 @@ With ``record_dir`` (what ``dosc-ros run`` and :func:`~dosc_ros.nodes.inprocess.
 use) the two records come instead from the files the plant and the controller stream
 there (:mod:`dosc_ros.ros.records`), read by :meth:`Recorder.poll`: no DDS message per
 sample reaches this process. Without it the recorder subscribes to the two topics.
+
+An external plant (``external``, ``plant_interface: joint_state``) keeps no record of ours
+and knows no disturbance truth: x comes from the state the controller took (its
+``controller_state`` record), u from the torques the actuator sent to the plant (its
+``torque`` record), and the truth columns are NaN (absent), never zeros.
 """
 
 from __future__ import annotations
@@ -38,7 +43,8 @@ from .base import MAX_NAMED_PUBLISHERS, count_and_log, name_foreign_publishers
 from .messages import (TOPICS, ForeignMessage, MessageError, from_run, internals_fields,
                        labels, message_run, parse_status, run_tag, truth_fields)
 from .qos import record_qos, start_qos, status_qos
-from .records import INTERNALS_RECORD, STATE_RECORD, TRUTH_RECORD, RecordReader
+from .records import (INTERNALS_RECORD, SEEN_STATE_RECORD, STATE_RECORD, TORQUE_RECORD,
+                      TRUTH_RECORD, RecordReader)
 
 ROLES = ("plant", "actuator", "controller")
 #: What the recorder refuses, by reason.
@@ -76,11 +82,15 @@ class Recorder(Node):
         Keep the record's tables on disk in this folder, a few chunks of each in memory
         (:class:`~dosc_ros.core.recording.ChunkedRows`): the recorder's memory then stays
         flat however long the run (``dosc-ros run``).
+    external : bool
+        An external plant (``plant_interface: joint_state``; needs ``record_dir``): the
+        controller's and the actuator's records instead of the plant's, no truth.
     """
 
     def __init__(self, n: int, steps: int, mode: str = "lockstep", *, dt: float | None = None,
                  run_id: str = "", context=None, namespace: str = "/dosc",
-                 node_name: str = "recorder", record_dir=None, spill=None):
+                 node_name: str = "recorder", record_dir=None, spill=None,
+                 external: bool = False):
         super().__init__(node_name, namespace=namespace, context=context)
         self.n, self.steps, self.mode, self.dt = n, steps, mode, dt
         self.run_id, self.run_tag = run_id, run_tag(run_id)
@@ -94,7 +104,10 @@ class Recorder(Node):
         # ``spill``, a constant: the chunks go to disk).
         self.spill = spill
         self.x = ChunkedRows(n, spill=spill)
+        # u, v, Dtrue1..Dtruen (u first: it is there for an external plant too).
         self.truth = ChunkedRows(n + 2, spill=spill)
+        self.external = external
+        self._no_truth = np.full(n + 1, np.nan)
         self.internals = None        # a ChunkedRows as wide as the first message's layout
         self.internal_labels = None
         self.last_k = {"truth": -1, "internals": -1}
@@ -106,7 +119,13 @@ class Recorder(Node):
         self.readers = {}
         self.subs = {}
         self._state_reader = None
-        if record_dir is not None:
+        if external:
+            if record_dir is None:
+                raise ValueError("an external plant's run is recorded from record_dir")
+            self.readers = {"torque": RecordReader(record_dir, TORQUE_RECORD),
+                            "seen_state": RecordReader(record_dir, SEEN_STATE_RECORD),
+                            "internals": RecordReader(record_dir, INTERNALS_RECORD)}
+        elif record_dir is not None:
             self.readers = {"truth": RecordReader(record_dir, TRUTH_RECORD),
                             "internals": RecordReader(record_dir, INTERNALS_RECORD)}
             self._state_reader = RecordReader(record_dir, STATE_RECORD)
@@ -194,8 +213,24 @@ class Recorder(Node):
             k, row = got
             n = self.n
             self.x.put(k, row[2:2 + n])
-            self.truth.put(k, row[2 + n:])
+            self.truth.put(k, np.concatenate((row[2 + 2 * n:], row[2 + n:2 + 2 * n])))
             self._received("truth", k)
+
+    def on_torque_row(self, msg) -> None:
+        """An external plant: the torque (k, t, u) the actuator sent it; no truth."""
+        got = self._row(msg, 3, TORQUE_RECORD, self.truth)
+        if got is not None:
+            k, row = got
+            self.truth.put(k, np.concatenate((row[2:], self._no_truth)))
+            self._received("truth", k)
+
+    def on_seen_state_row(self, msg) -> None:
+        """An external plant: the state (k, t, x) the controller took."""
+        got = self._row(msg, 2 + self.n, SEEN_STATE_RECORD, self.x)
+        if got is not None:
+            k, row = got
+            self.x.put(k, row[2:])
+            self.newest_state = max(self.newest_state, k)
 
     def on_internals(self, msg) -> None:
         if self.internals is None:
@@ -232,7 +267,8 @@ class Recorder(Node):
             if states is not None and len(states):
                 self.newest_state = max(self.newest_state, int(states[:, 0].max()))
         taken = 0
-        handlers = {"truth": self.on_truth, "internals": self.on_internals}
+        handlers = {"truth": self.on_truth, "internals": self.on_internals,
+                    "torque": self.on_torque_row, "seen_state": self.on_seen_state_row}
         for key, reader in self.readers.items():
             rows = reader.poll()
             if rows is None:
@@ -241,7 +277,8 @@ class Recorder(Node):
                 self.internal_labels = list(reader.labels)
             for row in rows:
                 handlers[key](_Row(row))
-            taken += len(rows)
+            if key != "seen_state":
+                taken += len(rows)
         return taken
 
     def close_records(self) -> None:
@@ -321,8 +358,8 @@ class Recorder(Node):
 
         yd = internals[:, col["yd"]]
         t = np.arange(start, start + len(x)) * dt
-        return np.column_stack([t, x, yd, x[:, 0] - yd, internals[:, col["v"]], truth[:, n],
-                                part("mu"), part("z"), part("Dhat"), truth[:, :n],
+        return np.column_stack([t, x, yd, x[:, 0] - yd, internals[:, col["v"]], truth[:, 0],
+                                part("mu"), part("z"), part("Dhat"), truth[:, 2:],
                                 part("Wnorm")])
 
     def trajectory(self, rows: int, dt: float, fill_gaps: bool = False) -> tuple:

@@ -34,6 +34,11 @@ INTERNALS_RECORD = "internals"
 #: lock-step with a release ahead the truth of sample k waits for command k, so the
 #: truth record lags the plant by up to ``LOCKSTEP_WINDOW`` samples).
 STATE_RECORD = "state"
+#: An external plant (``plant_interface: joint_state``) keeps no record of ours: the
+#: controller records the state it took (k, t, x) and the actuator each torque it sent to
+#: the plant (k, t, u); the run's trajectory joins them with the internals.
+SEEN_STATE_RECORD = "controller_state"
+TORQUE_RECORD = "torque"
 
 
 def record_paths(directory, name: str) -> tuple[Path, Path]:

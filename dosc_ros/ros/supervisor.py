@@ -6,6 +6,14 @@ until every link of the loop is matched, send ``plant/start``, spin while
 the recorder takes the topics, stop on the plant's final status or on a
 fault, name a silent node from the newest sample each topic reached, and
 hand back a :class:`dosc_ros.core.simulator.RunResult` of what was recorded.
+
+An external plant (``external``: ``plant_interface: joint_state``) sends no status and
+takes no start: the run waits until the controller's and the actuator's links to it are
+matched (the controller says what it still waits for: ``waiting for
+sensor_msgs/JointState on /dosc/joint_states (joint 'arm')``), then for its first state;
+it ends when the controller has answered the last sample, or when the controller or the
+actuator refuses the plant (``refused``: lock-step with a plant that does not step on
+command).
 """
 
 from __future__ import annotations
@@ -108,6 +116,7 @@ class Supervisor:
 
     def __init__(self, recorder, executor, params: dict, alive=None, progress=None,
                  plant_here: bool = True, on_interrupt=None):
+        self.external = params.get("plant_interface") == "joint_state"
         self.recorder = recorder
         self.plant_here = plant_here
         self.joined_at = None   # a host without the plant: the plant's state when it joined
@@ -124,6 +133,8 @@ class Supervisor:
     def missing_links(self) -> list[str]:
         """What the graph still lacks, in words (empty when the loop is ready)."""
         rec = self.recorder
+        if self.external:
+            return self._missing_external()
         need = [
             (TOPICS["state"], "subscribers", 2 if self.params["mode"] == "realtime" else 1,
              "controller" if self.params["mode"] != "realtime" else "controller and actuator"),
@@ -154,6 +165,38 @@ class Supervisor:
                 missing.append(f"the {role} node reports " + ", ".join(status["unmatched"]))
         return missing
 
+    def _missing_external(self) -> list[str]:
+        """An external plant: the controller's and the actuator's own links (they follow
+        the remapping), and the command link between them."""
+        rec = self.recorder
+        missing = []
+        for kind, node in (("publishers", "controller"), ("subscribers", "actuator")):
+            name = self._resolve(TOPICS["command"])
+            have = (rec.count_subscribers(name) if kind == "subscribers"
+                    else rec.count_publishers(name))
+            if have < 1:
+                missing.append(f"{name} has {have} {kind} (waiting for the {node} node)")
+        for role in ("controller", "actuator"):
+            status = rec.status[role]
+            if status is None:
+                missing.append(f"no status from the {role} node yet")
+            elif status.get("unmatched"):
+                missing.append(f"the {role} node reports " + ", ".join(status["unmatched"]))
+        return missing
+
+    def awaiting_first_state(self) -> str:
+        """An external plant: what the run waits for before its first state, in words."""
+        controller = self.recorder.status["controller"] or {}
+        return controller.get("awaiting") or "waiting for the plant's first state"
+
+    def refusal(self) -> str | None:
+        """The diagnosis of a node that refused the plant (status ``refused``), else None."""
+        for role in ("controller", "actuator"):
+            status = self.recorder.status[role] or {}
+            if status.get("state") == "refused":
+                return f"{role} node: {status.get('diagnosis')}"
+        return None
+
     def foreign_suite(self) -> str | None:
         """Signs of another suite on this domain and namespace, in words, else None.
 
@@ -178,20 +221,31 @@ class Supervisor:
         """The state of the plant's newest status of this run (None before one)."""
         return (self.recorder.status["plant"] or {}).get("state")
 
-    def wait_for_discovery(self, timeout: float) -> None:
+    def wait_for_discovery(self, timeout: float, say=None) -> None:
         """Spin until the loop is matched; raise :class:`SuiteError` naming what is missing,
         :class:`ForeignSuiteError` if another suite shares the domain and namespace.
 
         Without the plant here: until the plant's status says it started (or ended).
+        ``say``: told once, after a second, what is still missing (an external plant).
         """
         foreign = [None]
+        began = time.monotonic()
+        told = [say is None]
 
         def ready():
+            if not told[0] and time.monotonic() - began > 1.0 and all(
+                    self.recorder.status[role] for role in ("controller", "actuator")):
+                missing = self.missing_links()   # (the nodes are up: what the plant lacks)
+                if missing:
+                    told[0] = True
+                    say("; ".join(missing))
             foreign[0] = self.foreign_suite()
             if foreign[0] is not None:
                 return True
             if self.alive() is not None:
                 return False
+            if self.external:
+                return not self.missing_links()
             if not self.plant_here:
                 return self.plant_state() in STARTED_STATES
             return not self.missing_links()
@@ -201,7 +255,7 @@ class Supervisor:
         dead = self.alive()
         if dead is not None:
             raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}")
-        if not self.plant_here:
+        if not self.plant_here and not self.external:
             self.joined_at = self.plant_state()
             if self.joined_at not in STARTED_STATES:
                 # The plant's host starts the loop once every node's links are matched.
@@ -235,12 +289,76 @@ class Supervisor:
             return "controller"
         return "actuator" if plant_alive else "plant"
 
+    def silent_external(self) -> str:
+        """An external plant: which side holds up the loop, from the newest sample of the
+        state the controller took, its internals and the torques the actuator sent."""
+        rec = self.recorder
+        if rec.last_k["internals"] < rec.newest_state:
+            return "controller node silent"
+        if rec.last_k["truth"] < rec.last_k["internals"]:
+            return "actuator node silent"
+        return (f"plant silent: no sensor_msgs/JointState for sample {rec.newest_state + 1} "
+                f"on {(rec.status['controller'] or {}).get('state_topic', 'joint_states')}")
+
+    def run_external(self, start_timeout: float = 10.0) -> Outcome:
+        """An external plant: spin until the controller has answered the last sample, a
+        node refuses the plant, or the loop falls silent; no start, no plant status."""
+        rec = self.recorder
+        wall_start = time.perf_counter()
+        progress_at = time.monotonic()
+        seen = -1
+        state, fault = "interrupted", None
+        try:
+            while True:
+                spin_for(self.executor, 0.05)
+                rec.poll()
+                refused = self.refusal()
+                if refused is not None:
+                    state, fault = "refused", refused
+                    break
+                controller = rec.status["controller"] or {}
+                if controller.get("state") in ("finished", "diverged"):
+                    state = controller["state"]
+                    break
+                dead = self.alive()
+                if dead is not None:
+                    rec.poll()
+                    k = rec.newest_state
+                    state, fault = "died", (f"{dead[0]} node died at sample {k} "
+                                            f"(t = {k * self.params['dt']:g} s): {dead[1]}")
+                    break
+                if rec.newest_state < 0:
+                    if time.monotonic() - progress_at > start_timeout:
+                        state, fault = "stalled", (f"no state within {start_timeout:g} s: "
+                                                   f"{self.awaiting_first_state()}")
+                        break
+                    continue
+                if rec.last_k["truth"] != seen:
+                    seen = rec.last_k["truth"]
+                    if self.progress is not None:
+                        self.progress(seen + 1, rec.steps)
+                    progress_at = time.monotonic()
+                elif time.monotonic() - progress_at > self.silence + 2.0:
+                    state = "stalled"
+                    fault = (f"{self.silent_external()} for {self.silence + 2.0:g} s after "
+                             f"sample {seen}; last samples seen: {rec.last_k}")
+                    break
+        except KeyboardInterrupt:
+            state, fault = "interrupted", "interrupted"
+            self.on_interrupt()
+            spin_for(self.executor, 2 * COUNTER_PERIOD)
+        wall = time.perf_counter() - wall_start
+        return self._outcome(state, fault, wall)
+
     def run(self, start_timeout: float = 10.0, send_start: bool = True) -> Outcome:
         """Spin until the run ends; return what was recorded and how it ended.
 
         With ``send_start`` (after :meth:`start`) the start is sent again every
         ``START_RESEND`` s while the plant still waits; ``dosc-ros record`` never starts it.
+        An external plant: :meth:`run_external`.
         """
+        if self.external:
+            return self.run_external(start_timeout)
         rec = self.recorder
         wall_start = time.perf_counter()
         progress_at = start_sent = time.monotonic()
