@@ -162,3 +162,16 @@ def test_lockstep_refuses_a_plant_on_its_own_clock_in_one_line(tmp_path, ros_dom
     errors = [line for line in done.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1 and "lock-step needs a plant that steps on command" in errors[0]
     assert "is not a sample time k * dt" in errors[0]
+
+
+def test_without_the_plant_the_run_says_what_it_waits_for_and_gives_up(tmp_path, ros_domain):
+    _, (_, run) = doc_commands()
+    done = subprocess.run(with_out(run, tmp_path / "out", "--discovery-timeout", "4"),
+                          cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env=os.environ.copy())
+    assert done.returncode == 1, done.stderr[-2000:]
+    waiting = "waiting for sensor_msgs/JointState on /dosc/joint_states (joint 'arm')"
+    lines = done.stderr.splitlines()
+    assert any(waiting in line and "error" not in line for line in lines)   # while waiting
+    assert any(line.startswith("dosc-ros run: error: discovery incomplete after 4 s")
+               and waiting in line for line in lines)

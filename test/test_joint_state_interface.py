@@ -281,3 +281,21 @@ def test_lockstep_actuator_refuses_a_plant_that_steps_without_its_command(
     states.publish(joint_state(2))   # before torque 1: the plant did not wait
     assert spin_until(ros_executor, lambda: actuator.state == "refused")
     assert "state k = 2 came before the command for sample 1" in actuator.refusal
+
+
+# -- the command line ---------------------------------------------------------------
+@pytest.mark.parametrize("args, says", [
+    ([], "start it yourself and run --nodes actuator,controller"),
+    (["--nodes", "controller"], "got --nodes controller"),
+    (["--nodes", "actuator,controller", "--ros-args", "-p", "dt:=0.1"], "-r FROM:=TO pairs"),
+    (["--nodes", "actuator,controller", "--ros-args", "-r", "__ns:=/x"], "--namespace"),
+])
+def test_run_refuses_an_external_plant_set_up_it_cannot_drive(tmp_path, capsys, args, says):
+    from dosc_ros.cli import main
+
+    config = tmp_path / "arm.yaml"
+    config.write_text("/**:\n  ros__parameters:\n    plant_interface: joint_state\n")
+    assert main(["run", "--config", str(config), "--out", str(tmp_path / "out"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0]
+    assert not (tmp_path / "out").exists()
