@@ -123,7 +123,7 @@ def test_string_array_parameters_are_declared_and_set_from_the_command_line(ros_
 
 
 # -- the controller -----------------------------------------------------------------
-def _controller(params, ros_context, ros_executor):
+def _controller(params, ros_context, ros_executor, extra=False):
     from dosc_ros.nodes.controller_node import ControllerNode
 
     controller = ControllerNode(params, context=ros_context)
@@ -135,6 +135,9 @@ def _controller(params, ros_context, ros_executor):
     probe.got["seen"] = []
     probe.node.create_subscription(Float64MultiArray, JOINT_STATE_TOPICS["seen_state"],
                                    probe.got["seen"].append, record_qos())
+    if extra:
+        probe.extra = probe.node.create_publisher(Float64MultiArray,
+                                                  JOINT_STATE_TOPICS["extra"], loop_qos())
     assert probe.matched(states)
     assert spin_until(ros_executor, lambda: not controller.unmatched_links(), 10)
     return controller, probe, states
@@ -299,3 +302,35 @@ def test_run_refuses_an_external_plant_set_up_it_cannot_drive(tmp_path, capsys, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_higher_state_comes_from_joint_states_extra(ros_context, ros_executor, params):
+    params = {**params, "joint_state.fields": ["position", "velocity", "extra1"],
+              "joint_state.scales": [1.0, 1.0, 3.0]}
+    controller, probe, states = _controller(params, ros_context, ros_executor, extra=True)
+    extra = probe.extra
+    states.publish(joint_state(0))   # no extra yet: refused, named
+    assert spin_until(ros_executor, lambda: controller.counters.get("joint_state") == 1)
+    probe.send(extra, [0.25])
+    assert spin_until(ros_executor, lambda: controller._extra == [0.25])
+    states.publish(joint_state(0))
+    assert probe.wait("seen", 1)
+    assert list(probe.got["seen"][0].data) == [0.0, 0.0, 0.5, 0.0, 0.75]
+
+
+def test_realtime_actuator_watchdog_sends_zero_forward_commands_to_a_silent_controller(
+        ros_context, ros_executor, params):
+    import time
+
+    params = {**params, "mode": "realtime", "watchdog_timeout": 0.2, "duration": 10.0}
+    actuator, probe, commands, states = _actuator(params, ros_context, ros_executor)
+    origin = time.time_ns()
+    states.publish(joint_state(ns=origin))
+    probe.send(commands, [0, 0.0, 5.0])
+    assert probe.wait("forward", 1)
+    assert spin_until(ros_executor, lambda: False, 0.4) is False   # no command for 0.4 s
+    states.publish(joint_state(ns=origin + 50_000_000))   # sample 5 of the plant's clock
+    assert spin_until(ros_executor, lambda: actuator.state == "safe_stop")
+    assert probe.wait("forward", 2)
+    assert list(probe.got["forward"][-1].data) == [0.0]
+    assert probe.got["forward"][-1].layout.dim[0].label == "k=5"
