@@ -9,10 +9,12 @@ Real time (default): a step of dt on its own clock, holding the newest command.
 command labelled k=<k> and says its newest state again every 0.5 s until that command comes.
 """
 import math
+import signal
 import time
 
 import rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -73,15 +75,15 @@ class JointStatePlant(Node):
 
 
 def main():
-    rclpy.init()
+    stop = []   # Ctrl-C or SIGTERM: end between two callbacks, never inside one
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.append(True))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = JointStatePlant()
-    try:
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    while not stop:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_node()
+    rclpy.shutdown()
 
 
 if __name__ == "__main__":

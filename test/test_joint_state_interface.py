@@ -334,3 +334,33 @@ def test_realtime_actuator_watchdog_sends_zero_forward_commands_to_a_silent_cont
     assert probe.wait("forward", 2)
     assert list(probe.got["forward"][-1].data) == [0.0]
     assert probe.got["forward"][-1].layout.dim[0].label == "k=5"
+
+
+def test_simulate_refuses_an_external_plant_it_has_no_model_of(tmp_path, capsys):
+    from pathlib import Path
+
+    from dosc_ros.cli import main
+
+    config = Path(__file__).resolve().parents[1] / "config" / "joint_state_arm.yaml"
+    assert main(["simulate", "--config", str(config), "--out",
+                 str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "simulate has no model of" in err[0]
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_suite_plant_refuses_a_torque_after_the_last_sample(ros_context, ros_executor,
+                                                                mode):
+    from dosc_ros.nodes.plant_node import PlantNode
+
+    params = load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 0.005,
+                                                        "mode": mode})
+    plant = PlantNode({**params, "autostart": False, "retry_period": 30.0},
+                      context=ros_context)
+    ros_executor.add_node(plant)
+    probe = TopicProbe(ros_context, ros_executor)
+    torque = probe.publisher("torque", loop_qos())
+    assert probe.matched(torque)
+    for k in (5, 2000):   # N = 5 samples, 0..4
+        probe.send(torque, [k, k * 0.001, 0.7, k, 1.0, 0.0])
+    assert spin_until(ros_executor, lambda: plant.counters["index"] == 2)

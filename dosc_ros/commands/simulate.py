@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_OK
+from ..errors import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_OK, CommandLineError
 from .common import add_run_arguments, params_from_args
 from .outputs import (SignalGuard, check_memory, claim_out_dir, csv_size_estimate,
                       disk_needs, output_errors, working_set_bytes, write_run_outputs)
@@ -48,6 +48,10 @@ def main(args) -> int:
     from ..core.simulator import sample_count, simulate, summarise
 
     params = params_from_args(args)
+    if params.get("plant_interface") == "joint_state":
+        raise CommandLineError("plant_interface: joint_state is your own plant node, which "
+                               "simulate has no model of: run it with dosc-ros run --nodes "
+                               "actuator,controller (docs/own-plant-ros-node.md)")
     steps = sample_count(params["duration"], params["dt"])
     width = len(trajectory_columns(params["n"]))
     check_memory(working_set_bytes(width, figures=not args.no_figures),

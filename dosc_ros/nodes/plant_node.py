@@ -245,6 +245,10 @@ class PlantNode(SuiteNode):
         """``(k, u, kv, v)`` of a valid torque message, or None (rejected and counted)."""
         data = msg.data
         k = self.read_sample(data, self._torque_size, TOPICS["torque"], msg)
+        if k is not None and k >= self.steps:
+            self.reject("index", f"torque for sample {k}, outside the run "
+                                 f"(0..{self.steps - 1})")
+            return None
         if k is None or not self.stamped_at_sample(k, data[1], "torque"):
             return None
         try:
