@@ -136,7 +136,7 @@ def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
         procs["b"] = start_on(two_hosts, "b", ["run", *common, "--nodes", "controller"],
                               tmp_path / "b")
         # A probe on host a: returns once the loop has run 500 samples across the link.
-        probe = start_on(two_hosts, "a", ["echo", "/dosc/plant/disturbance_truth", "--every",
+        probe = start_on(two_hosts, "a", ["echo", "/dosc/plant/applied", "--every",
                                           "500", "--count", "2"])
         seen, errors = probe.communicate(timeout=240)
         assert probe.returncode == 0 and seen.count("k=") == 2, errors

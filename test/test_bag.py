@@ -22,7 +22,7 @@ ros2_decoder = pytest.importorskip("mcap_ros2.decoder")
 
 from dosc_ros.core.recording import read_csv  # noqa: E402
 
-TOPICS = ["plant/state", "plant/disturbance_truth", "controller/command",
+TOPICS = ["plant/state", "plant/applied", "plant/disturbance_truth", "controller/command",
           "controller/estimates", "controller/internals", "actuator/torque"]
 
 
@@ -55,12 +55,13 @@ def check_bag_against_csv(out, n, deadzone):
     t, v, u = data[:, col["t"]], data[:, col["v"]], data[:, col["u"]]
     expected = {
         "plant/state": np.column_stack([k, t, block("x"), np.r_[0.0, u[:-1]]]),
+        "plant/applied": np.column_stack([k, t, block("x"), u]),
         "plant/disturbance_truth": np.column_stack([k, t, block("x"), block("Dtrue"), u, v]),
         "controller/command": np.column_stack([k, t, v]),
         "controller/estimates": np.column_stack([k, t, block("Dhat")]),
         "controller/internals": np.column_stack([k, t, v, data[:, col["yd"]], block("z"),
                                                  block("mu"), block("Dhat"), block("Wnorm")]),
-        "actuator/torque": np.column_stack([k, t, u, k, v, [deadzone(x) for x in v]]),
+        "actuator/torque": np.column_stack([k, t, u]),
     }
     bag = read_bag(out / "bag")
     for topic in TOPICS:

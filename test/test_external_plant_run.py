@@ -136,7 +136,9 @@ def test_lockstep_with_the_example_plant_is_the_loop_computed_without_ros(tmp_pa
         in done.stderr
     columns, summary = check_recorded(out, 200)
     assert summary["outcome"] == "finished" and summary["mode"] == "lockstep"
-    assert not any(summary["rejected"]["controller"].values())
+    refused = dict(summary["rejected"]["controller"])
+    refused.pop("duplicate")   # the plant's repeat of a state (after 0.5 s) is answered
+    assert not any(refused.values()), refused
     want = offline_loop(200)
     for name, values in want.items():
         assert columns[name] == values, name   # exactly: the nodes do the core's arithmetic

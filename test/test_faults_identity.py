@@ -5,7 +5,8 @@ run id as ``dosc-ros run`` gives), on the test's private context and domain. A
 second node on the same namespace plays another suite or a broken program:
 
 - a **forger** answers every genuine plant state k with the next messages the loop
-  expects (torque k with u = 1e300, command k, state k + 1, truth and internals k,
+  expects (torque k with u = 1e300, command k, state k + 1, the plant's record and
+  internals k,
   a plant status saying "finished"), stamped with another run's id;
 - a **hypothesis** injector throws arbitrary ``Float64MultiArray`` (mid-run, at
   sample 100 of 300) and ``String`` (statuses, before the start) messages at every topic
@@ -37,8 +38,8 @@ from conftest import spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
 from dosc_ros.nodes.inprocess import run_in_process  # noqa: E402
-from dosc_ros.ros.messages import (TOPICS, TORQUE_FIELDS, internals_fields,  # noqa: E402
-                                   run_tag, state_fields, truth_fields)
+from dosc_ros.ros.messages import (TOPICS, TORQUE_FIELDS, applied_fields,  # noqa: E402
+                                   internals_fields, run_tag, state_fields)
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, status_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -53,7 +54,7 @@ RECEIVER = {"state": "controller", "command": "actuator", "torque": "plant",
             "plant_status": "recorder", "actuator_status": "recorder",
             "controller_status": "recorder"}
 QOS = {"state": loop_qos, "command": command_qos, "torque": loop_qos,
-       "disturbance_truth": record_qos, "internals": record_qos}
+       "applied": record_qos, "internals": record_qos}
 
 
 def params(duration=0.3):
@@ -94,7 +95,7 @@ class Forger:
         executor.add_node(self.node)
         self.forge_until = forge_until
         self.pubs = {}
-        self.sent = {key: 0 for key in (*ARRAY_TOPICS, "disturbance_truth", "internals",
+        self.sent = {key: 0 for key in (*ARRAY_TOPICS, "applied", "internals",
                                         "plant_status")}
         self.node.create_subscription(Float64MultiArray, TOPICS["state"], self.on_state,
                                       loop_qos())
@@ -120,16 +121,16 @@ class Forger:
             return
         t, label = k * DT, f"|run={OTHER_RUN}"
         huge = 1e300
-        self.send("torque", array_message([k, t, huge, k, huge, huge],
+        self.send("torque", array_message([k, t, huge],
                                            ",".join(TORQUE_FIELDS) + label))
         self.send("command", array_message([k, t, huge], "k,t,v" + label))
         self.send("state", array_message([k + 1, t + DT, 5.0, 5.0, 5.0, huge],
                                          "k,t,x1,x2,x3,u" + label))
         # The record topics: nobody in the suite reads them (run's recorder takes the
         # nodes' record files), so these are never matched, never sent, never recorded.
-        self.send("disturbance_truth",
-                  array_message([k, t] + [huge] * (len(truth_fields(3)) - 2),
-                                ",".join(truth_fields(3)) + label))
+        self.send("applied",
+                  array_message([k, t] + [huge] * (len(applied_fields(3)) - 2),
+                                ",".join(applied_fields(3)) + label))
         self.send("internals",
                   array_message([k, t] + [huge] * (len(internals_fields(3)) - 2),
                                 ",".join(internals_fields(3)) + label))
@@ -157,7 +158,7 @@ def test_forged_next_messages_of_another_run_are_counted_foreign_and_never_appli
     assert got["plant"]["foreign"] == forger.sent["torque"]
     assert got["actuator"]["foreign"] == forger.sent["command"]
     assert got["controller"]["foreign"] == forger.sent["state"]
-    assert forger.sent["disturbance_truth"] == forger.sent["internals"] == 0
+    assert forger.sent["applied"] == forger.sent["internals"] == 0
     assert got["recorder"]["foreign"] == 1   # the forged plant status
     for role, what in (("plant", "actuator/torque"), ("actuator", "controller/command"),
                        ("controller", "plant/state")):

@@ -75,7 +75,7 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
     ros_executor.add_node(plant)
     probe = TopicProbe(ros_context, ros_executor, "fault_probe", wait_for_match=True)
     probe.listen("state", loop_qos())
-    probe.listen("disturbance_truth", record_qos())
+    probe.listen("applied", record_qos())
     probe.listen("plant_status", status_qos(), String)
     torque = probe.publisher("torque", loop_qos())
     start = probe.publisher("start", start_qos(), Empty)
@@ -85,23 +85,23 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
 
     accepted = [0.7, -0.4, 1.3]          # u of samples 0, 1, 2
     bad = [
-        [0, 0.0, 5.0, 0, 2.5, 0.5, 9.0],  # length (7 values for 6)
-        [0, 0.0, 5.0],                    # length (3 values)
-        [0, 0.0, NAN, 0, 2.5, 0.5],       # non-finite u
-        [0, 0.0, 5.0, 0, INF, 0.5],       # non-finite v
-        [0, 0.0005, 5.0, 0, 2.5, 0.5],    # t does not match k
-        [0, 0.0, 5.0, 0.5, 2.5, 0.5],     # kv is not a sample index
+        [0, 0.0, 5.0, 0, 2.5, 0.5],       # length (6 values for 3: the old torque layout)
+        [0, 0.0],                         # length (2 values)
+        [0, 0.0, NAN],                    # non-finite u
+        [0, INF, 5.0],                    # non-finite t
+        [0, 0.0005, 5.0],                 # t does not match k
+        [0.5, 0.0, 5.0],                  # k is not a sample index
     ]
     for values in bad:
         probe.send(torque, values)
-    probe.send(torque, [0, 0.0, accepted[0], 0, 2.5, 0.5])
+    probe.send(torque, [0, 0.0, accepted[0]])
     assert probe.wait("state", 2)
-    probe.send(torque, [1, DT, accepted[1], 1, -1.0, 0.0])
+    probe.send(torque, [1, DT, accepted[1]])
     assert probe.wait("state", 3)
-    probe.send(torque, [1, DT, 5.0, 1, 9.0, 7.0])    # a duplicate of the last applied sample
-    probe.send(torque, [0, 0.0, 5.0, 0, 9.0, 7.0])   # older than the last accepted one
-    probe.send(torque, [2, 2 * DT, accepted[2], 2, 4.0, 2.0])
-    assert probe.wait("state", 4) and probe.wait("disturbance_truth", 3)
+    probe.send(torque, [1, DT, 5.0])    # a duplicate of the last applied sample
+    probe.send(torque, [0, 0.0, 5.0])   # older than the last accepted one
+    probe.send(torque, [2, 2 * DT, accepted[2]])
+    assert probe.wait("state", 4) and probe.wait("applied", 3)
     spin_until(ros_executor, lambda: False, 0.3)   # let any wrongly accepted step show
 
     core = make_plant_from_params(params)
@@ -111,7 +111,7 @@ def test_plant_never_integrates_a_rejected_torque(ros_context, ros_executor, par
         x = core.step(k * DT, x, u, DT)
         expected.append([k + 1.0, (k + 1) * DT, *x, u])   # u: what it applied over k
     assert [list(m.data) for m in probe.got["state"]] == expected
-    assert [m.data[-2] for m in probe.got["disturbance_truth"]] == accepted
+    assert [m.data[-1] for m in probe.got["applied"]] == accepted
     assert plant.k == 3
     want = {**plant.counters, "length": 2, "non_finite": 2, "time": 1, "duplicate": 1,
             "stale": 1, "index": 1}
@@ -147,9 +147,7 @@ def test_actuator_never_applies_a_rejected_command(ros_context, ros_executor, pa
     spin_until(ros_executor, lambda: False, 0.3)
 
     reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
-    deadzone = make_deadzone_from_params(params)
-    rows = [[k, k * DT, reference.apply(k * DT, v), k, v, deadzone(v)]
-            for k, v in enumerate(accepted)]
+    rows = [[k, k * DT, reference.apply(k * DT, v)] for k, v in enumerate(accepted)]
     assert [list(m.data) for m in probe.got["torque"]] == [rows[0], rows[1], rows[1], rows[2]]
     assert rows[1][2] != 0.0 and rows[2][2] != 0.0, "the dead-zone must pass these commands"
     # [1.5, ...] is a fractional index and [-1, ...] a negative one: both "index".

@@ -250,15 +250,12 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         own = run_tag(probe.status["plant"]["run_id"])
         bad_state = Float64MultiArray(data=array.array("d", [1.0, 0.001, 0.5]))
         bad_state.layout.dim = [MultiArrayDimension(label="k,t,x1" + own, size=3, stride=3)]
-        bad_torque = Float64MultiArray(data=array.array("d", [1.0, 0.001, float("nan"),
-                                                              1.0, 0.0, 0.0]))
-        bad_torque.layout.dim = [MultiArrayDimension(label="k,t,u,kv,v,Dv" + own, size=6,
-                                                     stride=6)]
+        bad_torque = Float64MultiArray(data=array.array("d", [1.0, 0.001, float("nan")]))
+        bad_torque.layout.dim = [MultiArrayDimension(label="k,t,u" + own, size=3, stride=3)]
         for _ in range(3):
             state.publish(bad_state)
         torque.publish(bad_torque)
         torque.publish(Float64MultiArray(data=array.array("d", [probe.k, probe.k * 0.001,
-                                                                1e300, probe.k, 1e300,
                                                                 1e300])))
         # Until every bad message is counted and the plant has named the probe's publisher:
         # its node's name can reach the graph after its endpoint (the plant then waits for

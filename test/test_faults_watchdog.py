@@ -6,8 +6,8 @@ time at dt = 10 ms (100 Hz keeps the loop on time on a loaded two-core
 machine), on Example 2 with tau = 0: Example 2 is open-loop stable, so a
 zero torque is a safe stop for it, and tau = 0 keeps the loop from diverging
 at this sample period. What the
-plant applied is read from ``plant/disturbance_truth``, which carries the
-(u, v) the plant integrated at each sample.
+plant applied is read from ``plant/applied``, which carries the torque u the
+plant integrated at each sample.
 """
 
 from __future__ import annotations
@@ -151,12 +151,12 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         actuator = add(ActuatorNode(params, context=ros_context))
         probe = add(rclpy.create_node("watchdog_probe", namespace="/dosc",
                                       context=ros_context))
-        applied = []      # (k, u, v) the plant integrated
+        applied = []      # (k, u) the plant integrated
         internals = []
         actuator_status = []
-        probe.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
-                                  lambda m: applied.append((int(m.data[0]), m.data[-2],
-                                                            m.data[-1])), record_qos())
+        probe.create_subscription(Float64MultiArray, TOPICS["applied"],
+                                  lambda m: applied.append((int(m.data[0]), m.data[-1])),
+                                  record_qos())
         probe.create_subscription(Float64MultiArray, TOPICS["internals"],
                                   lambda m: internals.append(list(m.data)), record_qos())
         probe.create_subscription(String, TOPICS["actuator_status"],
@@ -183,7 +183,7 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
 
         # 1. The loop runs: the plant applies the controller's commands.
         assert spin_until(ros_executor, lambda: len(internals) >= 30, 20.0)
-        assert any(v != 0.0 for _, _, v in applied)
+        assert any(u != 0.0 for _, u in applied)
         w_before = internals[-1]
         # The replacement process is started now and waits with its imports done: their
         # CPU (0.6-1.6 s at load 7-10) is spent before the kill, not beside the loop while
@@ -216,8 +216,8 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         assert spin_until(ros_executor, lambda: actuator_status[-1]["state"] == "safe_stop")
         k_safe = plant.k
         assert spin_until(ros_executor, lambda: plant.k >= k_safe + 20, 5.0)
-        zero_run = [(k, u, v) for k, u, v in applied if k >= k_safe]
-        assert zero_run and all(u == 0.0 and v == 0.0 for _, u, v in zero_run)
+        zero_run = [(k, u) for k, u in applied if k >= k_safe]
+        assert zero_run and all(u == 0.0 for _, u in zero_run)
         assert plant.state == "running", "the plant keeps running through a safe stop"
 
         # 3. A new controller process (fresh state) picks up; plant and actuator go on.
@@ -258,8 +258,8 @@ def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         assert first[wnorm] == list(fresh)
         assert w_before[wnorm] != list(fresh)
         k_resumed = int(first[0])
-        assert spin_until(ros_executor, lambda: any(k > k_resumed and v != 0.0
-                                                    for k, _, v in applied), 5.0)
+        assert spin_until(ros_executor, lambda: any(k > k_resumed and u != 0.0
+                                                    for k, u in applied), 5.0)
         assert spin_until(ros_executor, lambda: plant.k >= k_resumed + 100 or
                           plant.state != "running", 10.0)
         up = f"{node_up[0] - released_at:.2f} s" if node_up else "not seen"
@@ -369,12 +369,12 @@ def test_real_time_plant_applies_zero_torque_once_the_actuator_is_silent(
         def answer(msg):
             if answering[0]:
                 k, t = msg.data[0], msg.data[1]
-                torque.publish(Float64MultiArray(data=array.array("d", [k, t, 1.5, k, 3.5, 1.5])))
+                torque.publish(Float64MultiArray(data=array.array("d", [k, t, 1.5])))
 
         probe.create_subscription(Float64MultiArray, TOPICS["state"], answer,
                                   loop_qos("realtime"))
-        probe.create_subscription(Float64MultiArray, TOPICS["disturbance_truth"],
-                                  lambda m: applied.append((int(m.data[0]), m.data[-2])),
+        probe.create_subscription(Float64MultiArray, TOPICS["applied"],
+                                  lambda m: applied.append((int(m.data[0]), m.data[-1])),
                                   record_qos())
         probe.create_subscription(String, TOPICS["plant_status"],
                                   lambda m: statuses.append(json.loads(m.data)), status_qos())

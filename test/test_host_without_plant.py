@@ -23,7 +23,7 @@ rclpy = pytest.importorskip("rclpy")
 from conftest import spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.simulator import sample_count, simulate  # noqa: E402
-from dosc_ros.ros.recorder import Recorder  # noqa: E402
+from dosc_ros.ros.recorder import Recorder, plant_truth  # noqa: E402
 from dosc_ros.ros.supervisor import SuiteError, Supervisor  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -38,7 +38,7 @@ def host_b_recorder(params, context):
     """Host b's recorder, as ``run --nodes controller`` makes it (over DDS, no files)."""
     return Recorder(params["n"], sample_count(params["duration"], params["dt"]),
                     params["mode"], dt=params["dt"], run_id=RUN_ID, context=context,
-                    node_name="run_recorder_controller")
+                    node_name="run_recorder_controller", truth_of=plant_truth(params))
 
 
 def test_a_host_without_the_plant_joining_after_the_run_ended_records_it_exactly(
@@ -58,7 +58,7 @@ def test_a_host_without_the_plant_joining_after_the_run_ended_records_it_exactly
     nodes["recorder_a"] = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                                    run_id=RUN_ID, context=ros_context,
                                    namespace="/dosc", node_name="run_recorder",
-                                   record_dir=records.name)
+                                   record_dir=records.name, truth_of=plant_truth(params))
     for node in nodes.values():
         ros_executor.add_node(node)
     try:

@@ -362,5 +362,5 @@ def test_the_suite_plant_refuses_a_torque_after_the_last_sample(ros_context, ros
     torque = probe.publisher("torque", loop_qos())
     assert probe.matched(torque)
     for k in (5, 2000):   # N = 5 samples, 0..4
-        probe.send(torque, [k, k * 0.001, 0.7, k, 1.0, 0.0])
+        probe.send(torque, [k, k * 0.001, 0.7])
     assert spin_until(ros_executor, lambda: plant.counters["index"] == 2)

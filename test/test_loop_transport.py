@@ -20,7 +20,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from dosc_ros.core.parameters import ConfigError  # noqa: E402
 from dosc_ros.ros.messages import (COMMAND_FIELDS, TORQUE_FIELDS, ArrayEncoder,  # noqa: E402
                                    MessageError, decode_array, make_array_message,
-                                   state_fields, truth_fields)
+                                   applied_fields, state_fields, truth_fields)
 from dosc_ros.ros.records import RecordReader, RecordWriter  # noqa: E402
 from dosc_ros.ros.scheduling import (default_scheduling, parse_scheduling,  # noqa: E402
                                      tune_process)
@@ -102,8 +102,8 @@ def test_recorder_takes_the_files_rows_as_messages(tmp_path, ros_context):
     from dosc_ros.ros.recorder import Recorder
 
     n, steps = 3, 4
-    truth = RecordWriter(tmp_path, "disturbance_truth")
-    truth.open(truth_fields(n))
+    truth = RecordWriter(tmp_path, "applied")
+    truth.open(applied_fields(n))
     internals = RecordWriter(tmp_path, "internals")
     labels = ["k", "t", "v", "yd", "u_delayed", "z1", "z2", "z3", "mu1", "mu2", "mu3",
               "Dhat1", "Dhat2", "Dhat3", "Wnorm1", "Wnorm2", "Wnorm3", "alpha1", "alpha2"]
@@ -112,10 +112,11 @@ def test_recorder_takes_the_files_rows_as_messages(tmp_path, ros_context):
                         record_dir=tmp_path)
     try:
         for k in range(steps):
-            truth.write(array.array("d", [k, k * 0.001] + [float(k)] * (len(truth_fields(n)) - 2)))
+            truth.write(array.array("d", [k, k * 0.001]
+                                    + [float(k)] * (len(applied_fields(n)) - 2)))
             internals.write(array.array("d", [k, k * 0.001] + [0.5 * k] * (len(labels) - 2)))
         # A later row for a sample replaces the earlier one, as a later message does.
-        truth.write(array.array("d", [1, 0.001] + [9.0] * (len(truth_fields(n)) - 2)))
+        truth.write(array.array("d", [1, 0.001] + [9.0] * (len(applied_fields(n)) - 2)))
         assert recorder.poll() == 2 * steps + 1
         assert recorder.complete_rows(steps)
         assert recorder.last_k == {"truth": steps - 1, "internals": steps - 1}

@@ -21,7 +21,7 @@ from dosc_ros.core.builders import (make_controller_from_params,  # noqa: E402
                                     make_deadzone_from_params, make_delay_from_params,
                                     make_plant_from_params)
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
-from dosc_ros.ros.messages import labels, state_fields, truth_fields  # noqa: E402
+from dosc_ros.ros.messages import applied_fields, labels, state_fields  # noqa: E402
 from dosc_ros.ros.qos import command_qos, loop_qos, record_qos, start_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -40,7 +40,7 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     ros_executor.add_node(plant)
     probe = TopicProbe(ros_context, ros_executor)
     probe.listen("state", loop_qos())
-    probe.listen("disturbance_truth", record_qos())
+    probe.listen("applied", record_qos())
     torque = probe.publisher("torque", loop_qos())
     start = probe.publisher("start", start_qos(), Empty)
     assert probe.matched(torque) and probe.matched(start)
@@ -51,35 +51,34 @@ def test_plant_integrates_exactly_the_torque_of_its_sample(ros_context, ros_exec
     assert labels(first) == state_fields(3)
     assert list(first.data) == [0.0, 0.0, 0.5, 0.0, 0.0, 0.0]   # x0 and u = 0 (no sample yet)
 
-    probe.send(torque, [1, 0.001, 0.7, 0, 2.0, 0.0])        # a torque for a future sample
-    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5, 9.0])     # wrong length
-    probe.send(torque, [0, 0.0, float("nan"), 0, 2.5, 0.5])   # non-finite
-    probe.send(torque, [0, 0.0, 0.7, 1, 2.5, 0.5])          # the command of a later sample
-    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5])          # the right one
+    probe.send(torque, [1, 0.001, 0.7])          # a torque for a future sample
+    probe.send(torque, [0, 0.0, 0.7, 9.0])       # wrong length
+    probe.send(torque, [0, 0.0, float("nan")])   # non-finite
+    probe.send(torque, [0, 0.0015, 0.7])         # not sample 0's time
+    probe.send(torque, [0, 0.0, 0.7])            # the right one
     assert spin_until(ros_executor, lambda: len(probe.got["state"]) == 2)
-    probe.send(torque, [0, 0.0, 0.7, 0, 2.5, 0.5])          # the same again: already applied
+    probe.send(torque, [0, 0.0, 0.7])            # the same again: already applied
     assert spin_until(ros_executor, lambda: plant.counters["duplicate"] == 1)
 
     core = make_plant_from_params(params)
-    deadzone = make_deadzone_from_params(params)
     expected_x = core.step(0.0, core.x0, 0.7, 0.001)
     assert list(probe.got["state"][1].data) == [1.0, 0.001, *expected_x, 0.7]
     assert len(probe.got["state"]) == 2, "a rejected or repeated torque must not advance"
-    truth = probe.got["disturbance_truth"][0]
-    assert labels(truth) == truth_fields(3)
-    assert list(truth.data) == [0.0, 0.0, *core.x0,
-                                *core.observer_truth(0.0, core.x0, 2.5, 0.7, deadzone), 0.7, 2.5]
+    assert probe.wait("applied", 1)
+    applied = probe.got["applied"][0]   # the plant's record of sample 0: x_0 and u_0
+    assert labels(applied) == applied_fields(3)
+    assert list(applied.data) == [0.0, 0.0, *core.x0, 0.7]
     assert plant.counters["future"] == 1
     assert plant.counters["length"] == 1
     assert plant.counters["non_finite"] == 1
-    assert plant.counters["index"] == 1
+    assert plant.counters["time"] == 1
 
 
-def test_lockstep_plant_steps_on_torques_ahead_and_writes_each_truth_with_its_command(
+def test_lockstep_plant_steps_on_torques_ahead_and_records_each_sample(
         ros_context, ros_executor, params):
-    """Release ahead in lock-step: torques 0..2 come with command 0 (kv = 0), so the plant
-    steps three times before command 1 comes (with torque 3); each sample's truth waits
-    for its own command, and the plant says ``finished`` only once the last one is out."""
+    """Release ahead in lock-step: torques 0..2 come before any later command, so the plant
+    steps three times on them; it records x_k and u_k of each sample (the truth is the
+    recorder's business) and says ``finished`` once the last sample is integrated."""
     from dosc_ros.nodes.plant_node import PlantNode
 
     short = {**params, "duration": 0.004}   # samples 0..3
@@ -89,32 +88,24 @@ def test_lockstep_plant_steps_on_torques_ahead_and_writes_each_truth_with_its_co
     probe = TopicProbe(ros_context, ros_executor, wait_for_match=True)
     try:
         probe.listen("state", loop_qos())
-        probe.listen("disturbance_truth", record_qos())
+        probe.listen("applied", record_qos())
         torque = probe.publisher("torque", loop_qos())
         start = probe.publisher("start", start_qos(), Empty)
         assert spin_until(ros_executor, lambda: not plant.unmatched_links(), 10)
         start.publish(Empty())
         assert probe.wait("state", 1)
         u = [0.7, -0.2, 0.4, 1.1]
-        v = [2.5, -3.0, 4.0, 0.5]
-        deadzone = make_deadzone_from_params(short)
-        for k in range(3):   # command 0 fixed torques 0, 1 and 2
-            probe.send(torque, [k, k * 0.001, u[k], 0, v[0], deadzone(v[0])])
-        assert probe.wait("state", 4) and probe.wait("disturbance_truth", 1)
-        spin_until(ros_executor, lambda: False, 0.2)
-        assert len(probe.got["disturbance_truth"]) == 1, "truth 1 waits for command 1"
-        probe.send(torque, [3, 0.003, u[3], 1, v[1], deadzone(v[1])])   # torque 3, command 1
-        for kv in (2, 3):    # no torque left to release: torque kv again, with its command
-            probe.send(torque, [kv, kv * 0.001, u[kv], kv, v[kv], deadzone(v[kv])])
-        assert probe.wait("disturbance_truth", 4)
+        for k in range(3):   # command 0 fixed torques 0, 1 and 2: back to back
+            probe.send(torque, [k, k * 0.001, u[k]])
+        assert probe.wait("state", 4) and probe.wait("applied", 3)
+        assert plant.state == "running"
+        probe.send(torque, [3, 0.003, u[3]])
+        assert probe.wait("applied", 4)
         assert spin_until(ros_executor, lambda: plant.state == "finished", 5)
         core = make_plant_from_params(short)
         x = list(core.x0)
         for k in range(4):
-            truth = list(probe.got["disturbance_truth"][k].data)
-            assert truth == [k, k * 0.001, *x,
-                             *core.observer_truth(k * 0.001, x, v[k], u[k], deadzone),
-                             u[k], v[k]]
+            assert list(probe.got["applied"][k].data) == [k, k * 0.001, *x, u[k]]
             x = core.step(k * 0.001, x, u[k], 0.001)
         assert plant.k == 4 and len(probe.got["state"]) == 4   # no state after the last
         assert plant.counters == {**plant.counters, "duplicate": 0, "stale": 0, "future": 0}
@@ -126,9 +117,9 @@ def test_lockstep_plant_steps_on_torques_ahead_and_writes_each_truth_with_its_co
 def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_executor, params):
     """Lock-step with tau = 0.1 s (100 samples): command j fixes every torque up to sample
     j + 100, so the actuator releases ahead up to ``LOCKSTEP_WINDOW`` samples past the
-    newest command, each torque with that command (kv = j): 0..W on command 0, then one a
-    command; past the last sample torque j goes again with command j. Every u
-    is the one ``Actuator.apply`` gives command by command (``simulate``'s)."""
+    newest command: 0..W on command 0, then one a command; past the last sample a command
+    releases nothing. Every u is the one ``Actuator.apply`` gives command by command
+    (``simulate``'s)."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
     from dosc_ros.ros.messages import LOCKSTEP_WINDOW as W
 
@@ -150,19 +141,15 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
             probe.send(command, [11, 0.0115, 9.0])           # wrong time stamp: refused
             probe.send(command, [10, 0.010, 9.0])            # a repeat: torque 10 again
             assert probe.wait("torque", W + 12)
-        assert spin_until(ros_executor,
-                          lambda: len(probe.got["torque"]) == W + j + 1 + (j >= 10))
+        assert spin_until(ros_executor, lambda: len(probe.got["torque"]) == min(
+            W + j + 1, 150) + (j >= 10))
+    assert spin_until(ros_executor, lambda: actuator.state == "finished")
     reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
-    deadzone = make_deadzone_from_params(params)
     u = [reference.apply(k * 0.001, v) for k, v in enumerate(commands)]
     got = [list(m.data) for m in probe.got["torque"]]
     repeat = got.pop(W + 11)
-    assert repeat == [10, 0.010, u[10], 10, commands[10], deadzone(commands[10])]
-    newest = [0] * (W + 1) + list(range(1, 150))   # the command each torque came with
-    for i, data in enumerate(got):
-        kv = newest[i]
-        k = i if i < 150 else kv   # past the last sample: torque kv again, with its command
-        assert data == [k, k * 0.001, u[k], kv, commands[kv], deadzone(commands[kv])], i
+    assert repeat == [10, 0.010, u[10]]
+    assert got == [[k, k * 0.001, u[k]] for k in range(150)]
     assert u[50] == 0.0, "nothing released before t = tau"
     assert u[149] > 0.0
     assert actuator.counters["stale"] == 1 and actuator.counters["time"] == 1
@@ -172,7 +159,7 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
 def test_lockstep_actuator_with_a_delay_below_a_sample_answers_each_command(
         ros_context, ros_executor, params):
     """tau = 0: no torque is fixed before its own command, so the loop is the ring: one
-    torque a command, for its own sample (kv = k), ``Actuator.apply``'s value."""
+    torque a command, for its own sample, ``Actuator.apply``'s value."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
 
     ring = {**params, "tau.offset": 0.0}
@@ -184,13 +171,12 @@ def test_lockstep_actuator_with_a_delay_below_a_sample_answers_each_command(
         command = probe.publisher("command", command_qos())
         assert spin_until(ros_executor, lambda: not actuator.unmatched_links(), 10)
         reference = Actuator(make_deadzone_from_params(ring), make_delay_from_params(ring))
-        deadzone = make_deadzone_from_params(ring)
         for k in range(20):
             v = 3.0 - 0.4 * k
             probe.send(command, [k, k * 0.001, v])
             assert probe.wait("torque", k + 1)
             assert list(probe.got["torque"][k].data) == [
-                k, k * 0.001, reference.apply(k * 0.001, v), k, v, deadzone(v)]
+                k, k * 0.001, reference.apply(k * 0.001, v)]
         spin_until(ros_executor, lambda: False, 0.2)
         assert len(probe.got["torque"]) == 20
     finally:
@@ -202,8 +188,8 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
         ros_context, ros_executor, params):
     """Release ahead: with tau = 0.05 s at dt = 0.01 s the torque of sample k needs only
     the commands up to t_k - tau, so it goes out on state k, with sample k + 1's; command
-    k then resends it with v_k (the same u); an uncovered sample waits; a command for a
-    sample the plant is past is only recorded."""
+    k then sends nothing more (its torque is out); an uncovered sample waits; a command
+    for a sample the plant is past is only recorded."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
 
     rt = {**params, "mode": "realtime", "dt": 0.01, "duration": 1.0, "tau.offset": 0.05,
@@ -231,8 +217,8 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
         probe.send(state, [12, 0.12, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.07 (and 0.08 for 13)
         assert probe.wait("torque", 12)
         assert [list(m.data) for m in probe.got["torque"][10:12]] == [
-            [12, 0.12, reference.line.value_at(0.12 - 0.05), 9, v_of(9), deadzone(v_of(9))],
-            [13, 0.13, reference.line.value_at(0.13 - 0.05), 9, v_of(9), deadzone(v_of(9))]]
+            [12, 0.12, reference.line.value_at(0.12 - 0.05)],
+            [13, 0.13, reference.line.value_at(0.13 - 0.05)]]
         probe.send(state, [15, 0.15, 0.0, 0.0, 0.0, 0.0])   # t - tau = 0.10: not yet covered
         probe.send(command, [10, 0.10, v_of(10)])      # the plant is past 10: recorded only
         assert spin_until(ros_executor, lambda: actuator.late_commands == 1, 5)
@@ -240,11 +226,14 @@ def test_real_time_actuator_releases_a_covered_torque_on_the_state_before_its_co
         assert probe.wait("torque", 13)
         reference.line.record(0.10, deadzone(v_of(10)))
         assert list(probe.got["torque"][12].data) == [
-            15, 0.15, reference.line.value_at(0.15 - 0.05), 10, v_of(10), deadzone(v_of(10))]
-        probe.send(command, [15, 0.15, v_of(15)])      # in time: the same u, with v_15
+            15, 0.15, reference.line.value_at(0.15 - 0.05)]
+        probe.send(command, [15, 0.15, v_of(15)])      # in time: its torque is out already
+        probe.send(command, [16, 0.16, v_of(16)])      # 16 (t - tau = 0.11) is not: it goes
         assert probe.wait("torque", 14)
+        reference.line.record(0.15, deadzone(v_of(15)))
+        reference.line.record(0.16, deadzone(v_of(16)))
         assert list(probe.got["torque"][13].data) == [
-            15, 0.15, reference.line.value_at(0.15 - 0.05), 15, v_of(15), deadzone(v_of(15))]
+            16, 0.16, reference.line.value_at(0.16 - 0.05)]
         assert actuator.released_ahead == 3 and len(probe.got["torque"]) == 14
     finally:
         ros_executor.remove_node(actuator)

@@ -101,22 +101,23 @@ def test_an_early_ctrl_c_leaves_no_null_rejected_count(ros_domain, tmp_path):
 
 
 def test_the_recorder_allocates_for_the_samples_it_received_not_the_run(ros_context):
-    from dosc_ros.ros.messages import internals_fields, make_array_message, truth_fields
+    from dosc_ros.ros.messages import applied_fields, internals_fields, make_array_message
     from dosc_ros.ros.recorder import Recorder
 
     steps = 86_400_000                    # a 24 h run at 1 ms (preallocated: 18.7 GB)
     recorder = Recorder(3, steps, context=ros_context, node_name="chunk_recorder")
     try:
-        assert recorder.x.nbytes == recorder.truth.nbytes == 0
-        truth = make_array_message(truth_fields(3))
+        assert recorder.x.nbytes == recorder.applied.nbytes == 0
+        applied = make_array_message(applied_fields(3))
         internals = make_array_message(internals_fields(3))
         for k in (0, 1, 5_000_000):       # two chunks: rows 0-4095 and the one of 5e6
-            truth.data = [float(k), k * 0.001] + [0.5] * (len(truth_fields(3)) - 2)
+            applied.data = [float(k), k * 0.001] + [0.5] * (len(applied_fields(3)) - 2)
             internals.data = [float(k), k * 0.001] + [0.25] * (len(internals_fields(3)) - 2)
-            recorder.on_truth(truth)
+            recorder.on_applied(applied)
             recorder.on_internals(internals)
         chunk = 4096 * 8
-        assert recorder.x.nbytes == 2 * chunk * 3 and recorder.truth.nbytes == 2 * chunk * 5
+        assert recorder.x.nbytes == 2 * chunk * 3 and recorder.applied.nbytes == 2 * chunk
+        assert recorder.truth.nbytes == 0   # no truth_of given: the truth stays absent
         assert recorder.internals.nbytes == 2 * chunk * len(internals_fields(3))
         assert recorder.complete_rows(2) and not recorder.complete_rows(3)
         traj, _ = recorder.trajectory(2, 0.001)

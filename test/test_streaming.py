@@ -137,13 +137,16 @@ def test_the_figures_points_from_blocks_equal_the_envelope_of_the_whole_series()
                                       equal_nan=True)
 
 
-def reference_filled(x, truth, internals):
-    """The real-time gap filling as the recorder did it row by row before (whole arrays)."""
-    x, truth, internals = x.copy(), truth.copy(), internals.copy()
+def reference_filled(x, applied, internals, truth):
+    """The real-time gap filling as the recorder did it row by row before (whole arrays);
+    the truth, which may be absent, is carried forward without counting as a gap."""
+    x, applied, internals, truth = x.copy(), applied.copy(), internals.copy(), truth.copy()
     rows, gaps, first_gap = len(x), 0, None
     for k in range(rows):
         missing = False
-        for table in (x, truth, internals):
+        if k > 0 and np.isnan(truth[k]).any():
+            truth[k] = truth[k - 1]
+        for table in (x, applied, internals):
             if np.isnan(table[k]).any():
                 missing = True
                 if k > 0:
@@ -151,48 +154,58 @@ def reference_filled(x, truth, internals):
         gaps += missing
         if missing and first_gap is None:
             first_gap = k
-    first = [np.flatnonzero(~np.isnan(t).any(axis=1)) for t in (x, truth, internals)]
+    first = [np.flatnonzero(~np.isnan(t).any(axis=1)) for t in (x, applied, internals)]
     start = max(int(f[0]) for f in first)
-    for table in (x, truth, internals):
+    for table in (x, applied, internals, truth):
         table[:start] = table[start]
-    return x, truth, internals, gaps, first_gap
+    return x, applied, internals, truth, gaps, first_gap
 
 
 @pytest.mark.parametrize("spill", [False, True])
 def test_the_recorders_trajectory_joins_and_fills_its_tables_as_before(tmp_path, ros_context,
                                                                        spill):
-    from dosc_ros.ros.messages import internals_fields, make_array_message, truth_fields
+    from dosc_ros.ros.messages import applied_fields, internals_fields, make_array_message
     from dosc_ros.ros.recorder import Recorder
 
     n, rows, dt = 3, 3 * CHUNK_ROWS + 17, 0.001
     rng = np.random.default_rng(11)
-    recorder = Recorder(n, rows, "realtime", context=ros_context, node_name="fill_recorder",
-                        spill=tmp_path if spill else None)
+
+    def truth_of(t, x, v, u):   # any function of the sample: the recorder computes it
+        return [t + x[0], v * u, x[2] - v]
+
+    recorder = Recorder(n, rows, "realtime", dt=dt, context=ros_context,
+                        node_name="fill_recorder", spill=tmp_path if spill else None,
+                        truth_of=truth_of)
     labels = internals_fields(n)
-    truth = make_array_message(truth_fields(n))
+    truth = make_array_message(applied_fields(n))
     internals = make_array_message(labels)
     lost_truth = set(rng.integers(0, rows, 300).tolist()) | set(range(0, 40))
     lost_internals = set(rng.integers(0, rows, 300).tolist()) | set(range(5000, 5100))
     try:
         for k in range(rows):
             if k not in lost_truth:
-                truth.data = [float(k), k * dt] + rng.standard_normal(2 * n + 2).tolist()
-                recorder.on_truth(truth)
+                truth.data = [float(k), k * dt] + rng.standard_normal(n + 1).tolist()
+                recorder.on_applied(truth)
             if k not in lost_internals:
                 internals.data = [float(k), k * dt] + rng.standard_normal(
                     len(labels) - 2).tolist()
                 recorder.on_internals(internals)
         got, gaps = recorder.trajectory(rows, dt, fill_gaps=True)
-        x, tr, inner, want_gaps, want_first = reference_filled(
-            recorder.x.to_array(rows), recorder.truth.to_array(rows),
-            recorder.internals.to_array(rows))
+        x, applied, inner, tr, want_gaps, want_first = reference_filled(
+            recorder.x.to_array(rows), recorder.applied.to_array(rows),
+            recorder.internals.to_array(rows), recorder.truth.to_array(rows))
+        v_at = labels.index("v")
+        for k in set(range(rows)) - lost_truth - lost_internals:   # computed where both came
+            assert recorder.truth.row(k).tolist() == truth_of(
+                k * dt, recorder.x.row(k).tolist(), recorder.internals.row(k)[v_at],
+                recorder.applied.row(k)[0])
         col = {name: i for i, name in enumerate(labels)}
 
         def part(stem):
             return inner[:, [col[f"{stem}{i}"] for i in range(1, n + 1)]]
         want = np.array([[k * dt, *x[k], inner[k, col["yd"]], x[k][0] - inner[k, col["yd"]],
-                          inner[k, col["v"]], tr[k, 0], *part("mu")[k], *part("z")[k],
-                          *part("Dhat")[k], *tr[k, 2:], *part("Wnorm")[k]]
+                          inner[k, col["v"]], applied[k, 0], *part("mu")[k], *part("z")[k],
+                          *part("Dhat")[k], *tr[k], *part("Wnorm")[k]]
                          for k in range(rows)])
         assert gaps == want_gaps and recorder.first_gap == want_first == 0
         assert got.data.tobytes() == want.tobytes()

@@ -203,7 +203,7 @@ def soak_recorder(samples: int) -> None:
     import rclpy
 
     from ..core.simulator import sample_count
-    from ..ros.messages import internals_fields, make_array_message, truth_fields
+    from ..ros.messages import applied_fields, internals_fields, make_array_message
     from ..ros.recorder import Recorder
 
     n, dt = 3, 0.001
@@ -216,9 +216,9 @@ def soak_recorder(samples: int) -> None:
         recorder = Recorder(n, steps, context=context, node_name="soak_recorder",
                             spill=spill.name)
         created = rss_bytes()
-        truth = make_array_message(truth_fields(n))
+        truth = make_array_message(applied_fields(n))
         internals = make_array_message(internals_fields(n))
-        width_truth, width_internals = len(truth_fields(n)), len(internals_fields(n))
+        width_truth, width_internals = len(applied_fields(n)), len(internals_fields(n))
         print(f"recorder (tables spilled to disk) set up for a 24 h run at 1 ms ({steps} "
               f"samples): RSS +{(created - base) / 1e6:.1f} MB at creation")
         print(f"  {'samples fed':>11} {'RSS MB':>9} {'RSS - before':>13} {'on disk MB':>11}")
@@ -226,7 +226,7 @@ def soak_recorder(samples: int) -> None:
         for k in range(samples):
             truth.data = [float(k), k * dt] + [0.1] * (width_truth - 2)
             internals.data = [float(k), k * dt] + [0.2] * (width_internals - 2)
-            recorder.on_truth(truth)
+            recorder.on_applied(truth)
             recorder.on_internals(internals)
             if (k + 1) % every == 0:
                 rss = rss_bytes()

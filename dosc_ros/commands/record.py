@@ -77,7 +77,7 @@ def main(args) -> int:
     from ..core.simulator import sample_count, summarise
     from ..ros.bag import write_run_bag
     from ..ros.executors import make_executor
-    from ..ros.recorder import Recorder
+    from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import Supervisor
     from .simulate import report_line, write_outputs
 
@@ -96,7 +96,8 @@ def main(args) -> int:
         steps = sample_count(params["duration"], params["dt"])
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
-                            namespace=namespace, node_name="dosc_record", spill=work.name)
+                            namespace=namespace, node_name="dosc_record", spill=work.name,
+                            truth_of=known_truth(params, plant_truth))
         executor.add_node(recorder)
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
@@ -130,3 +131,16 @@ def main(args) -> int:
                 node.destroy_node()
         rclpy.try_shutdown(context=context)
         work.cleanup()
+
+
+def known_truth(params: dict, plant_truth):
+    """The suite plant's ``truth_of`` from the parameters the nodes declare, or None (an
+    external plant, or a model the parameters read do not name: the truth is absent)."""
+    from ..core.parameters import ConfigError
+
+    if params.get("plant_interface") == "joint_state":
+        return None
+    try:
+        return plant_truth(params)
+    except (KeyError, ValueError, ConfigError):
+        return None

@@ -172,7 +172,7 @@ def record_bytes_per_sample(n: int) -> int:
     """Disk bytes per sample of ``run``'s working record: the plant's and the controller's
     record files and the recorder's three tables (state, truth, internals), spilled to
     disk in the output folder while the run lasts."""
-    nodes = (2 * n + 4) + internals_width(n)
+    nodes = 2 * (n + 3) + internals_width(n)   # the plant's two records, the internals
     recorder = n + (n + 2) + internals_width(n)
     return 8 * (nodes + recorder)
 
@@ -228,7 +228,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     from ..ros.base import COUNTER_PERIOD
     from ..ros.executors import make_executor, spin_for
     from ..ros.processes import ROLES, NodeProcesses, write_params_file
-    from ..ros.recorder import Recorder
+    from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import ForeignSuiteError, SuiteError, Supervisor, foreign_suite_advice
     from .progress import SimTimeProgress
     from .simulate import report_line, write_outputs
@@ -294,7 +294,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             node_name="run_recorder" if local
                             else "run_recorder_" + "_".join(roles),   # one per host
                             record_dir=record_dir.name if local else None,
-                            spill=record_dir.name, external=external)
+                            spill=record_dir.name, external=external,
+                            truth_of=None if external else plant_truth(params))
         executor.add_node(recorder)
         processes.start()
         started_at = time.monotonic()
@@ -462,7 +463,7 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
     fields["live_changes"] = controller.get("live_changes", [])
     if params["mode"] == "realtime":
         for key in ("latency_median_s", "latency_p99_s", "latency_samples", "late", "missed",
-                    "truth_corrections", "slip_windows", "slip_windows_dropped",
+                    "slip_windows", "slip_windows_dropped",
                     "loop_start_monotonic"):
             fields[key] = plant.get(key)
         fields["controller_gaps"] = outcome.result.extras.get("controller_gaps")

@@ -2,19 +2,17 @@
 
 Takes ``controller/command`` (k, t, v), records ``D(v)`` at the command's
 time stamp ``t_k`` and releases ``D(v(t_k - tau(t_k)))`` on
-``actuator/torque`` as (k, t, u, kv, v, D(v)): the torque of sample k carries
-the newest command (of sample kv <= k), so the plant's observer ground truth
-needs no second topic. In lock-step a repeated command is answered with its
-sample's torque from the cache and a command for any sample but the next is
-refused; in real time any newer command is taken (release by time stamp).
+``actuator/torque`` as (k, t, u): the plant needs nothing else (the observer's
+ground truth is computed from the record, off the loop). In lock-step a
+repeated command is answered with its sample's torque from the cache and a
+command for any sample but the next is refused; in real time any newer
+command is taken (release by time stamp).
 
 Release ahead (lock-step): command j fixes the torque of every sample whose
 release time lies before t_j, so the actuator releases those up to sample
-j + ``window`` (``LOCKSTEP_WINDOW``, 32) at once, each with command j (kv = j);
-the plant steps on them without waiting for the controller, and writes the
-truth of sample j when command j comes with a later torque. With tau < dt
-no torque is fixed before its command: one torque a command, kv = k (the
-ring).
+j + ``window`` (``LOCKSTEP_WINDOW``, 32) at once; the plant steps on them
+without waiting for the controller. With tau < dt no torque is fixed before
+its command: one torque a command (the ring).
 
 Release ahead (real time): a torque whose release time ``t_k - tau(t_k)``
 is already covered by the recorded commands cannot change any more, so the
@@ -23,13 +21,9 @@ releases the torques of samples k .. k + ``TORQUE_LOOKAHEAD`` (64) that are
 covered. With a delay
 longer than the loop's latency the plant then holds its next torque before
 it publishes the next state, so its deadline waits neither for the
-controller nor for a hop through this node. The torque carries the newest
-command the actuator has, for the plant's record; when command k then comes
-the torque is sent again with v_k (the same u), so the plant's observer
-ground truth uses v_k as in lock-step: before its tick the plant takes it
-for the sample, after it the plant republishes that sample's truth. A
-command for a sample the plant is already past (``late_commands``) changes
-nothing else. With a delay shorter than the
+controller nor for a hop through this node. A command for a sample whose
+torque is out already is recorded for later torques (``late_commands``: one
+for a sample the plant is already past). With a delay shorter than the
 latency (tau = 0) each torque still waits for its command.
 
 Watchdog (real time): the actuator also listens to ``plant/state``. When no
@@ -186,28 +180,26 @@ class ActuatorNode(SuiteNode):
             return
         if k <= self.released_k:
             # Real time, its torque is out already (released ahead): keep the command for
-            # later releases, and resend that torque with v_k for the plant's truth.
+            # later releases.
             self.actuator.record(t, v)
             if k < self.state_k:
-                self.late_commands += 1   # the plant is past it: only its truth can change
-            if k in self._released_u:
-                self._publish_torque(k, t, self._released_u[k], k, v)
+                self.late_commands += 1   # the plant is past it
+            self._say_finished(k)
             return
-        self._publish_torque(k, t, self.actuator.apply(t, v), k, v)
+        self._publish_torque(k, t, self.actuator.apply(t, v))
 
     def _lockstep_release(self, j: int, t_j: float, v: float) -> None:
         """Lock-step, command j: record it, then release every torque it fixes, up to
         sample j + ``window`` (in order; torque j is always fixed by now).
 
-        Each torque carries command j, the plant's input for the truth of sample j; when
-        command j fixes no new torque, torque j goes again with it. The values are
-        ``simulate``'s: a torque released ahead is one no later command can change
-        (:meth:`~dosc_ros.core.actuator.Actuator.release_if_known`).
+        The values are ``simulate``'s: a torque released ahead is one no later command
+        can change (:meth:`~dosc_ros.core.actuator.Actuator.release_if_known`). A
+        command that fixes no new torque (its own went out ahead) sends nothing.
         """
         self.actuator.record(t_j, v)
         released = self._released_u
-        released.pop(j - 1, None)   # a repeat of command j asks for torque j only
-        sent = False
+        for old in [k for k in released if k < j]:
+            del released[old]   # a repeat of command j asks for torque j only
         next_time = sample_time(j + 1, self.dt)
         for k in range(self.released_k + 1, min(j + self.window, self.last_sample) + 1):
             t = sample_time(k, self.dt)
@@ -216,32 +208,31 @@ class ActuatorNode(SuiteNode):
             if u is None:
                 break   # a later sample's release time is later still
             released[k] = u
-            self._publish_torque(k, t, u, j, v)
-            sent = True
-        if not sent:   # torque j again (the plant has it by now), with command j
-            self._publish_torque(j, t_j, released[j], j, v)
+            self._publish_torque(k, t, u)
+        self._say_finished(j)
 
     def _answer_repeat(self) -> None:
         """A repeat of the last command: lock-step resends the torque of its sample with
         it (from the cache); real time the torque message as it stands."""
         k = self.last_k
         if self.mode != "realtime" and k in self._released_u:
-            self._publish_torque(k, sample_time(k, self.dt), self._released_u[k], k,
-                                 self.last_v)
+            self._publish_torque(k, sample_time(k, self.dt), self._released_u[k])
         else:
             self._publish_torque_message()
 
-    def _publish_torque(self, k: int, t: float, u: float, kv: int, v: float) -> None:
+    def _publish_torque(self, k: int, t: float, u: float) -> None:
         out = self._torque_msg.data
         out[0] = k
         out[1] = t
         out[2] = u
-        out[3] = kv
-        out[4] = v
-        out[5] = self.deadzone(v)
         self.released_k = max(self.released_k, k)
         self._publish_torque_message()
-        done = k if self.mode == "realtime" else kv   # lock-step: the last command passed on
+        if self.mode == "realtime":
+            self._say_finished(k)
+
+    def _say_finished(self, done: int) -> None:
+        """``finished`` once sample ``done`` is the last (lock-step: the last command passed
+        on; real time: the last torque out)."""
         if done >= self.last_sample and self.state == "running":
             self.publish_status("finished", **{**self._status_fields, "k": done})
 
@@ -306,8 +297,7 @@ class ActuatorNode(SuiteNode):
         released[k] = u
         for old in [j for j in released if j < k - 2 * TORQUE_LOOKAHEAD]:
             del released[old]
-        # The newest command (none yet: v = 0, as the torque is, and kv = k).
-        self._publish_torque(k, t, u, self.last_k if self.last_k >= 0 else k, self.last_v)
+        self._publish_torque(k, t, u)
         return True
 
     # -- the watchdog (real time) ---------------------------------------------------
@@ -359,9 +349,6 @@ class ActuatorNode(SuiteNode):
         out[0] = k
         out[1] = t
         out[2] = 0.0
-        out[3] = k
-        out[4] = 0.0
-        out[5] = 0.0
         self._publish_torque_message()
 
 

@@ -7,7 +7,7 @@ import tempfile
 
 from ..core.simulator import sample_count
 from ..ros.executors import make_executor
-from ..ros.recorder import Recorder
+from ..ros.recorder import Recorder, plant_truth
 from ..ros.supervisor import Outcome, Supervisor
 from .actuator_node import ActuatorNode
 from .controller_node import ControllerNode
@@ -49,7 +49,8 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
             nodes.append(classes[role](node_params, context=context, namespace=namespace))
         recorder = Recorder(params["n"], sample_count(params["duration"], params["dt"]),
                             params["mode"], dt=params["dt"], run_id=run_id, context=context,
-                            namespace=namespace, record_dir=record_dir.name)
+                            namespace=namespace, record_dir=record_dir.name,
+                            truth_of=plant_truth(params))
         nodes.append(recorder)
         for node in nodes:
             executor.add_node(node)

@@ -4,28 +4,23 @@ Lock-step (default): the plant owns time (``t_k = k dt``). It publishes
 ``plant/state`` for sample k and waits for ``actuator/torque`` for the same k;
 with exactly that torque it integrates one RK4 step, publishes the state k+1
 (with that torque, as a measurement of what was applied over sample k) and
-``/clock``. Each torque also brings the actuator's newest command v (of
-sample kv <= k): once sample kv is integrated and its command has come, the
-plant publishes ``plant/disturbance_truth`` for kv (with x_kv, so a recorder
-needs no reader on the state topic). With tau < dt that is torque k itself;
-with a release ahead (the actuator sends torques up to ``LOCKSTEP_WINDOW``
-samples before their command) the truth of sample k comes with a later
-torque, and the plant says ``finished`` once the last truth is out. A torque
-for another sample that brings no new command is refused (counted), so no
-step is lost or applied twice; a state whose torque does not come within
-``retry_period`` is published again (the other nodes answer a repeat from
-their cache), and after ``silence_timeout`` the plant stops and reports
-itself stalled.
+``/clock``, then its record of sample k, ``plant/applied`` (x_k and u_k, so a
+recorder needs no reader on the state topic; the recorder computes the
+disturbance truth from it and the controller's command, off the loop). With a
+release ahead the actuator sends torques up to ``LOCKSTEP_WINDOW`` samples
+before their command; they come in order. A torque for another sample is
+refused (counted), so no step is lost or applied twice; a state whose torque
+does not come within ``retry_period`` is published again (the other nodes
+answer a repeat from their cache), and after ``silence_timeout`` the plant
+stops and reports itself stalled.
 
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
 the last torque, counted as missed) and publishes the new state. Torques
 may come ahead of their sample (the actuator releases those its commands
 already fix, up to ``TORQUE_LOOKAHEAD`` samples ahead): they are kept until
-their tick. A second torque for a sample, the actuator's resend with v_k,
-replaces the first before the tick and is not late; after the tick it
-republishes that sample's disturbance truth with v_k (``truth_corrections``:
-the torque u is the same, only the truth's ``D(v) - m v`` changes). It reports
+their tick. A second torque for a sample replaces the first before the tick
+and is not late (after the tick of an on-time one it changes nothing). It reports
 the state-to-torque latency and the late/missed counts in its status. When
 no torque at all has come for ``silence_timeout`` (a dead actuator), it logs
 an error, reports ``torque_lost_at`` in its status and applies zero torque
@@ -43,12 +38,12 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import Empty, Float64MultiArray, String
 
-from ..core.builders import make_deadzone_from_params, make_plant_from_params
+from ..core.builders import make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, MessageError, doubles,
-                            sample_index, start_is_for, state_fields, truth_fields)
-from ..ros.records import STATE_RECORD, TRUTH_RECORD, RecordWriter
+from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, applied_fields, doubles,
+                            start_is_for, state_fields)
+from ..ros.records import APPLIED_RECORD, STATE_RECORD, RecordWriter
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -68,33 +63,32 @@ class PlantNode(SuiteNode):
         super().__init__("plant", params, **kwargs)
         p = self.params
         self.plant = make_plant_from_params(p)
-        self.deadzone = make_deadzone_from_params(p)
         self.n = self.plant.n
         self.dt = p["dt"]
         self.steps = sample_count(p["duration"], self.dt)
         self.bound = p["divergence_bound"]
         self.k = 0
         self.x = list(self.plant.x0)
-        self.u_held, self.v_held = 0.0, 0.0
+        self.u_held = 0.0
         self.u_applied = 0.0   # the torque integrated over the last sample (on plant/state)
         self.diverged_at = None
         self.diagnosis = None
         self._state_msg = self.array_message(state_fields(self.n))
         self._state_encoder = self.array_encoder(state_fields(self.n))
-        self._truth_msg = self.array_message(truth_fields(self.n))
-        self._truth_encoder = self.array_encoder(truth_fields(self.n))
+        self._applied_msg = self.array_message(applied_fields(self.n))
+        self._applied_encoder = self.array_encoder(applied_fields(self.n))
         self._torque_size = len(TORQUE_FIELDS)
         # The state's writer keeps a recorder's depth: the recorder must not lose a sample.
         state_qos = self.writer_profile("loop") if self.mode == "realtime" \
             else self.profile("record")
         self.state_pub = self.create_publisher(Float64MultiArray, TOPICS["state"], state_qos)
-        self.truth_pub = self.create_publisher(Float64MultiArray, TOPICS["disturbance_truth"],
-                                               self.profile("record"))
+        self.applied_pub = self.create_publisher(Float64MultiArray, TOPICS["applied"],
+                                                 self.profile("record"))
         # The record goes to run's recorder through a file (ros/records.py), not over DDS.
         self.record = self.state_record = None
         if p["record_dir"]:
-            self.record = RecordWriter(p["record_dir"], TRUTH_RECORD)
-            self.record.open(truth_fields(self.n))
+            self.record = RecordWriter(p["record_dir"], APPLIED_RECORD)
+            self.record.open(applied_fields(self.n))
             self.state_record = RecordWriter(p["record_dir"], STATE_RECORD)
             self.state_record.open(state_fields(self.n))
         self.clock_pub = None
@@ -130,14 +124,6 @@ class PlantNode(SuiteNode):
         self._last_torque_at = None   # real time: monotonic time of the newest torque
         self.torque_lost = False      # real time: no torque for silence_timeout
         self._pending = {}    # real time: k -> the torque for sample k, if it has come
-        self._recent = {}     # real time: k -> (x_k, u, v) of the last samples integrated
-        # Lock-step: the truth of sample k needs the command v_k, which comes back through
-        # the actuator with a later torque when the actuator released torque k ahead.
-        self.truth_k = 0              # the next sample whose truth is to be written
-        self._untruthed = {}          # k -> (x_k, u) of samples integrated, truth to come
-        self._commanded = {}          # kv -> v of commands whose truth is to come
-        self._closing = None          # the final state, said once every truth is out
-        self.truth_corrections = 0   # real time: truths republished with a late v_k
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
@@ -212,13 +198,12 @@ class PlantNode(SuiteNode):
         if self.state != "running" or self.mode == "realtime":
             return
         if now - self._last_progress > self.params["silence_timeout"]:
-            awaited = (f"no command for the disturbance truth of sample {self.truth_k}"
-                       if self._closing else f"no torque for sample {self.k}")
-            self.diagnosis = (f"{awaited} within {self.params['silence_timeout']:g} s "
-                              "(controller or actuator silent)")
+            self.diagnosis = (f"no torque for sample {self.k} within "
+                              f"{self.params['silence_timeout']:g} s (controller or actuator "
+                              "silent)")
             self.get_logger().error(self.diagnosis)
             self._stop("stalled")
-        elif self._closing is None and now - self._last_publish > self.params["retry_period"]:
+        elif now - self._last_publish > self.params["retry_period"]:
             self.repeats += 1
             self._publish_state()
 
@@ -242,7 +227,7 @@ class PlantNode(SuiteNode):
         return doubles([*self.x, self.u_applied])
 
     def _parse_torque(self, msg):
-        """``(k, u, kv, v)`` of a valid torque message, or None (rejected and counted)."""
+        """``(k, u)`` of a valid torque message, or None (rejected and counted)."""
         data = msg.data
         k = self.read_sample(data, self._torque_size, TOPICS["torque"], msg)
         if k is not None and k >= self.steps:
@@ -251,44 +236,22 @@ class PlantNode(SuiteNode):
             return None
         if k is None or not self.stamped_at_sample(k, data[1], "torque"):
             return None
-        try:
-            kv = sample_index(data[3], TOPICS["torque"])
-        except MessageError as exc:
-            self.reject("index", exc)
-            return None
-        if kv > k:
-            self.reject("index", f"torque for sample {k} carries the command of a later "
-                                 f"sample kv = {kv}")
-            return None
-        return k, data[2], kv, data[4]
+        return k, data[2]
 
     def on_torque(self, msg) -> None:
         parsed = self._parse_torque(msg)
         if parsed is None:
             return
-        k, u, kv, v = parsed
+        k, u = parsed
         if self.state != "running":
             self.reject("after_end", f"torque for sample {k} while {self.state}")
             return
         if self.mode == "realtime":
-            self._realtime_torque(k, u, v)
-            return
-        # Lock-step: the torque of sample k (applied if it is the next) and the command
-        # v of sample kv (for that sample's truth, once it is integrated). A torque past
-        # the next sample is refused whole while the plant steps (one went missing); once
-        # it has stopped, the torques released ahead still bring the commands it awaits.
-        if self._closing is None and k > self.k:
-            self._reject_torque(k)
-            return
-        new_command = kv >= self.truth_k and kv not in self._commanded
-        if new_command:
-            self._commanded[kv] = v
-        if self._closing is None and k == self.k:
+            self._realtime_torque(k, u)
+        elif k == self.k:   # lock-step: exactly the torque of the next sample
             self._integrate(u)
-        elif not new_command:
+        else:
             self._reject_torque(k)
-            return
-        self._write_truths()
 
     def _reject_torque(self, k: int) -> None:
         """Count a lock-step torque that brings neither the next sample nor a new command."""
@@ -301,30 +264,11 @@ class PlantNode(SuiteNode):
             return
         self.reject("future", f"torque for sample {k} while waiting for {self.k}")
 
-    def _write_truths(self) -> None:
-        """Lock-step: write the truth of each integrated sample whose command has come, in
-        order; once the loop has ended and every truth is out, say the final state."""
-        commanded, untruthed = self._commanded, self._untruthed
-        while self.truth_k in commanded and self.truth_k in untruthed:
-            k = self.truth_k
-            v = commanded.pop(k)
-            x_k, u = untruthed.pop(k)
-            t = sample_time(k, self.dt)
-            self._publish_truth(k, t, x_k, self.plant.observer_truth(t, x_k, v, u,
-                                                                     self.deadzone), u, v)
-            self.truth_k = k + 1
-            self._last_progress = time.monotonic()
-        if self._closing is not None and self.truth_k >= self.k:
-            self._stop(self._closing)
-
-    def _integrate(self, u: float, v: float | None = None) -> None:
+    def _integrate(self, u: float) -> None:
         """Apply ``u`` over sample ``self.k`` (the simulator's order), advance k, publish.
 
-        The next state goes out first (it is on the loop's critical path); the truth
-        of sample k and the clock follow while the controller works. In real time
-        the truth takes ``v`` (the command the torque came with); in lock-step it
-        waits for the command v_k (:meth:`_write_truths`), and the run's end for
-        the last truths.
+        The next state goes out first (it is on the loop's critical path); the record of
+        sample k (x_k, u) and the clock follow while the controller works.
         """
         k = self.k
         t = sample_time(k, self.dt)
@@ -346,23 +290,14 @@ class PlantNode(SuiteNode):
         reason = failure or divergence_check(self.x, self.bound)
         if reason is None and self.k < self.steps:
             self._publish_state()
-        # The truth of sample k (x_k, as before the step) only feeds the record: after the
-        # state, off the loop's critical path.
-        if v is None:
-            self._untruthed[k] = (x_k, u)
-        else:
-            truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
-            self._publish_truth(k, t, x_k, truth, u, v)
-        if self.mode == "realtime":
-            # Kept for a late v_k (its torque came ahead with an older command's v).
-            recent = self._recent
-            recent[k] = (x_k, u, v)
-            recent.pop(k - 2 * TORQUE_LOOKAHEAD, None)
+        # The record of sample k (x_k, as before the step): after the state, off the
+        # loop's critical path.
+        self._publish_applied(k, t, x_k, u)
         if reason is not None:
             self.diverged_at = t_next
             self.diagnosis = f"diverged at t = {t_next:g} s: {reason}"
             self.get_logger().error(self.diagnosis)
-            self._end("diverged")
+            self._stop("diverged")
             return
         # A publish to no reader still costs CPU the loop needs; VOLATILE, so a reader
         # that joins later misses nothing it would have received.
@@ -373,43 +308,18 @@ class PlantNode(SuiteNode):
                                                 999_999_999)
             self.clock_pub.publish(self._clock_msg)
         if self.k >= self.steps:
-            self._end("finished")
+            self._stop("finished")
 
-    def _end(self, state: str) -> None:
-        """The loop has ended (``finished`` or ``diverged``): say so now in real time; in
-        lock-step once the truths still waiting for their commands are out."""
-        if self.mode == "realtime":
-            self._stop(state)
-        else:
-            self._closing = state
-
-    def _publish_truth(self, k: int, t: float, x_k, truth, u: float, v: float) -> None:
-        msg = self._truth_msg
+    def _publish_applied(self, k: int, t: float, x_k, u: float) -> None:
+        msg = self._applied_msg
         msg.data[0] = k
         msg.data[1] = t
-        msg.data[2:] = doubles([*x_k, *truth, u, v])
+        msg.data[2:] = doubles([*x_k, u])
         if self.record is not None:
             self.record.write(msg.data)
         # Always published (as serialized bytes, ~3 us): a TRANSIENT_LOCAL reader that
         # matches late (a bag, a test probe) gets the writer's history, first sample on.
-        self.truth_pub.publish(self._truth_encoder.encode(msg.data))
-
-    def _correct_truth(self, k: int, v: float) -> None:
-        """Real time: republish sample k's truth with the command v_k that came after it.
-
-        A torque released ahead carries the newest command the actuator had; the
-        plant integrated its u (final) and took that v for the truth's ``D(v) - m v``.
-        When command k's resend comes after the tick, only the truth changes.
-        """
-        sample = self._recent.get(k)
-        if sample is None or sample[2] == v:
-            return
-        x_k, u, _ = sample
-        self._recent[k] = (x_k, u, v)
-        t = sample_time(k, self.dt)
-        truth = self.plant.observer_truth(t, x_k, v, u, self.deadzone)
-        self._publish_truth(k, t, x_k, truth, u, v)
-        self.truth_corrections += 1
+        self.applied_pub.publish(self._applied_encoder.encode(msg.data))
 
     def _stop(self, state: str) -> None:
         if self._tick_timer is not None:
@@ -419,7 +329,7 @@ class PlantNode(SuiteNode):
                             **self.realtime_figures())
 
     # -- real time ----------------------------------------------------------------
-    def _realtime_torque(self, k: int, u: float, v: float) -> None:
+    def _realtime_torque(self, k: int, u: float) -> None:
         now = time.monotonic()
         self._last_torque_at = now
         if self.torque_lost:
@@ -429,11 +339,9 @@ class PlantNode(SuiteNode):
                 and math.isnan(self.latency[k]):
             self.latency[k] = now - self._published_at[k]
         if self.k <= k <= min(self.k + TORQUE_LOOKAHEAD, self.steps):
-            self._pending[k] = (u, v)   # a second torque for k (v_k after a release ahead) wins
+            self._pending[k] = u   # a second torque for k wins
             self._on_time[k] = True
-        elif k < self.k and self._on_time[k]:
-            self._correct_truth(k, v)   # its u was applied in time; v_k came late
-        elif k < self.k:
+        elif k < self.k and not self._on_time[k]:
             self.late += 1  # it came after its sample's deadline: the plant held the last one
 
     def on_tick(self) -> None:
@@ -448,7 +356,7 @@ class PlantNode(SuiteNode):
         if not self.torque_lost and now - since > self.params["silence_timeout"]:
             # A dead actuator delivers nothing: stop holding its last torque.
             self.torque_lost = True
-            self.u_held, self.v_held = 0.0, 0.0
+            self.u_held = 0.0
             self.get_logger().error(
                 f"no torque for {now - since:.3g} s (silence_timeout "
                 f"{self.params['silence_timeout']:g} s) at sample {self.k}: actuator silent, "
@@ -457,10 +365,10 @@ class PlantNode(SuiteNode):
         while self.k < due and self.state == "running":
             got = self._pending.pop(self.k, None)
             if got is not None:
-                self.u_held, self.v_held = got
+                self.u_held = got
             else:
                 self._count_missed(self.k)
-            self._integrate(self.u_held, self.v_held)   # publishes each new state
+            self._integrate(self.u_held)   # publishes each new state
 
     def _count_missed(self, k: int) -> None:
         """Sample k is integrated with the held torque: count it, extend its run of misses."""
@@ -485,7 +393,6 @@ class PlantNode(SuiteNode):
             "latency_samples": int(got.size),
             "late": self.late,
             "missed": self.missed,
-            "truth_corrections": self.truth_corrections,
             "first_missed": self.first_missed,
             "slip_windows": self.slip_windows,
             "slip_windows_dropped": self.slip_windows_dropped,

@@ -8,13 +8,14 @@ writer offers (:mod:`dosc_ros.ros.qos`) and each ``Float64MultiArray`` with its 
 labels in ``layout.dim[0].label`` (:mod:`dosc_ros.ros.messages`):
 
 - ``plant/state`` (k, t, x1..xn, u: the torque applied over sample k - 1);
-- ``plant/disturbance_truth`` (k, t, x, Dtrue, u, v);
+- ``plant/applied`` (k, t, x, u: the plant's record of sample k) and
+  ``plant/disturbance_truth`` (k, t, x, Dtrue, u, v: what D_hat should follow, computed
+  from the record; no node publishes it live);
 - ``controller/command`` (k, t, v) and ``controller/estimates`` (k, t, Dhat);
 - ``controller/internals`` with the recorded fields (k, t, v, yd, z, mu, Dhat, Wnorm:
   what ``trajectory.csv`` holds; the live topic also carries u_delayed, alpha and a
   method's extras, which the record does not keep);
-- ``actuator/torque`` (k, t, u, kv, v, Dv), each sample's torque with its own command
-  (kv = k; a lock-step run with a release ahead sent torque k with an earlier command);
+- ``actuator/torque`` (k, t, u), each sample's torque;
 - ``/clock`` (t_{k+1} after sample k), the start at t = 0 (``plant/start``, an Empty, for
   ``simulate``; ``plant/start_run`` with the run id for ``run``, as its supervisor sent it)
   and, for ``run``, each node's last ``<role>/status``.
@@ -38,8 +39,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..core.components import make_deadzone_from_params
 
-from .messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, estimate_fields, state_fields,
-                       truth_fields)
+from .messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, applied_fields, estimate_fields,
+                       state_fields, truth_fields)
 from .qos import command_qos, loop_qos, offered, record_qos, start_qos, status_qos
 
 BAG_DIR = "bag"
@@ -66,7 +67,8 @@ def topic_qos(mode: str) -> dict:
     """Topic key -> the QoS its writer offers in ``mode`` (as the nodes create them)."""
     realtime = mode == "realtime"
     state = offered(loop_qos(mode)) if realtime else record_qos()
-    return {"state": state, "disturbance_truth": record_qos(), "command": command_qos(mode),
+    return {"state": state, "applied": record_qos(), "disturbance_truth": record_qos(),
+            "command": command_qos(mode),
             "estimates": record_qos(), "internals": record_qos(),
             "torque": offered(loop_qos(mode)), "start": start_qos(),
             "plant_status": status_qos(), "actuator_status": status_qos(),
@@ -75,7 +77,8 @@ def topic_qos(mode: str) -> dict:
 
 def array_topic_fields(n: int) -> dict:
     """Topic key -> the fields of every array topic of the bag, in the bag's order."""
-    return {"state": state_fields(n), "disturbance_truth": truth_fields(n),
+    return {"state": state_fields(n), "applied": applied_fields(n),
+            "disturbance_truth": truth_fields(n),
             "command": COMMAND_FIELDS, "estimates": estimate_fields(n),
             "internals": recorded_internals_fields(n), "torque": TORQUE_FIELDS}
 
@@ -95,15 +98,15 @@ def sample_tables(columns: list[str], n: int, start: int, block: np.ndarray,
     t = block[:, col["t"]]
     x, v, u = part("x"), block[:, col["v"]], block[:, col["u"]]
     u_held = np.concatenate([[u_before], u[:-1]])[:rows]   # the torque over sample k - 1
-    dv = np.array([deadzone(value) for value in v], dtype=float)
     tables = {
         "state": np.column_stack([k, t, x, u_held]),
+        "applied": np.column_stack([k, t, x, u]),
         "disturbance_truth": np.column_stack([k, t, x, part("Dtrue"), u, v]),
         "command": np.column_stack([k, t, v]),
         "estimates": np.column_stack([k, t, part("Dhat")]),
         "internals": np.column_stack([k, t, v, block[:, col["yd"]], part("z"), part("mu"),
                                       part("Dhat"), part("Wnorm")]),
-        "torque": np.column_stack([k, t, u, k, v, dv]),
+        "torque": np.column_stack([k, t, u]),
     }
     return {key: np.ascontiguousarray(table, dtype=np.float64)
             for key, table in tables.items()}

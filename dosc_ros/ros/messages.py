@@ -29,6 +29,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 #: ``/dosc/plant/state``); only ``/clock`` is absolute.
 TOPICS = {
     "state": "plant/state",
+    # The plant's record: x_k and the torque it applied over sample k (k, t, x, u).
+    "applied": "plant/applied",
+    # What D_hat should follow: computed from the record (no node publishes it live; the
+    # run's bag holds it).
     "disturbance_truth": "plant/disturbance_truth",
     "plant_status": "plant/status",
     "start": "plant/start",
@@ -71,17 +75,21 @@ TORQUE_LOOKAHEAD = 64
 LOCKSTEP_WINDOW = 32
 
 COMMAND_FIELDS = ["k", "t", "v"]
-#: The torque u of sample k and the newest command the actuator has: v of sample kv <= k
-#: and its D(v), for the plant's disturbance truth of sample kv (so the plant needs one
-#: input). In lock-step without a release ahead, kv = k.
-TORQUE_FIELDS = ["k", "t", "u", "kv", "v", "Dv"]
+#: The torque u of sample k: all the plant needs (the disturbance truth, which also needs
+#: the command, is computed from the record, off the loop).
+TORQUE_FIELDS = ["k", "t", "u"]
+
+
+def applied_fields(n: int) -> list[str]:
+    """``k, t, x1..xn, u``: the plant's record of sample k, the state x_k and the torque u
+    it integrated over [t_k, t_k + dt] (the recorder needs no reader on the loop's state
+    topic; with the controller's v_k it gives the disturbance truth of sample k)."""
+    return ["k", "t"] + numbered("x", n) + ["u"]
 
 
 def truth_fields(n: int) -> list[str]:
-    """``k, t, x1..xn, Dtrue1..Dtruen, u, v``: what D_hat should follow at x_k, and the inputs.
-
-    It carries x_k so the recorder needs no reader on the loop's state topic.
-    """
+    """``k, t, x1..xn, Dtrue1..Dtruen, u, v``: what D_hat should follow at x_k, and the
+    inputs (the bag's ``plant/disturbance_truth``, from the record)."""
     return ["k", "t"] + numbered("x", n) + numbered("Dtrue", n) + ["u", "v"]
 
 

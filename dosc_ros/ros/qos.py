@@ -8,7 +8,7 @@
   the state (the controller acts on the newest state; a stale one is
   worthless); the command keeps RELIABLE depth 10 since the actuator releases
   every command by its time stamp.
-- **record** (estimates, internals, disturbance truth, and the plant's state
+- **record** (estimates, internals, the plant's record `plant/applied`, and the plant's state
   *publisher*): RELIABLE, TRANSIENT_LOCAL, KEEP_LAST ``RECORD_DEPTH`` (20 s at
   1 kHz): a recorder that falls behind on a loaded machine still gets every
   sample (a reliable writer drops samples a slow reader has not acknowledged
@@ -31,7 +31,7 @@ Every writer of the suite is compatible with a default-QoS reader (``ros2 topic 
 and every reader of the three nodes with a default-QoS writer (``ros2 topic pub``):
 :func:`offered` makes the real-time loop's writers RELIABLE (a best-effort reader gets
 best-effort delivery from them, so the loop is unchanged). The recorder's readers
-(truth, internals, statuses) are TRANSIENT_LOCAL by design (above): they take only
+(the plant's record, internals, statuses) are TRANSIENT_LOCAL by design (above): they take only
 transient-local writers, as the nodes' are. ``test/test_qos_compatibility.py`` checks
 all of it through rclpy's matching.
 """
@@ -64,7 +64,7 @@ def command_qos(mode: str = "lockstep") -> QoSProfile:
 
 
 def record_qos() -> QoSProfile:
-    """Estimates, internals, disturbance truth (and the recorder's loop subscriptions)."""
+    """Estimates, internals, the plant's record (and the recorder's loop subscriptions)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)

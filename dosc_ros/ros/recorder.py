@@ -4,8 +4,12 @@ Rows are stored by sample index in chunked records
 (:class:`dosc_ros.core.recording.ChunkedRows`: memory follows the samples
 received, not the run's length; a callback does one row copy), so a late or
 repeated message lands in its own row and nothing is double counted. Row k of the trajectory joins
-``plant/disturbance_truth`` k (x_k, D_true and the torque u the plant
-applied) and ``controller/internals`` k (v, y_d, z, mu, D_hat, ||W||).
+``plant/applied`` k (x_k and the torque u the plant applied over sample k) and
+``controller/internals`` k (v, y_d, z, mu, D_hat, ||W||). The disturbance
+truth of sample k (what D_hat should follow) is computed here, once both rows
+of k are in, with the plant's declared model (``truth_of``, the same
+``observer_truth(t_k, x_k, v_k, u_k, deadzone)`` as ``simulate``): no loop
+message carries a field that exists only for the record.
 The recorder stays off the loop's links (state, command, torque): every
 reader on them is work on the critical path; a silent node is told from the
 plant's own watchdog status and the newest sample each recorded topic reached.
@@ -40,11 +44,11 @@ from std_msgs.msg import Empty, Float64MultiArray, String
 from ..core.recording import BlockTrajectory, ChunkedRows
 from ..core.simulator import sample_time
 from .base import MAX_NAMED_PUBLISHERS, count_and_log, name_foreign_publishers
-from .messages import (TOPICS, ForeignMessage, MessageError, from_run, internals_fields,
-                       labels, message_run, parse_status, run_tag, truth_fields)
+from .messages import (TOPICS, ForeignMessage, MessageError, applied_fields, from_run,
+                       internals_fields, labels, message_run, parse_status, run_tag)
 from .qos import record_qos, start_qos, status_qos
-from .records import (INTERNALS_RECORD, SEEN_STATE_RECORD, STATE_RECORD, TORQUE_RECORD,
-                      TRUTH_RECORD, RecordReader)
+from .records import (APPLIED_RECORD, INTERNALS_RECORD, SEEN_STATE_RECORD, STATE_RECORD,
+                      TORQUE_RECORD, RecordReader)
 
 ROLES = ("plant", "actuator", "controller")
 #: What the recorder refuses, by reason.
@@ -85,12 +89,15 @@ class Recorder(Node):
     external : bool
         An external plant (``plant_interface: joint_state``; needs ``record_dir``): the
         controller's and the actuator's records instead of the plant's, no truth.
+    truth_of : callable, optional
+        ``truth_of(t, x, v, u) -> [D_true_1..n]`` (:func:`plant_truth`); without it (or
+        without ``dt``) the truth columns stay NaN (absent).
     """
 
     def __init__(self, n: int, steps: int, mode: str = "lockstep", *, dt: float | None = None,
                  run_id: str = "", context=None, namespace: str = "/dosc",
                  node_name: str = "recorder", record_dir=None, spill=None,
-                 external: bool = False):
+                 external: bool = False, truth_of=None):
         super().__init__(node_name, namespace=namespace, context=context)
         self.n, self.steps, self.mode, self.dt = n, steps, mode, dt
         self.run_id, self.run_tag = run_id, run_tag(run_id)
@@ -104,10 +111,11 @@ class Recorder(Node):
         # ``spill``, a constant: the chunks go to disk).
         self.spill = spill
         self.x = ChunkedRows(n, spill=spill)
-        # u, v, Dtrue1..Dtruen (u first: it is there for an external plant too).
-        self.truth = ChunkedRows(n + 2, spill=spill)
+        self.applied = ChunkedRows(1, spill=spill)   # u_k, the torque over sample k
+        self.truth = ChunkedRows(n, spill=spill)     # Dtrue1..n (NaN: absent)
         self.external = external
-        self._no_truth = np.full(n + 1, np.nan)
+        self.truth_of = truth_of if dt is not None and not external else None
+        self._v_column = None        # the internals' column of v (from its layout)
         self.internals = None        # a ChunkedRows as wide as the first message's layout
         self.internal_labels = None
         self.last_k = {"truth": -1, "internals": -1}
@@ -115,7 +123,7 @@ class Recorder(Node):
         self.received = {"truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
         self.first_gap = None        # the first row trajectory() filled (real time)
-        self._truth_size = len(truth_fields(n))
+        self._applied_size = len(applied_fields(n))
         self.readers = {}
         self.subs = {}
         self._state_reader = None
@@ -126,14 +134,13 @@ class Recorder(Node):
                             "seen_state": RecordReader(record_dir, SEEN_STATE_RECORD),
                             "internals": RecordReader(record_dir, INTERNALS_RECORD)}
         elif record_dir is not None:
-            self.readers = {"truth": RecordReader(record_dir, TRUTH_RECORD),
+            self.readers = {"applied": RecordReader(record_dir, APPLIED_RECORD),
                             "internals": RecordReader(record_dir, INTERNALS_RECORD)}
             self._state_reader = RecordReader(record_dir, STATE_RECORD)
         else:
             self.subs = {
-                "truth": self.create_subscription(
-                    Float64MultiArray, TOPICS["disturbance_truth"], self.on_truth,
-                    record_qos()),
+                "applied": self.create_subscription(
+                    Float64MultiArray, TOPICS["applied"], self.on_applied, record_qos()),
                 "internals": self.create_subscription(
                     Float64MultiArray, TOPICS["internals"], self.on_internals, record_qos()),
             }
@@ -207,21 +214,34 @@ class Recorder(Node):
         if k > self.last_k[key]:
             self.last_k[key] = k
 
-    def on_truth(self, msg) -> None:
-        got = self._row(msg, self._truth_size, TOPICS["disturbance_truth"], self.x)
+    def on_applied(self, msg) -> None:
+        """The plant's record of sample k: x_k and the torque u_k it applied."""
+        got = self._row(msg, self._applied_size, TOPICS["applied"], self.x)
         if got is not None:
             k, row = got
             n = self.n
             self.x.put(k, row[2:2 + n])
-            self.truth.put(k, np.concatenate((row[2 + 2 * n:], row[2 + n:2 + 2 * n])))
+            self.applied.put(k, row[2 + n:])
             self._received("truth", k)
+            self._truth_of_sample(k)
+
+    def _truth_of_sample(self, k: int) -> None:
+        """Sample k's disturbance truth, once its plant record and its internals are in:
+        ``truth_of(t_k, x_k, v_k, u_k)`` on plain floats, as ``simulate`` computes it."""
+        if self.truth_of is None or self.internals is None or self._v_column is None:
+            return
+        v, u = self.internals.row(k)[self._v_column], self.applied.row(k)[0]
+        if np.isnan(v) or np.isnan(u):
+            return
+        self.truth.put(k, self.truth_of(sample_time(k, self.dt), self.x.row(k).tolist(),
+                                        float(v), float(u)))
 
     def on_torque_row(self, msg) -> None:
         """An external plant: the torque (k, t, u) the actuator sent it; no truth."""
-        got = self._row(msg, 3, TORQUE_RECORD, self.truth)
+        got = self._row(msg, 3, TORQUE_RECORD, self.applied)
         if got is not None:
             k, row = got
-            self.truth.put(k, np.concatenate((row[2:], self._no_truth)))
+            self.applied.put(k, row[2:])
             self._received("truth", k)
 
     def on_seen_state_row(self, msg) -> None:
@@ -247,12 +267,14 @@ class Recorder(Node):
                                       "...)")
                 return
             self.internal_labels = names
+            self._v_column = names.index("v")
             self.internals = ChunkedRows(len(names), spill=self.spill)
         got = self._row(msg, self.internals.width, TOPICS["internals"], self.internals)
         if got is not None:
             k, row = got
             self.internals.put(k, row)
             self._received("internals", k)
+            self._truth_of_sample(k)
 
     def poll(self) -> int:
         """Take the rows the nodes appended to their record files since the last call.
@@ -267,7 +289,7 @@ class Recorder(Node):
             if states is not None and len(states):
                 self.newest_state = max(self.newest_state, int(states[:, 0].max()))
         taken = 0
-        handlers = {"truth": self.on_truth, "internals": self.on_internals,
+        handlers = {"applied": self.on_applied, "internals": self.on_internals,
                     "torque": self.on_torque_row, "seen_state": self.on_seen_state_row}
         for key, reader in self.readers.items():
             rows = reader.poll()
@@ -289,7 +311,7 @@ class Recorder(Node):
 
     def close_tables(self) -> None:
         """Free the tables (their spill files with them): the trajectory is read no more."""
-        for table in (self.x, self.truth, self.internals):
+        for table in (self.x, self.applied, self.truth, self.internals):
             if table is not None:
                 table.close()
 
@@ -306,8 +328,8 @@ class Recorder(Node):
     # -- publishers ----------------------------------------------------------------
     def _recorded_topics(self):
         """``(topic, node that should publish it)`` of every topic the recorder reads."""
-        pairs = [(TOPICS["disturbance_truth"], "plant"), (TOPICS["internals"], "controller")]
-        pairs = pairs if "truth" in self.subs else []   # (else read from the record files)
+        pairs = [(TOPICS["applied"], "plant"), (TOPICS["internals"], "controller")]
+        pairs = pairs if "applied" in self.subs else []   # (else read from the record files)
         return pairs + [(TOPICS[f"{role}_status"], role) for role in ROLES]
 
     def note_own_publishers(self) -> None:
@@ -327,27 +349,30 @@ class Recorder(Node):
 
     # -- the record --------------------------------------------------------------
     def complete_rows(self, rows: int) -> bool:
-        """Whether rows ``0..rows-1`` have their state, truth and internals (a row is put
+        """Whether rows ``0..rows-1`` have their state, torque and internals (a row is put
         whole and finite, or not at all)."""
         if rows <= 0:
             return True
         if self.internals is None:
             return False
-        return all(table.present(rows) == rows for table in (self.x, self.truth,
+        return all(table.present(rows) == rows for table in (self.x, self.applied,
                                                               self.internals))
 
     def filled_rows(self, rows: int) -> int:
-        """How many of the truth and internals rows ``0..rows-1`` have arrived (both summed)."""
+        """How many of the plant's and internals rows ``0..rows-1`` have arrived (both
+        summed)."""
         internals = 0 if self.internals is None else self.internals.present(rows)
-        return self.truth.present(rows) + internals
+        return self.applied.present(rows) + internals
 
     def _tables(self, rows: int):
-        """``(start, x, truth, internals)`` blocks of rows ``0..rows-1``, one chunk each."""
-        for (start, x), (_, truth), (_, internals) in zip(
-                self.x.blocks(rows), self.truth.blocks(rows), self.internals.blocks(rows)):
-            yield start, x, truth, internals
+        """``(start, x, applied, internals, truth)`` blocks of rows ``0..rows-1``, one chunk
+        each (a row is complete with the first three; the truth may be absent)."""
+        for (start, x), (_, applied), (_, internals), (_, truth) in zip(
+                self.x.blocks(rows), self.applied.blocks(rows), self.internals.blocks(rows),
+                self.truth.blocks(rows)):
+            yield start, x, applied, internals, truth
 
-    def _joined(self, start: int, x, truth, internals, dt: float) -> np.ndarray:
+    def _joined(self, start: int, x, applied, internals, truth, dt: float) -> np.ndarray:
         """Trajectory rows ``start..`` of one block of the three tables, in
         :func:`~dosc_ros.core.recording.trajectory_columns` order."""
         n = self.n
@@ -358,9 +383,8 @@ class Recorder(Node):
 
         yd = internals[:, col["yd"]]
         t = np.arange(start, start + len(x)) * dt
-        return np.column_stack([t, x, yd, x[:, 0] - yd, internals[:, col["v"]], truth[:, 0],
-                                part("mu"), part("z"), part("Dhat"), truth[:, 2:],
-                                part("Wnorm")])
+        return np.column_stack([t, x, yd, x[:, 0] - yd, internals[:, col["v"]], applied[:, 0],
+                                part("mu"), part("z"), part("Dhat"), truth, part("Wnorm")])
 
     def trajectory(self, rows: int, dt: float, fill_gaps: bool = False) -> tuple:
         """The first ``rows`` rows as a trajectory, and the count of filled gaps.
@@ -381,14 +405,14 @@ class Recorder(Node):
             raise RuntimeError("recorder: no controller internals were received")
         if not fill_gaps:
             return BlockTrajectory(n, rows, lambda: (
-                (start, self._joined(start, x, truth, internals, dt))
-                for start, x, truth, internals in self._tables(rows))), 0
+                (start, self._joined(start, *tables, dt))
+                for start, *tables in self._tables(rows))), 0
         # Real time: a sample some topic lost (best effort) or the controller skipped
         # takes the previous sample's values (what the loop held); counted.
         gaps = 0
         first = [None, None, None]       # each table's first row that arrived
         for start, *tables in self._tables(rows):
-            present = [~np.isnan(table[:, 0]) for table in tables]
+            present = [~np.isnan(table[:, 0]) for table in tables[:3]]   # not the truth
             missing = ~(present[0] & present[1] & present[2])
             gaps += int(missing.sum())
             if self.first_gap is None and missing.any():
@@ -402,8 +426,9 @@ class Recorder(Node):
         return BlockTrajectory(n, rows, lambda: self._filled_blocks(rows, lead, dt)), gaps
 
     def _filled_blocks(self, rows: int, lead: int, dt: float):
-        """The trajectory's blocks with gaps filled forward (:meth:`trajectory`)."""
-        carry = [None, None, None]
+        """The trajectory's blocks with gaps filled forward (:meth:`trajectory`; the truth
+        of a sample the controller skipped is the previous sample's, as its v is)."""
+        carry = [None, None, None, None]
         for start, *tables in self._tables(rows):
             filled = []
             for i, table in enumerate(tables):
@@ -429,3 +454,15 @@ class Recorder(Node):
                 filled = [table[at:] for table in filled]
                 start = lead
             yield start, self._joined(start, *filled, dt)
+
+
+def plant_truth(params: dict):
+    """``truth_of(t, x, v, u)`` of the suite's own plant of ``params``: its declared
+    ``observer_truth`` with the run's dead-zone (what :class:`Recorder` computes)."""
+    from ..core.builders import make_deadzone_from_params, make_plant_from_params
+
+    plant, deadzone = make_plant_from_params(params), make_deadzone_from_params(params)
+
+    def truth_of(t, x, v, u):
+        return plant.observer_truth(t, x, v, u, deadzone)
+    return truth_of

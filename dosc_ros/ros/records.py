@@ -1,6 +1,6 @@
 """Each node's record of a run, streamed to a file of its own: the hand-over to ``run``.
 
-A lock-step sample used to cost two more DDS messages (the plant's disturbance truth and
+A lock-step sample used to cost two more DDS messages (the plant's applied record and
 the controller's internals) to a fourth process, the recorder, on the same two cores as
 the loop. Instead, with the node parameter ``record_dir`` set (``dosc-ros run`` sets it),
 the plant and the controller append each row they would publish, as raw float64, to
@@ -12,7 +12,7 @@ that is killed keeps every row it wrote: the operating system holds what a proce
 wrote after the process is gone. A torn last row (a kill in the middle of a write) is
 never read: only whole rows count.
 
-The topics themselves (``plant/disturbance_truth``, ``controller/internals``) are still
+The topics themselves (``plant/applied``, ``controller/internals``) are still
 published every sample, as serialized bytes, for any other reader (``ros2 topic echo``,
 a bag, a test probe; TRANSIENT_LOCAL, so a late one gets the history).
 """
@@ -28,11 +28,10 @@ import numpy as np
 from ..core.parameters import ConfigError
 
 #: Record names: the topic each one mirrors.
-TRUTH_RECORD = "disturbance_truth"
+APPLIED_RECORD = "applied"
 INTERNALS_RECORD = "internals"
-#: The plant's states as it publishes them: run reads only the newest sample from it (in
-#: lock-step with a release ahead the truth of sample k waits for command k, so the
-#: truth record lags the plant by up to ``LOCKSTEP_WINDOW`` samples).
+#: The plant's states as it publishes them: run reads only the newest sample from it (the
+#: state k + 1 goes out before the applied row of sample k is written).
 STATE_RECORD = "state"
 #: An external plant (``plant_interface: joint_state``) keeps no record of ours: the
 #: controller records the state it took (k, t, x) and the actuator each torque it sent to
@@ -55,7 +54,7 @@ class RecordWriter:
     directory : str or Path
         Must exist (``dosc-ros run`` creates it).
     name : str
-        ``disturbance_truth``, ``internals`` or ``state``.
+        ``applied``, ``internals``, ``state``, ``controller_state`` or ``torque``.
     """
 
     def __init__(self, directory, name: str):

@@ -29,6 +29,9 @@ from .messages import TOPICS
 
 #: Seconds after which a start the plant has not acted on is sent again (it ignores repeats).
 START_RESEND = 1.0
+#: Seconds the run waits, once the plant has finished, for the controller and the actuator
+#: to say ``finished`` too (they finish within a release-ahead window of it).
+FINISH_WAIT = 2.0
 #: The plant's states once its loop has started.
 STARTED_STATES = ("running", "finished", "diverged", "stalled")
 
@@ -150,7 +153,7 @@ class Supervisor:
                     else rec.count_publishers(name))
             if have < count:
                 missing.append(f"{name} has {have} {kind} (waiting for the {node} node)")
-        for key, node in (("truth", "plant"), ("internals", "controller")):
+        for key, node in (("applied", "plant"), ("internals", "controller")):
             if key in rec.subs and rec.subs[key].get_publisher_count() < 1:
                 missing.append(f"recorder not yet matched to the {node} node's "
                                f"{rec.subs[key].topic_name}")
@@ -275,19 +278,24 @@ class Supervisor:
     def silent_node(self, plant_alive: bool = True) -> str:
         """Which node holds up the loop, from the newest sample each topic reached.
 
-        The plant writes the truth of sample k once it has integrated sample k
-        (its state k + 1 is out then) and command k has come back through the
-        actuator (with torque k, or in lock-step with a later torque when torque
-        k was released ahead). So with internals no newer than the truth, every
-        command the controller made has reached the plant and the plant's newest
-        state is unanswered: the controller. Otherwise (a command of the
-        controller's has not come through) the actuator if the plant itself
-        reported the stall (it is alive and waits for a torque), else the plant.
+        The plant writes its record of sample k (``last_k["truth"]``, the row the truth
+        is computed for) once it has integrated sample k; its state k + 1 is out then,
+        and it waits for torque k + 1. With internals no newer than that record the
+        controller has not answered state k + 1: the controller. Otherwise (it has, and
+        torque k + 1 has not come) the actuator if the plant itself reported the
+        stall (it is alive and waits for a torque), else the plant.
         """
         last = self.recorder.last_k
         if last["internals"] <= last["truth"]:
             return "controller"
         return "actuator" if plant_alive else "plant"
+
+    def _others_finished(self) -> bool:
+        """Whether the controller and the actuator both say ``finished`` (a host without
+        them: not known, taken as yes)."""
+        statuses = [self.recorder.status[role] for role in ("controller", "actuator")]
+        return all((status or {}).get("state") == "finished" for status in statuses) \
+            or not self.plant_here
 
     def silent_external(self) -> str:
         """An external plant: which side holds up the loop, from the newest sample of the
@@ -365,6 +373,7 @@ class Supervisor:
         seen = -1
         state, fault = "interrupted", None
         plant_started = False
+        finished_at = None   # when the plant said finished
         checks = 0
         try:
             while True:
@@ -385,9 +394,18 @@ class Supervisor:
                     start_sent = time.monotonic()
                 if pstate in STARTED_STATES:
                     plant_started = True
-                if pstate in ("finished", "diverged"):
+                if pstate == "diverged":
                     state = pstate
                     break
+                if pstate == "finished":
+                    # The plant may finish up to a release-ahead window before the
+                    # controller and the actuator: wait (bounded) until both have handled
+                    # their last messages too, so nothing of the run is still in flight.
+                    finished_at = finished_at or time.monotonic()
+                    if self._others_finished() or \
+                            time.monotonic() - finished_at > FINISH_WAIT:
+                        state = pstate
+                        break
                 if pstate == "stalled":
                     state = "stalled"
                     node = self.silent_node()
@@ -401,7 +419,7 @@ class Supervisor:
                 dead = self.alive()
                 if dead is not None:
                     rec.poll()
-                    # The plant's newest state (its record; the truths can lag it).
+                    # The plant's newest state (its state record; the applied one lags it).
                     k = max(rec.newest_state, rec.last_k["truth"] + 1)
                     state, fault = "died", (f"{dead[0]} node died at sample {k} "
                                             f"(t = {k * self.params['dt']:g} s): {dead[1]}")
@@ -414,7 +432,7 @@ class Supervisor:
                 elif plant_started and time.monotonic() - progress_at > self.silence + 2.0:
                     state = "stalled"
                     fault = (f"{self.silent_node(plant_alive=False)} node silent: no new "
-                             f"plant sample (disturbance truth) for "
+                             f"plant sample (its record) for "
                              f"{self.silence + 2.0:g} s after sample {seen}; last samples "
                              f"seen: {rec.last_k}")
                     break
