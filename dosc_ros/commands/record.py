@@ -126,7 +126,7 @@ def main(args) -> int:
     from ..core.simulator import sample_count, summarise
     from ..ros.bag import write_run_bag
     from ..ros.executors import make_executor
-    from ..ros.recorder import Recorder
+    from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import Supervisor
     from .run import missed_quality
     from .simulate import report_line, write_outputs
@@ -156,7 +156,8 @@ def main(args) -> int:
                    args.out)
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
-                            namespace=namespace, node_name="dosc_record", spill=work.name)
+                            namespace=namespace, node_name="dosc_record", spill=work.name,
+                            truth_of=known_truth(params, plant_truth))
         executor.add_node(recorder)
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
@@ -210,3 +211,16 @@ def main(args) -> int:
                 node.destroy_node()
         rclpy.try_shutdown(context=context)
         work.cleanup()
+
+
+def known_truth(params: dict, plant_truth):
+    """The suite plant's ``truth_of`` from the parameters the nodes declare, or None (an
+    external plant, or a model the parameters read do not name: the truth is absent)."""
+    from ..core.parameters import ConfigError
+
+    if params.get("plant_interface") == "joint_state":
+        return None
+    try:
+        return plant_truth(params)
+    except (KeyError, ValueError, ConfigError):
+        return None

@@ -27,6 +27,7 @@ _TYPES = {
     "string": ParameterType.PARAMETER_STRING,
     "bool": ParameterType.PARAMETER_BOOL,
     "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+    "string_array": ParameterType.PARAMETER_STRING_ARRAY,
 }
 _INT_MAX = 2 ** 63 - 1
 
@@ -55,7 +56,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def to_python(value):
-    """A parameter value as plain Python (arrays become lists of floats)."""
+    """A parameter value as plain Python (arrays become lists of floats, or of strings)."""
+    if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value) and value:
+        return list(value)
     if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
         return [float(v) for v in value]
     return value
@@ -85,9 +88,11 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
             default = [float(v) for v in default]
         elif spec.kind == "double" and isinstance(default, int):
             default = float(default)
+        if spec.kind == "string_array":
+            default = [str(v) for v in default]
         try:
-            if spec.kind == "double_array" and not default:
-                parameter = declare_empty_double_array(node, spec)
+            if spec.kind in ("double_array", "string_array") and not default:
+                parameter = declare_empty_array(node, spec)
             else:
                 parameter = node.declare_parameter(spec.name, default, descriptor(spec))
         except InvalidParameterTypeException as exc:
@@ -99,8 +104,9 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
     return validate(values)
 
 
-def declare_empty_double_array(node, spec: ParamSpec) -> Parameter:
-    """Declare a double array whose default is empty, with the empty array as its value.
+def declare_empty_array(node, spec: ParamSpec) -> Parameter:
+    """Declare a double or string array whose default is empty, with the empty array as its
+    value.
 
     rclpy types ``[]`` as a byte array, so the type is declared alone; a parameter left
     without a value then made rclpy's ``get_parameters`` service answer the whole request
@@ -112,9 +118,11 @@ def declare_empty_double_array(node, spec: ParamSpec) -> Parameter:
     final = descriptor(spec)
     writable = descriptor(spec)
     writable.read_only = False
-    parameter = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, writable)
+    kind = Parameter.Type.DOUBLE_ARRAY if spec.kind == "double_array" \
+        else Parameter.Type.STRING_ARRAY
+    parameter = node.declare_parameter(spec.name, kind, writable)
     if parameter.value is None:
-        empty = Parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, [])
+        empty = Parameter(spec.name, kind, [])
         result = node.set_parameters([empty])[0]
         if not result.successful:
             raise ConfigError(spec.name, f"empty value refused: {result.reason}")
