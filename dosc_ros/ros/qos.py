@@ -109,7 +109,7 @@ def default_qos() -> QoSProfile:
 #: Writer of each topic (relative to the suite's namespace unless absolute) and its role.
 WRITERS = {
     "plant/state": ("plant", "loop"),
-    "plant/disturbance_truth": ("plant", "record"),
+    "plant/applied": ("plant", "record"),
     "/clock": ("plant", "default"),
     "controller/command": ("controller", "command"),
     "controller/estimates": ("controller", "record"),
@@ -123,13 +123,21 @@ WRITERS = {
     "/diagnostics": ("plant, actuator, controller", "default"),
 }
 
+#: The writers of ``plant_interface: joint_state`` only (an external plant's suite).
+JOINT_STATE_WRITERS = {
+    "effort_controller/commands": ("actuator (joint_state)", "command"),
+    "controller/state": ("controller (joint_state)", "record"),
+}
 
-def writer_profiles(mode: str = "lockstep") -> dict[str, QoSProfile]:
-    """Topic (as in :data:`WRITERS`) -> the QoS its writer offers in ``mode``."""
+
+def writer_profiles(mode: str = "lockstep", writers=None) -> dict[str, QoSProfile]:
+    """Topic (as in :data:`WRITERS`, or ``writers``) -> the QoS its writer offers in
+    ``mode``."""
     by_role = {"loop": offered(loop_qos(mode)), "command": command_qos(mode),
                "record": record_qos(), "status": status_qos(), "start": start_qos(),
                "default": default_qos()}
-    return {topic: by_role[role] for topic, (_, role) in WRITERS.items()}
+    return {topic: by_role[role]
+            for topic, (_, role) in (WRITERS if writers is None else writers).items()}
 
 
 def describe(profile: QoSProfile) -> str:
@@ -140,9 +148,10 @@ def describe(profile: QoSProfile) -> str:
 
 def qos_table() -> str:
     """The markdown table of every writer's QoS in both modes (``docs/ros.md``)."""
-    lockstep, realtime = writer_profiles("lockstep"), writer_profiles("realtime")
+    every = {**WRITERS, **JOINT_STATE_WRITERS}
+    lockstep, realtime = writer_profiles("lockstep", every), writer_profiles("realtime", every)
     lines = ["| topic | writer | role | lock-step | real time |", "|---|---|---|---|---|"]
-    for topic, (writer, role) in WRITERS.items():
+    for topic, (writer, role) in every.items():
         lines.append(f"| `{topic}` | {writer} | {role} | {describe(lockstep[topic])} | "
                      f"{describe(realtime[topic])} |")
     return "\n".join(lines)
