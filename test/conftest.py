@@ -1,7 +1,9 @@
 """Shared pytest fixtures: a private ROS domain, a private rclpy context and executor.
 
 ``ros_domain`` gives each test a ``ROS_DOMAIN_ID`` no other pytest process on
-this machine holds at the same time: ids 1..100 are claimed with an exclusive
+this machine holds at the same time: ids of ``DOSC_TEST_DOMAINS`` (e.g. ``10-40`` or
+``5,7,20-29``; by default 1..100 without the ``ROS_DOMAIN_ID`` the tests were started
+with, so a user's own run on that domain is not landed on) are claimed with an exclusive
 ``fcntl`` lock on ``/tmp/dosc_ros_domain_<id>.lock`` (released when the test
 ends or its process dies), and the test's ``os.environ`` gets
 ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (child
@@ -18,22 +20,67 @@ import random
 
 import pytest
 
-DOMAIN_IDS = range(1, 101)
+#: The environment variable naming the ROS domain ids the tests may take.
+DOMAINS_ENV = "DOSC_TEST_DOMAINS"
+#: ROS 2's domain ids (0..232 keep every participant's ports valid).
+MAX_DOMAIN_ID = 232
 LOCK_DIR = "/tmp"
+
+
+def parse_domain_ids(text: str | None, own: str | None = None) -> list[int]:
+    """The domain ids the tests may take: ``text`` (``DOSC_TEST_DOMAINS``: ids and
+    ``first-last`` ranges, comma-separated), else 1..100 without ``own`` (the
+    ``ROS_DOMAIN_ID`` the tests were started with, if any).
+
+    Raises ``ValueError`` naming ``DOSC_TEST_DOMAINS`` on a malformed or empty set.
+    """
+    if text is None or not text.strip():
+        ids = list(range(1, 101))
+        if own is not None and own.strip().isdigit() and int(own) in ids:
+            ids.remove(int(own))
+        return ids
+    ids = []
+    for part in text.split(","):
+        first, _, last = part.strip().partition("-")
+        try:
+            low, high = int(first), int(last or first)
+        except ValueError:
+            raise ValueError(f"{DOMAINS_ENV}: expected ids or ranges such as '10-40', got "
+                             f"{text!r}") from None
+        if not 0 <= low <= high <= MAX_DOMAIN_ID:
+            raise ValueError(f"{DOMAINS_ENV}: {part.strip()!r} is not a range within "
+                             f"0..{MAX_DOMAIN_ID}")
+        ids.extend(i for i in range(low, high + 1) if i not in ids)
+    return ids
+
+
+#: Read once, before any test sets ROS_DOMAIN_ID for itself (checked in pytest_configure).
+try:
+    DOMAIN_IDS = parse_domain_ids(os.environ.get(DOMAINS_ENV), os.environ.get("ROS_DOMAIN_ID"))
+    _DOMAINS_ERROR = None
+except ValueError as exc:
+    DOMAIN_IDS, _DOMAINS_ERROR = [], str(exc)
+
+
+def pytest_configure(config):
+    """A malformed ``DOSC_TEST_DOMAINS`` stops the run with one line, before any test."""
+    if _DOMAINS_ERROR is not None:
+        raise pytest.UsageError(_DOMAINS_ERROR)
 
 
 _claims = [0]
 
 
-def claim_domain_id():
-    """``(domain_id, lock_file)``: the first free id, starting at a random one.
+def claim_domain_id(domain_ids=None):
+    """``(domain_id, lock_file)``: the first free id of ``domain_ids`` (default
+    :data:`DOMAIN_IDS`), starting at a random one.
 
     The starting point moves on with every claim, so consecutive tests in one process
     get different domains: DDS state a finished test leaves behind (a participant still
     being torn down, a TRANSIENT_LOCAL sample such as a ``plant/start``) cannot reach
     the next test.
     """
-    ids = list(DOMAIN_IDS)
+    ids = list(DOMAIN_IDS if domain_ids is None else domain_ids)
     start = (random.Random(os.getpid()).randrange(len(ids)) + 7 * _claims[0]) % len(ids)
     _claims[0] += 1
     for domain_id in ids[start:] + ids[:start]:
@@ -45,7 +92,8 @@ def claim_domain_id():
             handle.close()
             continue
         return domain_id, handle
-    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}")
+    raise RuntimeError(f"no free ROS_DOMAIN_ID among {DOMAINS_ENV} ids {ids[0]}..{ids[-1]} "
+                       f"({len(ids)} ids; all held by other test processes)")
 
 
 @pytest.fixture

@@ -148,3 +148,52 @@ def test_straight_line_step_equals_the_loop_form_exactly(n):
     for plant in (example1_plant(), example2_plant()):
         x = [0.3, -0.7, 0.2]
         assert plant.step(1.3, x, 2.0, 1e-3) == plant._step_reference(1.3, x, 2.0, 1e-3)
+
+
+def test_a_model_out_of_its_domain_raises_a_domain_error_not_a_value_error():
+    """cos(inf) in a built-in model is ModelDomainError, an ArithmeticError (what the
+    simulator, the plant node and the predictor take as a divergence), by type."""
+    from dosc_ros.core.plants import EXAMPLE1_BASIS, ModelDomainError, SinusoidDisturbance
+
+    assert issubclass(ModelDomainError, ArithmeticError)
+    assert not issubclass(ModelDomainError, ValueError)
+    one, two = example1_plant(), example2_plant()
+    shifted = example1_plant(coefficients=[1, 1, 1, 1, 1, 0.1, 0.5])
+    calls = [lambda: one.f([math.inf, 0.0, 0.0]), lambda: one.d(math.inf),
+             lambda: shifted.f([math.inf, 1.0, 0.0]),
+             lambda: two.f([math.inf, 0.0, 0.0]), lambda: two.d(-math.inf),
+             lambda: SinusoidDisturbance(1, [1.0], [1.0], [0.0], [1])(math.inf),
+             lambda: EXAMPLE1_BASIS.terms([math.inf, 1.0, 0.0], math),
+             lambda: two.basis.terms([math.inf, 0.0, 0.0], math)]
+    for call in calls:
+        with pytest.raises(ModelDomainError, match="math domain error"):
+            call()
+    with pytest.raises(ModelDomainError):
+        one.step(0.0, [1e300, 1e300, 0.0], 0.0, 0.001)     # x1 x2 = inf: cos(inf)
+
+
+def test_a_value_error_in_a_given_plant_function_is_a_bug_not_a_divergence():
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.core.plants import ModelDomainError
+    from dosc_ros.core.simulator import Loop
+
+    params = load_suite_params(example_config_path(2), {"duration": 0.05})
+    plant = Loop(params).plant
+
+    def loop_failing_in_the_step(error):
+        calls = []
+
+        def f(x):      # the first call is the sample's truth, the next ones the RK4 step's
+            calls.append(1)
+            if len(calls) > 1:
+                raise error
+            return plant.f(x)
+        loop = Loop(params)
+        loop.plant = StrictFeedbackPlant(f, plant.d, plant.b, plant.x0)
+        return loop
+    with pytest.raises(ValueError, match="a bug in the model"):
+        loop_failing_in_the_step(ValueError("a bug in the model")).run()
+    result = loop_failing_in_the_step(ModelDomainError("log of a negative x1")).run()
+    assert not result.finished and result.steps == 1
+    assert "could not be integrated" in result.diagnosis
+    assert result.diagnosis.endswith("(log of a negative x1)")

@@ -308,7 +308,7 @@ def test_a_domain_error_in_the_predicted_model_is_a_divergence_with_the_data_kep
     def breaks_in_the_prediction(x):
         # The sample's state comes as an array, the prediction's RK4 stages as lists.
         if isinstance(x, list) and len(calls) >= 20:
-            return [math.cos(math.inf)] * 3
+            return true_f([math.inf, 0.0, 0.0])     # sin(inf): the model's domain error
         calls.append(1)
         return true_f(x)
     calls = []

@@ -249,6 +249,10 @@ def wait_for_workers(address: str, count: int, timeout: float = 60.0):
     return client
 
 
+#: Seconds the cluster's processes get to exit on SIGTERM before they are killed.
+TEARDOWN_GRACE = 1.5
+
+
 @pytest.fixture
 def cluster(tmp_path):
     """A ``dask scheduler`` and a way to start ``dask worker`` processes; all stopped after."""
@@ -271,15 +275,19 @@ def cluster(tmp_path):
                                       stdout=logs, stderr=subprocess.STDOUT))
         yield address, start_worker
     finally:
+        # The test is over: nothing of the cluster's is to be kept, so it gets a short
+        # grace (a dask worker on SIGTERM may spend 20 s trying to reach a scheduler that
+        # is gone) and is then killed. The whole teardown is bounded by about 2 s.
         for proc in reversed(procs):
             if proc.poll() is None:
                 proc.terminate()
+        deadline = time.monotonic() + TEARDOWN_GRACE
         for proc in reversed(procs):
             try:
-                proc.wait(timeout=20)
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.wait(timeout=10)
+                proc.wait(timeout=5)
         logs.close()
 
 

@@ -75,7 +75,7 @@ def held_input_outcome(plant, x, start: float, u: float, step: float, horizon: f
     for _ in range(int(round(horizon / step))):
         try:
             x = plant.step(t, x, u, step)
-        except (ArithmeticError, ValueError):
+        except ArithmeticError:   # overflow, or plants.ModelDomainError
             return {"bounded": False, "until": t, "state": x, "peak": math.inf}
         t += step
         size = max(abs(v) for v in x)
@@ -136,7 +136,7 @@ def turned_back_by_held_torque(plant, onset: float, torque: float, state: int = 
     def rates(t, x):
         try:
             return plant.rhs(t, x, torque if t >= onset else 0.0)
-        except (ArithmeticError, ValueError):
+        except ArithmeticError:   # overflow, or plants.ModelDomainError
             return [math.inf] * plant.n      # exp(-x3) overflowed: the step is refused
 
     def falls(t, x):

@@ -33,8 +33,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 from .machine import (StallProbes, cpu_times, load_average, steal_share,
                       summary_slips_explained)
 
@@ -102,6 +100,8 @@ def measure_cost(tau: float = 2.0, duration: float = 10.0, identification: bool 
     With ``config`` the parameters come from that file (``tau`` constant, ``method``
     and ``overrides`` applied) instead of Example 2's with the identification phase.
     """
+    import numpy as np
+
     from ..core.actuator import Actuator
     from ..core.builders import (make_controller_from_params, make_deadzone_from_params,
                                  make_delay_from_params, make_plant_from_params)
@@ -221,6 +221,8 @@ DISTURBANCE_SETS = {
 
 def forecast_case(case: dict) -> dict:
     """One run of issue 10's table: ``case`` has config, example, set, tau, overrides."""
+    import numpy as np
+
     from ..core.config import load_suite_params
     from ..core.parameters import ConfigError
     from ..core.simulator import simulate, summarise
@@ -264,6 +266,8 @@ def white_noise_backtest(seed: int, gain: float = 20.0, dt: float = 0.001,
     hold and of the signal's mean (0), the variance, the lag-1 correlation of the 0.1 s
     samples and the share of origins at which the back-test used the forecast.
     """
+    import numpy as np
+
     from ..core.forecaster import ARForecaster
     rng = np.random.default_rng(seed)
     steps = int(round(duration / dt))

@@ -15,6 +15,7 @@ SUITES = {
     "soak": "dosc_ros.benchmarks.soak_bench",
     "study": "dosc_ros.benchmarks.study_bench",
     "machine": "dosc_ros.benchmarks.machine",
+    "startup": "dosc_ros.benchmarks.startup_bench",
 }
 
 

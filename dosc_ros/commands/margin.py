@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 
-from ..core.recording import finite_json, write_atomically
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, CommandLineError
 from .common import engine_errors, make_out_dir
 from .outputs import SignalGuard, output_errors
@@ -85,6 +84,7 @@ def dt_check_lines(rows: list[dict]) -> list[str]:
 def main(args) -> int:
     from ..analysis.escape import describe_escape, escape_time_of_config
     from ..analysis.margin import MarginTask, check_discretisation, search_margins
+    from ..core.recording import finite_json, write_atomically
 
     settings = resolve_common(args)
     start = parse_taus(args.start, "--start")[0]

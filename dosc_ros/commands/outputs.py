@@ -7,7 +7,7 @@
   (a killed command leaves it, unlocked: the next command takes it over).
 - :func:`claim_out_dir` locks and creates ``--out``, refuses a folder that holds another
   run's files unless ``--overwrite`` (which removes exactly those files: the
-  names in :data:`RUN_FILES`, their ``.tmp`` leftovers and ``logs/<role>.log``,
+  names of :func:`run_files`, their ``.tmp`` leftovers and ``logs/<role>.log``,
   nothing else), checks that the folder can be written (a probe file) and
   that the disk has room for the files the run will write (the trajectory, the
   bag and its working record), and that its working set fits in memory, all
@@ -33,10 +33,10 @@ import sys
 from pathlib import Path
 
 from ..errors import CommandLineError
-from ..plotting import RUN_FIGURES
 
-#: Files a run (simulate or run) writes into its folder.
-RUN_FILES = ("trajectory.csv", "summary.json", "ros_params.yaml") + RUN_FIGURES
+#: Files a run (simulate or run) writes into its folder, besides the figures
+#: (:func:`run_files`: plotting and numpy are imported only when a command needs them).
+RUN_DATA_FILES = ("trajectory.csv", "summary.json", "ros_params.yaml")
 #: Sub-folder of the node logs of ``run`` and the files in it.
 LOG_DIR, LOG_FILES = "logs", ("plant.log", "actuator.log", "controller.log")
 #: The run's ROS 2 bag (``dosc_ros.ros.bag``: rosbags writes these two files in ``bag/``).
@@ -171,11 +171,17 @@ def remove_stale_work(out_dir) -> None:
             shutil.rmtree(path, ignore_errors=True)
 
 
+def run_files() -> tuple[str, ...]:
+    """Files a run (simulate or run) writes into its folder: the data and the figures."""
+    from ..plotting import RUN_FIGURES
+    return RUN_DATA_FILES + RUN_FIGURES
+
+
 def previous_run_files(out_dir) -> list[Path]:
     """The files of an earlier run in ``out_dir`` (known names and their ``.tmp`` leftovers)."""
     out_dir = Path(out_dir)
     found = []
-    for name in RUN_FILES + BAG_FILES:
+    for name in run_files() + BAG_FILES:
         for candidate in (out_dir / name, out_dir / f"{name}.tmp"):
             if candidate.is_file():
                 found.append(candidate)
@@ -404,13 +410,14 @@ def write_run_outputs(out_dir, trajectory, summary: dict, figures: bool = True) 
             draw_run_figures(trajectory, out_dir, title)
             written.append("the figures")
     except OSError as exc:
-        for name in RUN_FILES:
+        for name in run_files():
             with contextlib.suppress(OSError):
                 (out_dir / f"{name}.tmp").unlink(missing_ok=True)
         full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
         if step == "the figures":
-            drawn = sum((out_dir / name).is_file() for name in RUN_FIGURES)
-            written.append(f"{drawn} of {len(RUN_FIGURES)} figures")
+            pngs = run_files()[len(RUN_DATA_FILES):]
+            drawn = sum((out_dir / name).is_file() for name in pngs)
+            written.append(f"{drawn} of {len(pngs)} figures")
         kept = (f"kept {', '.join(written)} (complete)" if written
                 else "no output file was written")
         raise OutputError(f"--out: writing {step} into {str(out_dir)!r} failed{full}: "

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import sys
 
-from tqdm import tqdm
-
 
 class SimTimeProgress:
     """A ``progress(k, steps)`` callable drawing a tqdm bar in simulated seconds.
@@ -34,8 +32,13 @@ class SimTimeProgress:
         stream = stream or sys.stderr
         self.enabled = force or (hasattr(stream, "isatty") and stream.isatty())
         self.dt = dt
+        self.bar = None
+        if not self.enabled:
+            return      # no bar: tqdm is not even imported (it costs start-up time)
+        from tqdm import tqdm
+
         self.bar = tqdm(total=round(duration, 9), desc=label, unit=" sim-s", file=stream,
-                        disable=not self.enabled, mininterval=0.2, dynamic_ncols=True,
+                        mininterval=0.2, dynamic_ncols=True,
                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f}"
                                    "{unit} [{elapsed}<{remaining}, {rate_fmt}]")
 
@@ -47,4 +50,5 @@ class SimTimeProgress:
             self.bar.update(done - self.bar.n)
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()

@@ -16,6 +16,16 @@ import numpy as np
 from .basis import RegressorBasis
 
 
+class ModelDomainError(ArithmeticError):
+    """A plant's model function evaluated where it is not defined (``cos(inf)`` on a
+    diverged state): an ``ArithmeticError`` like an overflow, so a run ends as diverged.
+
+    The built-in functions raise it in place of the ``ValueError`` that ``math`` raises
+    for a domain error; a function given to :class:`StrictFeedbackPlant` should raise it
+    (or another ``ArithmeticError``) there too: any other exception is a bug and propagates.
+    """
+
+
 class StrictFeedbackPlant:
     """A strict-feedback plant of order ``n >= 2``.
 
@@ -262,8 +272,11 @@ class SinusoidDisturbance:
 
     def __call__(self, t: float) -> list[float]:
         sin = math.sin
-        return [sum(a * sin(w * t + p) for a, w, p in channel) if channel else 0.0
-                for channel in self.terms]
+        try:
+            return [sum(a * sin(w * t + p) for a, w, p in channel) if channel else 0.0
+                    for channel in self.terms]
+        except ValueError as exc:
+            raise ModelDomainError(str(exc)) from exc
 
 
 # --- Example 1: third-order numerical system -------------------------------
@@ -273,14 +286,21 @@ class SinusoidDisturbance:
 @_returns_float_list
 def _example1_f(x: Sequence[float]) -> list[float]:
     x1, x2, x3 = x[0], x[1], x[2]
-    return [-x1 - math.sin(x1),
-            x1 * x1 + x1 * x2 + x2 * math.cos(x1),
-            0.1 * x1 * x2 * math.exp(-x3) + 0.5 * x3 * math.cos(x1 * x2)]
+    try:    # free in Python 3.11 unless raised: math's only ValueError here is a domain error
+        return [-x1 - math.sin(x1),
+                x1 * x1 + x1 * x2 + x2 * math.cos(x1),
+                0.1 * x1 * x2 * math.exp(-x3) + 0.5 * x3 * math.cos(x1 * x2)]
+    except ValueError as exc:
+        raise ModelDomainError(str(exc)) from exc
 
 
 @_returns_float_list
 def _example1_d(t: float) -> list[float]:
-    return [0.5 * math.cos(t), math.sin(0.5 * t), math.sin(0.2 * t) + 0.5 * math.cos(0.1 * t)]
+    try:
+        return [0.5 * math.cos(t), math.sin(0.5 * t),
+                math.sin(0.2 * t) + 0.5 * math.cos(0.1 * t)]
+    except ValueError as exc:
+        raise ModelDomainError(str(exc)) from exc
 
 
 #: Example 1's coefficients and their nominal values: ``f_1 = -a1 x1 - a2 sin x1``,
@@ -297,9 +317,12 @@ def _example1_f_with(a) -> Callable:
     @_returns_float_list
     def f(x):
         x1, x2, x3 = x[0], x[1], x[2]
-        return [-a1 * x1 - a2 * math.sin(x1),
-                a3 * x1 * x1 + a4 * x1 * x2 + a5 * x2 * math.cos(x1),
-                a6 * x1 * x2 * math.exp(-x3) + a7 * x3 * math.cos(x1 * x2)]
+        try:
+            return [-a1 * x1 - a2 * math.sin(x1),
+                    a3 * x1 * x1 + a4 * x1 * x2 + a5 * x2 * math.cos(x1),
+                    a6 * x1 * x2 * math.exp(-x3) + a7 * x3 * math.cos(x1 * x2)]
+        except ValueError as exc:
+            raise ModelDomainError(str(exc)) from exc
     return f
 
 
@@ -307,8 +330,11 @@ def _example1_terms(x, xp):
     """Example 1's true terms (:func:`_example1_f_with` without its coefficients)."""
     x1, x2, x3 = x[0], x[1], x[2]
     x1x2 = x1 * x2
-    return ([x1, xp.sin(x1)], [x1 * x1, x1x2, x2 * xp.cos(x1)],
-            [x1x2 * xp.exp(-x3), x3 * xp.cos(x1x2)])
+    try:    # with xp = math (numpy warns instead)
+        return ([x1, xp.sin(x1)], [x1 * x1, x1x2, x2 * xp.cos(x1)],
+                [x1x2 * xp.exp(-x3), x3 * xp.cos(x1x2)])
+    except ValueError as exc:
+        raise ModelDomainError(str(exc)) from exc
 
 
 #: Example 1's declared basis: the terms of f whose weights are ``-a1, -a2``,
@@ -338,7 +364,10 @@ ROBOT_CONSTANTS = {"D": 1.0, "B": 1.0, "M": 1.0, "K_m": 10.0, "H": 0.5, "N": 10.
 
 def _robot_terms(x, xp):
     """The robot's physics without its constants: x1' = x2 (kinematics), sin q and friction."""
-    return ([], [xp.sin(x[0]), x[1]], [x[1], x[2]])
+    try:
+        return ([], [xp.sin(x[0]), x[1]], [x[1], x[2]])
+    except ValueError as exc:
+        raise ModelDomainError(str(exc)) from exc
 
 
 #: Example 2's declared basis: ``f_2 = -(N/D) sin x1 - (B/D) x2``,
@@ -370,12 +399,18 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
 
     @_returns_float_list
     def f(x):
-        return [0.0, -(N / D) * math.sin(x[0]) - (B / D) * x[1],
-                -(K_m / (M * D)) * x[1] - (H / M) * x[2]]
+        try:
+            return [0.0, -(N / D) * math.sin(x[0]) - (B / D) * x[1],
+                    -(K_m / (M * D)) * x[1] - (H / M) * x[2]]
+        except ValueError as exc:
+            raise ModelDomainError(str(exc)) from exc
 
     @_returns_float_list
     def d(t):
-        return [0.3 * math.sin(w1 * t), 0.2 * math.sin(w2 * t), 0.3 * math.cos(w3 * t)]
+        try:
+            return [0.3 * math.sin(w1 * t), 0.2 * math.sin(w2 * t), 0.3 * math.cos(w3 * t)]
+        except ValueError as exc:
+            raise ModelDomainError(str(exc)) from exc
 
     name = "example2" if (w1, w2, w3) == (1.0, 2.0, 1.0) else "example2-shifted-disturbance"
     return StrictFeedbackPlant(f, d, 1.0 / (M * D), x0, name=name, open_loop_stable=True,

@@ -45,7 +45,7 @@ from .forecaster import ARForecaster
 from .harmonic import HarmonicForecaster, frequencies_by_channel
 from .lumped_observer import LumpedObserver
 from .parameters import ConfigError
-from .plants import PLANTS, make_plant
+from .plants import PLANTS, ModelDomainError, make_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -793,11 +793,9 @@ class PredictorController:
         except np.linalg.LinAlgError as exc:
             # The Rosenbrock step's matrix on a non-finite Jacobian (a diverging prediction).
             raise ArithmeticError(f"the prediction diverged ({exc})") from exc
-        except ValueError as exc:
+        except ModelDomainError as exc:
             # A nonlinear model on a diverging prediction: cos(inf) is a domain error where
             # exp overflows; both are the controller diverging (an ArithmeticError).
-            if str(exc) != "math domain error":
-                raise
             raise ArithmeticError(f"the prediction left the model's domain ({exc})") from exc
         rate = arrival_rate(self.delay, sigma)
         z, alpha, u_c = self._surfaces(P, m_p, sigma)

@@ -135,12 +135,11 @@ class Loop:
                 advance(dt)
             try:
                 x = step(t, x, u, dt)
-            except (ArithmeticError, ValueError) as exc:
+            except ArithmeticError as exc:
                 # A state still inside the bound can overflow a plant function within the
-                # step (Example 1's exp(-x3) does below x3 = -709): that is a divergence,
-                # reported like one, not a crash. Other ValueErrors are plant bugs.
-                if not (isinstance(exc, ArithmeticError) or str(exc) == "math domain error"):
-                    raise
+                # step (Example 1's exp(-x3) does below x3 = -709), or take it out of its
+                # domain (plants.ModelDomainError: cos(inf)): that is a divergence, reported
+                # like one, not a crash. Any other exception is a plant bug and propagates.
                 diverged_at = sample_time(k + 1, dt)
                 diagnosis = (f"diverged at t = {diverged_at:g} s: the plant could not be "
                              f"integrated from x = {[float(f'{v:.6g}') for v in x]} ({exc})")

@@ -328,11 +328,10 @@ class PlantNode(SuiteNode):
         failure = None
         try:
             self.x = self.plant.step(t, self.x, u, self.dt)
-        except (ArithmeticError, ValueError) as exc:
+        except ArithmeticError as exc:
             # As the simulator: a plant function overflowing inside the step (Example 1's
-            # exp(-x3)) is a divergence, reported like one; other ValueErrors are bugs.
-            if not (isinstance(exc, ArithmeticError) or str(exc) == "math domain error"):
-                raise
+            # exp(-x3)) or out of its domain (ModelDomainError) is a divergence, reported
+            # like one; any other exception is a bug.
             failure = (f"the plant could not be integrated from x = "
                        f"{[float(f'{v:.6g}') for v in self.x]} ({exc})")
         self.k = k + 1

@@ -35,8 +35,8 @@ from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from . import qos
 from .executors import make_executor
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
-                       check_array, decode_labelled_array, from_run, make_array_message,
-                       message_label, run_tag, sample_index)
+                       NonFiniteValue, check_array, decode_labelled_array, from_run,
+                       make_array_message, message_label, run_tag, sample_index)
 from .parameters import declare_node_parameters, descriptor, integers_as_floats
 from .qos import offered
 from .scheduling import tune_process
@@ -238,8 +238,10 @@ class SuiteNode(Node):
             return sample_index(data[0], topic)
         except BadIndex as exc:
             self.reject("index", exc)
+        except NonFiniteValue as exc:
+            self.reject("non_finite", exc)
         except MessageError as exc:
-            self.reject("non_finite" if "finite" in str(exc) else "length", exc)
+            self.reject("length", exc)
         return None
 
     def of_own_run(self, msg, topic: str) -> bool:

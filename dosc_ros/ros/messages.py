@@ -190,13 +190,18 @@ class MessageError(ValueError):
     """A message that breaks its topic's layout; the text says what is wrong."""
 
 
+class NonFiniteValue(MessageError):
+    """A message carrying a NaN or an infinity (counted ``non_finite``, not ``length``)."""
+
+
 def check_array(data, size: int, topic: str) -> None:
     """Refuse a message of the wrong length or with a non-finite value.
 
     Raises
     ------
     MessageError
-        Naming the topic and the fault (``length`` or ``non-finite``).
+        Naming the topic and the fault (``length``; :class:`NonFiniteValue` for
+        ``non-finite``).
     """
     if len(data) != size:
         raise MessageError(f"{topic}: expected {size} values, got {len(data)}")
@@ -204,7 +209,7 @@ def check_array(data, size: int, topic: str) -> None:
         return   # a NaN or an infinity makes the sum non-finite: every value is finite
     for value in data:   # (or finite values whose sum overflowed: then none is refused)
         if not math.isfinite(value):
-            raise MessageError(f"{topic}: non-finite value {value!r}")
+            raise NonFiniteValue(f"{topic}: non-finite value {value!r}")
 
 
 class BadIndex(MessageError):
