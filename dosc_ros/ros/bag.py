@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +110,39 @@ def sample_tables(columns: list[str], n: int, start: int, block: np.ndarray,
             for key, table in tables.items()}
 
 
+def array_cdr_head(store, layout, width: int) -> bytes:
+    """The CDR bytes of a ``Float64MultiArray`` with ``layout`` that come before its
+    ``width`` values: the same for every message of a topic.
+
+    Taken from rosbags' own serialization of a message of zeros, so a message is
+    ``head + values.tobytes()`` (float64 in the machine's order, as rosbags writes them):
+    the bytes rosbags gives, without a serializer call per message (it was most of the
+    bag's cost).
+    """
+    zeros = np.zeros(width)
+    probe = bytes(store.serialize_cdr(store.types[ARRAY](layout=layout, data=zeros), ARRAY))
+    head, values = probe[:-zeros.nbytes], probe[-zeros.nbytes:]
+    if values != zeros.tobytes():
+        raise RuntimeError(f"{ARRAY}: the values are not the end of the CDR message")
+    return head
+
+
+#: ``rosgraph_msgs/Clock`` after its CDR header: int32 sec, uint32 nanosec (machine order).
+CLOCK_BODY = struct.Struct("=iI")
+
+
+def clock_cdr_head(store) -> bytes:
+    """The CDR header of a ``rosgraph_msgs/Clock`` (rosbags' own); a message is this head
+    and :data:`CLOCK_BODY` packed."""
+    types = store.types
+    probe = bytes(store.serialize_cdr(types["rosgraph_msgs/msg/Clock"](
+        clock=types["builtin_interfaces/msg/Time"](sec=7, nanosec=9)), "rosgraph_msgs/msg/Clock"))
+    head, body = probe[:-CLOCK_BODY.size], probe[-CLOCK_BODY.size:]
+    if body != CLOCK_BODY.pack(7, 9):
+        raise RuntimeError("rosgraph_msgs/msg/Clock: unexpected CDR layout")
+    return head
+
+
 def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = None,
                   namespace: str = "/dosc", run_id: str = "") -> Path:
     """Write ``<out_dir>/bag`` (rosbag2, MCAP) from ``trajectory``; return its path.
@@ -152,31 +186,30 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         bag.write(start, 0, store.serialize_cdr(start_msg, start_type))
         layout_type = types["std_msgs/msg/MultiArrayLayout"]
         dim_type = types["std_msgs/msg/MultiArrayDimension"]
-        array_type = types[ARRAY]
         clock = connect("/clock", "rosgraph_msgs/msg/Clock", start_qos())
-        clock_type, time_type = types["rosgraph_msgs/msg/Clock"], \
-            types["builtin_interfaces/msg/Time"]
+        clock_head, clock_body = clock_cdr_head(store), CLOCK_BODY.pack
         streams = []
         for key, fields in array_topic_fields(n).items():
             layout = layout_type(dim=[dim_type(label=",".join(fields), size=len(fields),
                                                stride=len(fields))], data_offset=0)
-            streams.append((key, connect(f"{ns}/{TOPICS[key]}", ARRAY, qos[key]), layout))
+            streams.append((key, connect(f"{ns}/{TOPICS[key]}", ARRAY, qos[key]),
+                            array_cdr_head(store, layout, len(fields)), 8 * len(fields)))
         u_column = trajectory.columns.index("u")
         u_before = 0.0
+        write = bag.write
         for first, block in trajectory.blocks():   # a block at a time: memory stays flat
             tables = sample_tables(trajectory.columns, n, first, block, u_before, deadzone)
             u_before = float(block[-1, u_column])
             times = tables["state"][:, 1]
+            rows = [(connection, head, size, tables[key].tobytes())
+                    for key, connection, head, size in streams]
             for i in range(len(block)):   # in time order: sample k's messages, its clock
                 stamp = round(times[i] * 1e9)
-                for key, connection, layout in streams:
-                    bag.write(connection, stamp, store.serialize_cdr(
-                        array_type(layout=layout, data=tables[key][i]), ARRAY))
+                for connection, head, size, raw in rows:
+                    write(connection, stamp, head + raw[i * size:(i + 1) * size])
                 tick = round((first + i + 1) * dt * 1e9)
-                message = clock_type(clock=time_type(sec=tick // 1_000_000_000,
-                                                     nanosec=tick % 1_000_000_000))
-                bag.write(clock, tick, store.serialize_cdr(message,
-                                                           "rosgraph_msgs/msg/Clock"))
+                write(clock, tick, clock_head + clock_body(tick // 1_000_000_000,
+                                                           tick % 1_000_000_000))
         end = round(len(trajectory) * dt * 1e9)
         for role, status in (statuses or {}).items():
             if status is None:
