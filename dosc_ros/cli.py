@@ -45,10 +45,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The whole parser; with ``argv`` only the sub-command it names gets its arguments
+    (``--help`` and a bad word then cost no command's imports)."""
     parser = _Parser(prog="dosc-ros", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    add_module_subcommands(sub, SUBCOMMANDS, "handler")
+    add_module_subcommands(sub, SUBCOMMANDS, "handler", argv)
     return parser
 
 
@@ -68,14 +70,15 @@ def main(argv=None) -> int:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
             if _early_signals:
                 raise KeyboardInterrupt
-            from .core.parameters import ConfigError
-
-            parser = build_parser()
-            args = parser.parse_args(argv)
+            words = sys.argv[1:] if argv is None else list(map(str, argv))
+            parser = build_parser(words)
+            args = parser.parse_args(words)
             command = f"dosc-ros {args.command}"
             try:
                 return int(args.handler(args) or 0)
-            except (CommandLineError, ConfigError) as exc:
+            except Exception as exc:
+                if not _is_usage_error(exc):
+                    raise
                 print(f"{command}: error: {exc}", file=sys.stderr)
                 return EXIT_USAGE
         except KeyboardInterrupt:
@@ -94,6 +97,18 @@ def main(argv=None) -> int:
             outputs.release_out_dirs()
         if argv is not None:
             signal.signal(signal.SIGTERM, previous_sigterm)
+
+
+def _is_usage_error(exc: BaseException) -> bool:
+    """A :class:`CommandLineError` or the core's ``ConfigError``: bad input, exit 2.
+
+    ``ConfigError`` is looked up where it lives only if that module is loaded (it is, if
+    one was raised): ``--help`` and the commands that need no core do not import numpy.
+    """
+    if isinstance(exc, CommandLineError):
+        return True
+    parameters = sys.modules.get("dosc_ros.core.parameters")
+    return parameters is not None and isinstance(exc, parameters.ConfigError)
 
 
 def _interrupt(signum, frame):

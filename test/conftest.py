@@ -280,3 +280,52 @@ def topics_of_two_states(params: dict, states, ros_context, ros_executor):
     expected = [core.update(k * 0.001, xk, 0.001) for k, xk in enumerate(states)]
     internals = probe.got["internals"][1]
     return probe.got["estimates"][1], dict(zip(labels(internals), internals.data)), expected
+
+
+# --- every module of the package is imported by the lane that ran --------------------------
+
+def package_modules() -> list[str]:
+    """Every module of ``dosc_ros`` by its file (``dosc_ros.core.plants``, ...)."""
+    import dosc_ros
+
+    root = os.path.dirname(os.path.abspath(dosc_ros.__file__))
+    names = []
+    for folder, _, files in os.walk(root):
+        package = "dosc_ros" + os.path.relpath(folder, root).replace(os.sep, ".").lstrip(".")
+        package = package if package != "dosc_ros." else "dosc_ros"
+        for name in files:
+            if name.endswith(".py"):
+                stem = name[:-3]
+                names.append(package if stem == "__init__" else f"{package}.{stem}")
+    return sorted(names)
+
+
+def _ran_every_test_file(session) -> bool:
+    """True for a run of the whole test folder (any ``-m`` lane), without ``-k`` and not
+    stopped early: only then must it have imported every module."""
+    config = session.config
+    folder = os.path.join(str(config.rootpath), "test")
+    given = [os.path.abspath(arg) for arg in config.args]
+    return (given == [folder] and not config.option.keyword and not session.shouldstop
+            and not session.shouldfail and session.testscollected > 0)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """A lane over the whole test folder (the fast one is ``-m "not slow"``) must import
+    every ``dosc_ros`` module in this process, by its tests or the test files holding
+    them: a module no test of the lane touches fails the run, named."""
+    if exitstatus != 0 or not _ran_every_test_file(session):
+        return
+    import sys
+
+    missing = [name for name in package_modules() if name not in sys.modules]
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    lane = session.config.option.markexpr or "all tests"
+    if missing:
+        if reporter is not None:
+            reporter.write_line(f"no test of the lane {lane!r} imported these dosc_ros modules: "
+                                f"{', '.join(missing)}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    elif reporter is not None:
+        reporter.write_line(f"lane {lane!r}: every one of the {len(package_modules())} "
+                            "dosc_ros modules was imported by its tests")

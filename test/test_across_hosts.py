@@ -125,6 +125,7 @@ def test_lockstep_across_two_hosts_equals_simulate(ros_domain, two_hosts, tmp_pa
             stop(proc)
 
 
+@pytest.mark.slow
 def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
         ros_domain, two_hosts, tmp_path):
     procs = {}
@@ -160,6 +161,7 @@ def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
             stop(proc)
 
 
+@pytest.mark.slow
 def test_a_real_time_run_across_the_link_reports_its_latency(ros_domain, two_hosts, tmp_path):
     """Example 2, tau = 0, 100 Hz (as the real-time fault tests): the latency over the link."""
     procs = {}

@@ -214,3 +214,19 @@ def test_bad_ros_side_input_is_one_line_exit_2(tmp_path, args, says):
     lines = _stderr_lines(proc)
     assert len(lines) == 1 and "error" in lines[0] and says in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()      # refused before the folder was touched
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["simulate", "--tau"], ["nonsense"],
+                                  ["bench", "core", "--bogus"]])
+def test_help_and_argument_errors_import_only_the_parser(argv):
+    # Their cost is start-up (target 0.15 s, measured by `dosc-ros bench startup`): no
+    # command may pull numpy, the core, rclpy, matplotlib, tqdm or dask in to print them.
+    heavy = ["numpy", "dosc_ros.core", "rclpy", "matplotlib", "tqdm", "distributed",
+             "yaml", "concurrent.futures"]
+    code = ("import sys\nfrom dosc_ros.cli import main\ntry:\n    status = main(sys.argv[1:])\n"
+            "except SystemExit as exc:\n    status = exc.code\n"
+            f"print('LOADED', [m for m in {heavy!r} if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                          text=True, timeout=60)
+    assert "LOADED []" in proc.stdout, proc.stdout + proc.stderr
+    assert ("usage:" in proc.stdout) if argv == ["--help"] else ("error:" in proc.stderr)

@@ -183,6 +183,7 @@ def kill_mid_run(ros_context, ros_executor, args, role: str, at_sample: int,
     return run, pids, code, ended_after, int(line.group(1)), float(line.group(2))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("role", ROLES)
 def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
         role, ros_context, ros_executor, tmp_path):
@@ -205,6 +206,7 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     assert k_died - LOCKSTEP_WINDOW - 1 <= rows <= k_died + 1
 
 
+@pytest.mark.slow
 def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
         ros_context, ros_executor, tmp_path):
     """The real-time counterpart through `dosc-ros run` (Example 2, tau = 0, 100 Hz, as the
@@ -228,6 +230,7 @@ def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
     assert np.isfinite(data[:, header.index("x1"):header.index("x3") + 1]).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         signum, ros_context, ros_executor, tmp_path):
@@ -355,6 +358,7 @@ def check_isolated(out_dir, tau: float) -> None:
         assert counters is not None and not any(counters.values()), (role, counters)
 
 
+@pytest.mark.slow
 def test_a_real_time_run_that_diverges_ends_cleanly_with_data_and_diagnosis(
         ros_domain, tmp_path):
     """Example 1 at the paper's tau = 1 s diverges (t = 1.85 s offline, lock-step identical:

@@ -135,6 +135,7 @@ def test_a_run_whose_error_overflows_writes_null_rms_with_the_reason(tmp_path):
 
 # ------------------------------------------------------------------ the output folder
 
+@pytest.mark.slow
 def test_a_folder_with_another_runs_files_is_refused_then_cleared_with_overwrite(tmp_path):
     out = tmp_path / "out"
     first = dosc_ros("simulate", "--example", 2, "--duration", 0.05, "--out", out)
@@ -324,6 +325,7 @@ def hammer(proc, signals=(signal.SIGINT, signal.SIGTERM), period=0.05, limit=120
     return sent
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("first", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signals_while_simulate_writes_leave_whole_files_and_exit_130(tmp_path, first):
     out = tmp_path / "out"
@@ -411,6 +413,7 @@ def test_a_long_series_is_drawn_from_its_envelope_keeping_every_peak():
     assert envelope(short, short)[1] is short            # a run up to 100 s at 1 ms: as is
 
 
+@pytest.mark.slow
 def test_bench_soak_prints_rss_over_the_run(tmp_path, ros_domain):
     proc = dosc_ros("bench", "soak", "--command", "both", "--duration", 2, "--every", 1,
                     "--write", tmp_path / "soak")

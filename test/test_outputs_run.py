@@ -41,6 +41,7 @@ def children_gone(stderr_text):
             os.kill(pid, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("first_signal", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
 def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, tmp_path,
                                                                      first_signal):
@@ -76,6 +77,7 @@ def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, 
         assert isinstance(counts, dict), (role, counts)
 
 
+@pytest.mark.slow
 def test_an_early_ctrl_c_leaves_no_null_rejected_count(ros_domain, tmp_path):
     out = tmp_path / "run"
     proc = start_run(out)

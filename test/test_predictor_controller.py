@@ -140,6 +140,7 @@ def test_fast_and_loop_prediction_give_the_same_closed_loop():
         x = [x[0] + 0.001 * x[1], x[1] + 0.001 * math.sin(k * 0.01), 0.0]
 
 
+@pytest.mark.slow
 def test_closed_loop_example2_tau_1_tracks_under_the_sweep_criterion():
     # The sweep's criterion: finished and rms_error_last10s <= 0.05 (a tenth of the
     # reference amplitude 0.5). 30 s with the identification phase; measured 0.0173 on

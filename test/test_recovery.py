@@ -204,6 +204,7 @@ def test_true_disturbance_oracle_predicts_the_plant_and_is_refused_elsewhere():
 
 # --- the deadline of a recovery ------------------------------------------------------------
 
+@pytest.mark.slow
 def test_example1_is_turned_back_by_5e4_held_only_from_an_onset_before_1_52_s():
     """Reference: a bisection to 1 ms at tolerance 1e-9 put the last onset from which
     u = -5e4 held turns x2 back at 1.5195 s (-1e6: 1.5889 s; -2e3: 1.4160 s). Under
@@ -393,6 +394,7 @@ def _first_commands(config_name, overrides, samples):
     return seen
 
 
+@pytest.mark.slow
 def test_the_harmonic_forecast_meets_the_deadline_at_tau_1_5_where_the_ar_one_does_not():
     """At tau = 1.5 s a torque within 5e4 must be at its bound from the 20th ms
     (recovery_deadline, above). With the declared harmonic model the recovery mode asks for

@@ -81,6 +81,7 @@ def test_run_that_diverges_exits_3_with_the_data(ros_domain, tmp_path):
     assert np.max(np.abs(data - reference.trajectory.data)) <= TOLERANCE
 
 
+@pytest.mark.slow
 def test_sigterm_ends_every_child_and_leaves_readable_files(ros_domain, tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(run_command("--example", "1", "--tau", "0.1", "--duration", "30",
@@ -109,6 +110,7 @@ def test_sigterm_ends_every_child_and_leaves_readable_files(ros_domain, tmp_path
     assert header[0] == "t" and data.shape[1] == len(header)
 
 
+@pytest.mark.slow
 def test_run_composed_equals_simulate_and_leaves_no_process(ros_domain, tmp_path):
     """`--composed`: the three nodes in one process, the same numbers bit for bit."""
     out = tmp_path / "run"

@@ -158,6 +158,7 @@ def reference_filled(x, truth, internals):
     return x, truth, internals, gaps, first_gap
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spill", [False, True])
 def test_the_recorders_trajectory_joins_and_fills_its_tables_as_before(tmp_path, ros_context,
                                                                        spill):
@@ -205,6 +206,7 @@ def test_the_recorders_trajectory_joins_and_fills_its_tables_as_before(tmp_path,
 
 # ------------------------------------------------------------------ memory and duration
 
+@pytest.mark.slow
 def test_the_peak_memory_of_simulate_does_not_grow_with_the_duration(tmp_path):
     # Example 1 at tau = 0.1 s and dt = 2 ms: 60 s (30000 samples, within the figures'
     # sample-by-sample limit) and 600 s (300000 samples), each with its CSV, figures and
@@ -272,6 +274,7 @@ def held_open(folder: Path):
     pytest.fail("simulate did not take the folder's lock within 60 s")
 
 
+@pytest.mark.slow
 def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tmp_path,
                                                                               ros_domain):
     folder = tmp_path / "out"
@@ -300,6 +303,7 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
     assert not (folder / LOCK_NAME).exists()
 
 
+@pytest.mark.slow
 def test_a_lock_held_by_another_process_refuses_then_a_stale_lock_file_is_taken_over(tmp_path):
     folder = tmp_path / "out"
     folder.mkdir()

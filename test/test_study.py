@@ -145,6 +145,7 @@ def test_wilson_interval_matches_its_formula():
     assert high == pytest.approx(centre + half, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_numbers_of_serial_runs_and_worst_cases_reproduce(tmp_path):
     study = load_study(write_spec(tmp_path, small_study()))
     (tmp_path / "pooled").mkdir()
@@ -167,6 +168,7 @@ def test_local_cluster_gives_the_numbers_of_serial_runs_and_worst_cases_reproduc
         assert row["max_abs_v"] == summary["max_abs_v"]
 
 
+@pytest.mark.slow
 def test_study_command_writes_results_and_a_worst_case_reproduces_bit_for_bit(tmp_path, capsys):
     spec = write_spec(tmp_path, small_study(worst=1))
     out = tmp_path / "out"
@@ -195,6 +197,7 @@ def test_study_command_writes_results_and_a_worst_case_reproduces_bit_for_bit(tm
     assert run_key(load_suite_params(worst)) == key
 
 
+@pytest.mark.slow
 def test_two_axis_grid_draws_a_heat_map(tmp_path):
     document = small_study(grid={"tau": [0.02, 0.05], "deadzone.m": {"scale": [0.9, 1.1]}})
     del document["random"]
@@ -207,6 +210,7 @@ def test_two_axis_grid_draws_a_heat_map(tmp_path):
     assert sorted(frame["deadzone.m"].round(12)) == [2.25, 2.25, 2.75, 2.75]
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_resumes_skipping_the_runs_it_has(tmp_path, capsys):
     spec = write_spec(tmp_path, small_study())
     out = tmp_path / "out"
@@ -250,7 +254,7 @@ def wait_for_workers(address: str, count: int, timeout: float = 60.0):
 
 
 #: Seconds the cluster's processes get to exit on SIGTERM before they are killed.
-TEARDOWN_GRACE = 1.5
+TEARDOWN_GRACE = 1.0
 
 
 @pytest.fixture
@@ -291,6 +295,7 @@ def cluster(tmp_path):
         logs.close()
 
 
+@pytest.mark.slow
 def test_study_through_a_running_scheduler_with_two_workers(tmp_path, cluster, capsys):
     address, start_worker = cluster
     start_worker("w1"), start_worker("w2")
@@ -316,6 +321,7 @@ def without_wall_time(rows: list[dict]) -> list[dict]:
             for row in rows]
 
 
+@pytest.mark.slow
 def test_sweep_and_margin_through_a_running_scheduler_equal_the_in_process_ones(
         tmp_path, cluster, capsys):
     # Their tasks carry the full parameter set: the outputs are those of --jobs 1, bit for bit
@@ -358,6 +364,7 @@ def test_sweep_and_margin_through_a_running_scheduler_equal_the_in_process_ones(
         client.close()
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_study_loses_no_run(tmp_path, cluster):
     address, start_worker = cluster
     start_worker("w1")
@@ -441,6 +448,7 @@ def test_include_nominal_adds_the_unperturbed_run_at_each_grid_point(tmp_path):
     assert nominal.params["plant_coefficients"] == []     # the model's own, untouched
 
 
+@pytest.mark.slow
 def test_a_study_stopped_by_ctrl_c_resumes_where_it_stopped(tmp_path):
     document = small_study(duration=1.0)
     document["random"]["samples"] = 3                 # 6 runs, in this process (--jobs 1)
@@ -519,6 +527,7 @@ def test_the_shipped_studies_are_valid(spec, capsys):
     assert " runs (" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_three_axis_grid_draws_one_heat_map_per_value_of_the_first_axis(tmp_path):
     document = small_study(grid={"omega_init": ["zero", "alpha"], "tau": [0.02],
                                  "deadzone.m": [2.5]}, duration=0.5)

@@ -45,6 +45,7 @@ def test_verdicts_follow_the_criterion_and_the_escape_time():
         TrackingCriterion(0.0)
 
 
+@pytest.mark.slow
 def test_parallel_runs_give_the_numbers_of_serial_runs():
     # The pool must not change a run (each is deterministic) nor the order of the outcomes.
     params = load_suite_params(config_for_example(2))
@@ -70,6 +71,7 @@ def test_a_run_needs_no_file_once_its_spec_is_made(tmp_path):
     assert moved == here and moved["finished"]
 
 
+@pytest.mark.slow
 def test_sweep_command_writes_the_table_files(tmp_path, capsys):
     out = tmp_path / "sweep"
     code = cli_main(["sweep", "--example", "1", "--taus", "0.02,3.0", "--duration", "3",

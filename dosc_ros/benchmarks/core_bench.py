@@ -9,7 +9,6 @@ dt = 1 ms. Targets are printed beside the figures; a miss never fails.
 from __future__ import annotations
 
 import os
-import statistics
 import time
 
 #: Targets of the foundation issue (2-core machine).
@@ -78,6 +77,8 @@ def _load() -> str:
 
 
 def main(args) -> int:
+    import statistics
+
     from ..core.simulator import simulate
 
     quick = args.quick

@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from .machine import (StallProbes, cpu_times, load_average, steal_share,
@@ -358,6 +357,8 @@ def main(args) -> int:
               f"with a held torque, rms error last 10 s <= 0.05): "
               f"{', '.join(f'{r:g} Hz' for r in done) or 'none'}")
         return 0
+    from concurrent.futures import ProcessPoolExecutor
+
     jobs = max(1, min(2, args.jobs))
     if args.what == "forecast":
         from ..core.config import config_dir

@@ -16,7 +16,6 @@ script's CPU with its figures and 0.33 without. Nothing fails on a missed target
 from __future__ import annotations
 
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -123,6 +122,8 @@ def _verdict(value: float, target: float) -> str:
 
 def report(got: dict) -> list[str]:
     """The printed lines: medians, the paired ratios and the targets."""
+    import statistics
+
     def median(name, index):
         return statistics.median(v[index] for v in got[name])
     lines = []

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 
 def add_arguments(parser) -> None:
@@ -64,6 +63,8 @@ def time_engine(tasks, workers: int | None) -> tuple[float, float]:
 
 def time_pool(tasks, workers: int) -> tuple[float, float]:
     """(start-up s, batch wall s) on a ProcessPoolExecutor of ``workers`` processes."""
+    from concurrent.futures import ProcessPoolExecutor
+
     from ..analysis.study import execute
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:

@@ -19,9 +19,13 @@ SUITES = {
 }
 
 
-def add_arguments(parser) -> None:
+#: ``add_arguments`` takes the words after ``bench`` (only the suite named gets its arguments).
+SUBCOMMAND_WORDS = True
+
+
+def add_arguments(parser, argv=None) -> None:
     sub = parser.add_subparsers(dest="suite", required=True, parser_class=type(parser))
-    add_module_subcommands(sub, SUITES, "bench")
+    add_module_subcommands(sub, SUITES, "bench", argv)
 
 
 def main(args) -> int:

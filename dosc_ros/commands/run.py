@@ -16,7 +16,6 @@ cannot take the files, 130 interrupted.
 from __future__ import annotations
 
 import os
-import secrets
 import signal
 import sys
 import tempfile
@@ -196,7 +195,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
 
     namespace = "/" + namespace.strip("/")
     # The run's identity: every loop and record message carries it, each node takes its own.
-    run_id = run_id or secrets.token_hex(8)
+    if not run_id:
+        import secrets
+        run_id = secrets.token_hex(8)
     # The plant and the controller stream their records here; the recorder reads them
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
     # output folder, whose disk was checked for them; the recorder spills its tables there.

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from collections import namedtuple
 from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
@@ -26,12 +26,14 @@ PREFIXES = ("fastdds_", "sem.fastdds_")
 MIN_AGE = 60.0
 
 
-@dataclass(frozen=True)
-class StaleFiles:
-    """The stale files found (paths) and their total size in bytes."""
+class StaleFiles(namedtuple("StaleFiles", ["paths", "size"])):
+    """The stale files found (``paths``, a tuple of Path) and their total ``size`` in bytes.
 
-    paths: tuple[Path, ...]
-    size: int
+    A named tuple, not a dataclass: ``dataclasses`` (and ``inspect`` with it) would cost
+    every ``dosc-ros`` start-up, ``--help`` included, for this one record.
+    """
+
+    __slots__ = ()
 
 
 def files_in_use(proc: Path = Path("/proc")) -> set[str]:
