@@ -186,3 +186,27 @@ def test_record_takes_a_suite_started_elsewhere(ros_context, ros_executor, tmp_p
             record.wait(timeout=10)
         ros_executor.remove_node(probe)
         probe.destroy_node()
+
+
+def test_every_message_is_the_bytes_rosbags_serialises_for_it(tmp_path):
+    # The writer builds each array message from its topic's CDR head and the row's
+    # doubles, and each clock from a packed body: each must be what rosbags' own
+    # serializer gives for the message it decodes to, byte for byte.
+    from rosbags.typesys import Stores, get_typestore
+
+    from dosc_ros.cli import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "--example", "1", "--tau", "0.1", "--duration", "0.2",
+                 "--no-figures", "--out", str(out)]) == 0
+    store = get_typestore(Stores.ROS2_KILTED)
+    (path,) = sorted((out / "bag").glob("*.mcap"))
+    seen = {}
+    with open(path, "rb") as stream:
+        for schema, channel, message in mcap_reader.make_reader(stream).iter_messages():
+            raw = bytes(message.data)
+            again = bytes(store.serialize_cdr(store.deserialize_cdr(raw, schema.name),
+                                              schema.name))
+            assert raw == again, (channel.topic, message.log_time)
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+    assert seen["/clock"] == 200 and seen["/dosc/controller/internals"] == 200, seen
