@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Lint (ruff) and test (pytest) dosc_ros. Extra arguments go to pytest, e.g.
 #   bash scripts/test.sh -k packaging
-#   bash scripts/test.sh -m "not slow"
+#   bash scripts/test.sh -m "not slow"                        # the fast lane
+#   DOSC_TEST_DOMAINS=10-40 bash scripts/test.sh              # the ROS domains tests may take
+# (docs/development.md: the lanes, the domains, what CI runs)
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 1
 repo="$(pwd)"

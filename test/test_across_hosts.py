@@ -100,6 +100,7 @@ def stop(proc):
             proc.communicate(timeout=10)
 
 
+@pytest.mark.slow
 def test_lockstep_across_two_hosts_equals_simulate(ros_domain, two_hosts, tmp_path):
     procs = {}
     try:

@@ -115,6 +115,7 @@ def test_simulate_writes_a_bag_equal_to_its_trajectory(tmp_path):
     assert not any(topic.endswith("/status") for topic in bag)   # simulate has no nodes
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_run_writes_the_same_bag_as_simulate_with_the_statuses(ros_domain, tmp_path):
     from dosc_ros.cli import main
@@ -142,6 +143,7 @@ def test_run_writes_the_same_bag_as_simulate_with_the_statuses(ros_domain, tmp_p
     check_metadata(tmp_path / "run", rows, "lockstep")
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_record_takes_a_suite_started_elsewhere(ros_context, ros_executor, tmp_path):
     """The three node processes started as `ros2 run` would, `dosc-ros record` beside them,

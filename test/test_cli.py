@@ -167,6 +167,7 @@ def test_bench_core_quick_prints_figures_and_targets():
     assert "tau = 0.02 s" in out and "finished" in out
 
 
+@pytest.mark.slow
 def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path):
     pytest.importorskip("rclpy")
     proc = dosc_ros("bench", "ros", "--skip-lockstep", "--realtime-rates", "500",

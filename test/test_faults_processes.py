@@ -300,6 +300,7 @@ def assert_clean_logs(out_dir, roles=ROLES) -> None:
             assert sign not in text, (role, text[-2000:])
 
 
+@pytest.mark.slow
 def test_two_suites_on_different_domains_do_not_hear_each_other(ros_domain, tmp_path):
     other, handle = claim_domain_id()
     try:
@@ -324,6 +325,7 @@ def test_two_suites_on_different_domains_do_not_hear_each_other(ros_domain, tmp_
         assert summary["ros_domain_id"] == domain
 
 
+@pytest.mark.slow
 def test_two_suites_on_one_domain_under_different_namespaces_do_not_hear_each_other(
         ros_domain, tmp_path):
     runs = {}

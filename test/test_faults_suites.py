@@ -95,6 +95,7 @@ def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
     print(f"second suite refused after {refused_after:.2f} s: {second.err.strip()}")
 
 
+@pytest.mark.slow
 def test_two_suites_started_at_once_are_never_mixed(ros_domain, tmp_path):
     runs = {name: (tau, Run("--example", "1", "--tau", str(tau), "--duration", "0.3",
                             "--out", str(tmp_path / name)))
