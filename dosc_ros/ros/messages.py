@@ -22,7 +22,6 @@ import json
 import math
 import struct
 
-import jsonschema
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: Topic names relative to the suite's namespace (``plant/state`` on a node in ``/dosc`` is
@@ -269,7 +268,18 @@ STATUS_SCHEMA = {
         "released_ahead": _COUNT, "late_commands": _COUNT, "safe_stops": _COUNT,
     },
 }
-_STATUS_VALIDATOR = jsonschema.Draft202012Validator(STATUS_SCHEMA)
+_STATUS_VALIDATORS: list = []
+
+
+def _status_validator():
+    """The validator of :data:`STATUS_SCHEMA`, made at the first status read: jsonschema
+    costs a tenth of a second to import, and ``simulate``, which writes this module's
+    topics into its bag, reads no status."""
+    if not _STATUS_VALIDATORS:
+        import jsonschema
+
+        _STATUS_VALIDATORS.append(jsonschema.Draft202012Validator(STATUS_SCHEMA))
+    return _STATUS_VALIDATORS[0]
 
 
 def _refuse_constant(name: str):
@@ -295,7 +305,9 @@ def parse_status(text: str, role: str, run_id: str = "") -> dict:
         got = body.get("run_id") if isinstance(body, dict) else None
         raise ForeignMessage(f"{role}/status: run_id {str(got)[:40]!r} is not this run's "
                              f"{run_id!r}", got if isinstance(got, str) else None)
-    error = jsonschema.exceptions.best_match(_STATUS_VALIDATOR.iter_errors(body))
+    from jsonschema.exceptions import best_match
+
+    error = best_match(_status_validator().iter_errors(body))
     if error is not None:
         where = "/".join(str(p) for p in error.absolute_path) or "(the object)"
         raise MessageError(f"{role}/status: {where}: {error.message[:200]}")
