@@ -231,3 +231,29 @@ def test_help_and_argument_errors_import_only_the_parser(argv):
                           text=True, timeout=60)
     assert "LOADED []" in proc.stdout, proc.stdout + proc.stderr
     assert ("usage:" in proc.stdout) if argv == ["--help"] else ("error:" in proc.stderr)
+
+
+def test_bench_startup_reports_paired_cpu_ratios_against_the_targets():
+    from dosc_ros.benchmarks.startup_bench import report
+
+    got = {"plain": [(2.0, 2.5), (4.0, 4.4)], "simulate": [(1.0, 1.5), (4.0, 4.1)],
+           "no_figures": [(0.5, 0.9), (1.0, 1.3)], "help": [(0.05, 0.1), (0.07, 0.14)],
+           "usage_error": [(0.06, 0.1), (0.06, 0.12)]}
+    lines = report(got)
+    # Ratios are taken within a round (1.0 / 2.0 and 4.0 / 4.0), then their median.
+    assert "CPU / plain script 0.75 (paired rounds 0.50, 1.00; target <= 0.50: MISSED)" \
+        in lines[3], lines
+    assert "CPU / plain script 0.25 (paired rounds 0.25, 0.25; target <= 0.33: met)" \
+        in lines[4], lines
+    assert lines[0] == ("dosc-ros --help: 0.120 s wall, 0.060 s CPU (median; target <= 0.15 s "
+                        "wall: met)"), lines[0]
+    assert lines[1].endswith("wall: met)") and "0.110 s wall" in lines[1], lines[1]
+
+
+@pytest.mark.slow
+def test_bench_startup_runs_the_three_processes_paired():
+    proc = dosc_ros("bench", "startup", "--rounds", 1, "--duration", 0.05)
+    assert proc.returncode == 0, proc.stderr
+    for says in ("dosc-ros --help: ", "plain numpy script: ", "simulate --no-figures: ",
+                 "CPU / plain script", "load average"):
+        assert says in proc.stdout, proc.stdout
