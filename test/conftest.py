@@ -291,8 +291,10 @@ def package_modules() -> list[str]:
     root = os.path.dirname(os.path.abspath(dosc_ros.__file__))
     names = []
     for folder, _, files in os.walk(root):
-        package = "dosc_ros" + os.path.relpath(folder, root).replace(os.sep, ".").lstrip(".")
-        package = package if package != "dosc_ros." else "dosc_ros"
+        relative = os.path.relpath(folder, root)
+        package = "dosc_ros" if relative == "." else "dosc_ros." + relative.replace(os.sep, ".")
+        if os.path.basename(folder) == "__pycache__":
+            continue
         for name in files:
             if name.endswith(".py"):
                 stem = name[:-3]

@@ -127,6 +127,7 @@ class StatusWatch:
             lambda m: setattr(self, "status", json.loads(m.data)), status_qos())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("role", ROLES)
 def test_a_node_stopped_by_a_signal_exits_0_without_traceback(
@@ -162,6 +163,7 @@ def gone(pid: int) -> bool:
         return True
 
 
+@pytest.mark.slow
 def test_a_run_killed_by_sigkill_leaves_no_node_and_no_traceback(
         ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"
@@ -185,6 +187,7 @@ def test_a_run_killed_by_sigkill_leaves_no_node_and_no_traceback(
     print(f"every node ended {ended_after:.2f} s after the parent's SIGKILL")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_the_composed_suite_stopped_by_a_signal_exits_0_without_traceback(
         signum, ros_context, ros_executor, tmp_path):
@@ -230,6 +233,7 @@ def composed_run_past_sample_50(ros_context, ros_executor, out):
     return run, pids
 
 
+@pytest.mark.slow
 def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_log(
         ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"
@@ -247,6 +251,7 @@ def test_a_composed_run_stopped_by_sigterm_ends_its_process_with_0_and_a_clean_l
     assert_clean_logs(out, roles=("suite",))
 
 
+@pytest.mark.slow
 def test_a_composed_run_killed_by_sigkill_leaves_no_node_and_no_traceback(
         ros_context, ros_executor, tmp_path):
     out = tmp_path / "run"

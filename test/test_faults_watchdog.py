@@ -130,6 +130,7 @@ def kill(proc) -> None:
         proc.stdin.close()
 
 
+@pytest.mark.slow
 def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         ros_context, ros_executor, params, tmp_path, suite_scheduling):
     """The plant and actuator here, the controller a real process: SIGKILL it, restart it."""

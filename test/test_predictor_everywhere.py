@@ -199,6 +199,7 @@ def declared_params(**overrides):
                                                       **overrides})
 
 
+@pytest.mark.slow
 def test_sweep_and_margin_take_the_declared_basis_from_a_config_file(tmp_path):
     config = forecasting_config(tmp_path, DECLARED, base="example1.yaml")
     want = sweep_and_margin_agree_with_simulate(tmp_path, config, declared_params(), 0.1)

@@ -77,6 +77,7 @@ def test_the_bar_counts_simulated_seconds():
     assert quiet.getvalue() == ""
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_run_on_a_terminal_shows_the_bar(ros_domain, tmp_path):
     pytest.importorskip("rclpy")

@@ -322,6 +322,7 @@ def test_the_shipped_estimated_d_recovery_config_differs_from_the_true_d_one_as_
     assert make_controller_from_params(estimated).true_d is None
 
 
+@pytest.mark.slow
 def test_the_trapezoid_model_filter_makes_the_residual_the_filtered_d():
     """The observer's estimate moves with the lumped term averaged over each step; with
     ``model_filter: trapezoid`` the oracle's f(x) steps through the filter the same way, so

@@ -66,6 +66,7 @@ def test_run_lockstep_equals_simulate_and_leaves_no_process(ros_domain, tmp_path
     assert summary["node_exit_codes"] == {"plant": 0, "actuator": 0, "controller": 0}
 
 
+@pytest.mark.slow
 def test_run_that_diverges_exits_3_with_the_data(ros_domain, tmp_path):
     out = tmp_path / "run"
     done = subprocess.run(run_command("--example", "1", "--tau", "1.0", "--duration", "2.0",
