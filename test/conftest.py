@@ -316,7 +316,7 @@ def pytest_sessionfinish(session, exitstatus):
     """A lane over the whole test folder (the fast one is ``-m "not slow"``) must import
     every ``dosc_ros`` module in this process, by its tests or the test files holding
     them: a module no test of the lane touches fails the run, named."""
-    if exitstatus != 0 or not _ran_every_test_file(session):
+    if not _ran_every_test_file(session):
         return
     import sys
 
@@ -327,7 +327,8 @@ def pytest_sessionfinish(session, exitstatus):
         if reporter is not None:
             reporter.write_line(f"no test of the lane {lane!r} imported these dosc_ros modules: "
                                 f"{', '.join(missing)}", red=True)
-        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        if session.exitstatus == pytest.ExitCode.OK:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
     elif reporter is not None:
         reporter.write_line(f"lane {lane!r}: every one of the {len(package_modules())} "
                             "dosc_ros modules was imported by its tests")
