@@ -257,3 +257,16 @@ def test_bench_startup_runs_the_three_processes_paired():
     for says in ("dosc-ros --help: ", "plain numpy script: ", "simulate --no-figures: ",
                  "CPU / plain script", "load average"):
         assert says in proc.stdout, proc.stdout
+
+
+def test_every_command_and_bench_suite_answers_help_in_process(capsys):
+    # Each sub-command's (and bench suite's) own module builds its arguments here, in this
+    # process (the fast lane's module check counts it; the runs themselves are subprocesses).
+    from dosc_ros.cli import SUBCOMMANDS, main
+    from dosc_ros.commands.bench import SUITES
+
+    for words in [[name] for name in SUBCOMMANDS] + [["bench", name] for name in SUITES]:
+        with pytest.raises(SystemExit) as done:
+            main([*words, "--help"])
+        assert done.value.code == 0, words
+        assert capsys.readouterr().out.startswith(f"usage: dosc-ros {' '.join(words)} "), words

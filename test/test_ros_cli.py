@@ -282,3 +282,19 @@ def test_status_k_follows_the_run_and_every_node_ends_finished(ros_context, ros_
     finally:
         ros_executor.remove_node(probe)
         probe.destroy_node()
+
+
+def test_the_composed_suite_and_the_param_tool_in_process(capsys):
+    # The same entry points as the subprocess tests above, in this process.
+    from dosc_ros.nodes import suite_node
+    from dosc_ros.ros.tools import parse_value
+
+    try:
+        status = suite_node.main(["suite_node", "--help"])   # argv as sys.argv
+    except SystemExit as exc:
+        status = exc.code
+    assert status in (0, None)
+    assert capsys.readouterr().out.startswith("usage: suite_node")
+    assert parse_value("[25, 30, 40]") == [25, 30, 40] and parse_value("0.5") == 0.5
+    with pytest.raises(ValueError, match=r"value '\[1, 2' is not valid YAML: "):
+        parse_value("[1, 2")
