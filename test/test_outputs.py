@@ -382,6 +382,11 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
         # The signal came while the interpreter itself was starting (its site module,
         # before any line of this package ran): Python's own fatal error, not ours.
         pytest.skip(f"SIGINT at {delay} s landed in the interpreter's start-up")
+    if "from dosc_ros.cli import main" in stderr and "/dosc_ros/" not in stderr:
+        # Later, but still before any line of the package ran: the console script was
+        # looking for dosc_ros.cli (no frame of dosc_ros/ in the traceback), where the
+        # signal handler is installed first. (A fast start-up makes 0.05 s land here.)
+        pytest.skip(f"SIGINT at {delay} s landed before dosc_ros.cli was imported")
     assert "Traceback" not in stderr, stderr
     # 130 from the command; -SIGINT only if the signal came before Python set its handler.
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
