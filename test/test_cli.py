@@ -167,6 +167,7 @@ def test_bench_core_quick_prints_figures_and_targets():
     assert "tau = 0.02 s" in out and "finished" in out
 
 
+@pytest.mark.slow
 def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path):
     pytest.importorskip("rclpy")
     proc = dosc_ros("bench", "ros", "--skip-lockstep", "--realtime-rates", "500",
@@ -214,3 +215,58 @@ def test_bad_ros_side_input_is_one_line_exit_2(tmp_path, args, says):
     lines = _stderr_lines(proc)
     assert len(lines) == 1 and "error" in lines[0] and says in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()      # refused before the folder was touched
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["simulate", "--tau"], ["nonsense"],
+                                  ["bench", "core", "--bogus"]])
+def test_help_and_argument_errors_import_only_the_parser(argv):
+    # Their cost is start-up (target 0.15 s, measured by `dosc-ros bench startup`): no
+    # command may pull numpy, the core, rclpy, matplotlib, tqdm or dask in to print them.
+    heavy = ["numpy", "dosc_ros.core", "rclpy", "matplotlib", "tqdm", "distributed",
+             "yaml", "concurrent.futures"]
+    code = ("import sys\nfrom dosc_ros.cli import main\ntry:\n    status = main(sys.argv[1:])\n"
+            "except SystemExit as exc:\n    status = exc.code\n"
+            f"print('LOADED', [m for m in {heavy!r} if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True,
+                          text=True, timeout=60)
+    assert "LOADED []" in proc.stdout, proc.stdout + proc.stderr
+    assert ("usage:" in proc.stdout) if argv == ["--help"] else ("error:" in proc.stderr)
+
+
+def test_bench_startup_reports_paired_cpu_ratios_against_the_targets():
+    from dosc_ros.benchmarks.startup_bench import report
+
+    got = {"plain": [(2.0, 2.5), (4.0, 4.4)], "simulate": [(1.0, 1.5), (4.0, 4.1)],
+           "no_figures": [(0.5, 0.9), (1.0, 1.3)], "help": [(0.05, 0.1), (0.07, 0.14)],
+           "usage_error": [(0.06, 0.1), (0.06, 0.12)]}
+    lines = report(got)
+    # Ratios are taken within a round (1.0 / 2.0 and 4.0 / 4.0), then their median.
+    assert "CPU / plain script 0.75 (paired rounds 0.50, 1.00; target <= 0.50: MISSED)" \
+        in lines[3], lines
+    assert "CPU / plain script 0.25 (paired rounds 0.25, 0.25; target <= 0.33: met)" \
+        in lines[4], lines
+    assert lines[0] == ("dosc-ros --help: 0.120 s wall, 0.060 s CPU (median; target <= 0.15 s "
+                        "wall: met)"), lines[0]
+    assert lines[1].endswith("wall: met)") and "0.110 s wall" in lines[1], lines[1]
+
+
+@pytest.mark.slow
+def test_bench_startup_runs_the_three_processes_paired():
+    proc = dosc_ros("bench", "startup", "--rounds", 1, "--duration", 0.05)
+    assert proc.returncode == 0, proc.stderr
+    for says in ("dosc-ros --help: ", "plain numpy script: ", "simulate --no-figures: ",
+                 "CPU / plain script", "load average"):
+        assert says in proc.stdout, proc.stdout
+
+
+def test_every_command_and_bench_suite_answers_help_in_process(capsys):
+    # Each sub-command's (and bench suite's) own module builds its arguments here, in this
+    # process (the fast lane's module check counts it; the runs themselves are subprocesses).
+    from dosc_ros.cli import SUBCOMMANDS, main
+    from dosc_ros.commands.bench import SUITES
+
+    for words in [[name] for name in SUBCOMMANDS] + [["bench", name] for name in SUITES]:
+        with pytest.raises(SystemExit) as done:
+            main([*words, "--help"])
+        assert done.value.code == 0, words
+        assert capsys.readouterr().out.startswith(f"usage: dosc-ros {' '.join(words)} "), words

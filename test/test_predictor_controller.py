@@ -140,6 +140,7 @@ def test_fast_and_loop_prediction_give_the_same_closed_loop():
         x = [x[0] + 0.001 * x[1], x[1] + 0.001 * math.sin(k * 0.01), 0.0]
 
 
+@pytest.mark.slow
 def test_closed_loop_example2_tau_1_tracks_under_the_sweep_criterion():
     # The sweep's criterion: finished and rms_error_last10s <= 0.05 (a tenth of the
     # reference amplitude 0.5). 30 s with the identification phase; measured 0.0173 on
@@ -308,7 +309,7 @@ def test_a_domain_error_in_the_predicted_model_is_a_divergence_with_the_data_kep
     def breaks_in_the_prediction(x):
         # The sample's state comes as an array, the prediction's RK4 stages as lists.
         if isinstance(x, list) and len(calls) >= 20:
-            return [math.cos(math.inf)] * 3
+            return true_f([math.inf, 0.0, 0.0])     # sin(inf): the model's domain error
         calls.append(1)
         return true_f(x)
     calls = []

@@ -16,12 +16,17 @@ SUITES = {
     "study": "dosc_ros.benchmarks.study_bench",
     "machine": "dosc_ros.benchmarks.machine",
     "mujoco": "dosc_ros.benchmarks.mujoco_bench",
+    "startup": "dosc_ros.benchmarks.startup_bench",
 }
 
 
-def add_arguments(parser) -> None:
+#: ``add_arguments`` takes the words after ``bench`` (only the suite named gets its arguments).
+SUBCOMMAND_WORDS = True
+
+
+def add_arguments(parser, argv=None) -> None:
     sub = parser.add_subparsers(dest="suite", required=True, parser_class=type(parser))
-    add_module_subcommands(sub, SUITES, "bench")
+    add_module_subcommands(sub, SUITES, "bench", argv)
 
 
 def main(args) -> int:

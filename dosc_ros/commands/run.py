@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import secrets
 import signal
 import sys
 import tempfile
@@ -243,7 +242,10 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     # A host without the plant and without --run-id takes the one the plant's host
     # announces in its plant's status (the documented two-host commands give none).
     adopt = run_id is None and "plant" not in roles and not composed
-    run_id = run_id or ("" if adopt else secrets.token_hex(8))
+    if not run_id and not adopt:
+        import secrets
+        run_id = secrets.token_hex(8)
+    run_id = run_id or ""
     # The plant and the controller stream their records here; the recorder reads them
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the
     # output folder, whose disk was checked for them; the recorder spills its tables there.
@@ -493,6 +495,7 @@ def announced_run_id(context, executor, namespace: str, timeout: float,
     that waits for its suite, within ``timeout`` s; ``problem`` says why there is none
     (no such plant, or two of them)."""
     import json
+    import secrets
 
     from rclpy.node import Node
     from std_msgs.msg import String

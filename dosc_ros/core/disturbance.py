@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from .model_errors import ModelDomainError
+
 
 class SinusoidDisturbance:
     """``d_i(t) = sum of a_k sin(w_k t + phi_k)`` over the terms ``k`` of channel ``i``.
@@ -52,5 +54,8 @@ class SinusoidDisturbance:
 
     def __call__(self, t: float) -> list[float]:
         sin = math.sin
-        return [sum(a * sin(w * t + p) for a, w, p in channel) if channel else 0.0
-                for channel in self.terms]
+        try:
+            return [sum(a * sin(w * t + p) for a, w, p in channel) if channel else 0.0
+                    for channel in self.terms]
+        except ValueError as exc:       # sin(inf): a time or term out of math's domain
+            raise ModelDomainError(str(exc)) from exc

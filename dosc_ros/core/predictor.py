@@ -45,6 +45,7 @@ from .forecaster import ARForecaster
 from .harmonic import HarmonicForecaster, frequencies_by_channel
 from .lumped_observer import LumpedObserver
 from .parameters import ConfigError
+from .model_errors import ModelDomainError
 from .plant_registry import PlantReferenceError, nominal_plant
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
@@ -793,11 +794,9 @@ class PredictorController:
         except np.linalg.LinAlgError as exc:
             # The Rosenbrock step's matrix on a non-finite Jacobian (a diverging prediction).
             raise ArithmeticError(f"the prediction diverged ({exc})") from exc
-        except ValueError as exc:
+        except ModelDomainError as exc:
             # A nonlinear model on a diverging prediction: cos(inf) is a domain error where
             # exp overflows; both are the controller diverging (an ArithmeticError).
-            if str(exc) != "math domain error":
-                raise
             raise ArithmeticError(f"the prediction left the model's domain ({exc})") from exc
         rate = arrival_rate(self.delay, sigma)
         z, alpha, u_c = self._surfaces(P, m_p, sigma)
