@@ -19,6 +19,7 @@ from .components import (make_deadzone_from_params, make_delay_from_params,
 from .controller import PaperController, paper_gains_from_params
 from .pade import PadeController, pade_gains_from_params
 from .parameters import use_method_registry
+from .pid import PidController, pid_gains_from_params
 from .predictor import build_predictor
 
 
@@ -95,3 +96,14 @@ register(Method("pade", "a Padé-approximation design of the family the paper co
                 "(not [53] itself): first-order Padé state, adaptive neural DSC with RBF "
                 "networks and observers over n + 1 steps (docs/pade.md)", _pade_builder,
                 needs_positive_delay=True))
+
+
+def _pid_builder(params):
+    return PidController(pid_gains_from_params(params), make_reference_from_params(params),
+                         params["n"], params["dt"])
+
+
+register(Method("pid", "baseline: the discrete PID of ros2_control's control_toolbox on "
+                "y_d - y (gains, integral clamp and anti-windup, derivative on the filtered "
+                "error, optional feed-forward of dy_d/dt), no model of the delay or the "
+                "dead-zone (pid.* parameters)", _pid_builder))
