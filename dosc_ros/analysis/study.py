@@ -507,28 +507,29 @@ def _perturbation(text: str, spec) -> Perturbation:
     return Perturbation(target, distribution, (a, b), spec["mode"])
 
 
-def load_study(path) -> Study:
-    """Read and check a study file; every run's parameters are validated too.
+def read_document(path: Path, kind: str, fields: str) -> dict:
+    """The YAML mapping of a study or tuning file; ConfigError named ``kind`` if unreadable."""
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(kind, f"cannot read {path}: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, ValueError) as exc:
+        text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        raise ConfigError(kind, f"{path} is not valid YAML: {text}") from None
+    if not isinstance(document, dict):
+        raise ConfigError(kind, f"{path}: expected a mapping ({fields})")
+    return document
+
+
+def read_base(document: dict, path: Path) -> tuple[str, str, dict]:
+    """The base of a study or tuning file: ``base`` (an example or a params file relative to
+    the file), ``duration``, ``dt`` and ``set``, as ``(config path, label, parameters)``.
 
     Raises
     ------
     ConfigError
-        Naming the field of the study file (``grid.tau[2]``,
-        ``random.parameters.x0[0].std``) or the parameter that is wrong.
+        Naming the field (``base.example``, ``set.k``).
     """
-
-    path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError("study", f"cannot read {path}: {exc.strerror or exc}") from None
-    except (yaml.YAMLError, ValueError) as exc:
-        text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
-        raise ConfigError("study", f"{path} is not valid YAML: {text}") from None
-    if not isinstance(document, dict):
-        raise ConfigError("study", f"{path}: expected a mapping (name, base, methods, grid, "
-                                   "random, ...)")
-    _mapping(document, "", TOP_KEYS, required=("base", "methods"))
     base_spec = _mapping(document["base"], "base", ("example", "config"))
     if len(base_spec) != 1:
         raise ConfigError("base", "give exactly one of example (1 or 2) or config (a params "
@@ -545,16 +546,6 @@ def load_study(path) -> Study:
         if not config.is_file():
             raise ConfigError("base.config", f"cannot read {config}: no such file")
         label = str(base_spec["config"])
-    methods = document["methods"]
-    if not (isinstance(methods, list) and methods):
-        raise ConfigError("methods", f"must be a non-empty list of method names, got "
-                                     f"{methods!r}")
-    for j, method in enumerate(methods):
-        if method not in METHODS:
-            raise ConfigError(f"methods[{j}]", f"unknown method {method!r}; known: "
-                                               f"{sorted(METHODS)}")
-        if method in methods[:j]:
-            raise ConfigError(f"methods[{j}]", f"{method!r} is given twice")
     overrides = {}
     for key in ("duration", "dt"):
         if key in document:
@@ -570,6 +561,33 @@ def load_study(path) -> Study:
     except ConfigError as exc:
         prefix = "set." if exc.name in fixed else ""
         raise ConfigError(f"{prefix}{exc.name}", str(exc).split(": ", 1)[1]) from None
+    return str(config), label, base
+
+
+def load_study(path) -> Study:
+    """Read and check a study file; every run's parameters are validated too.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field of the study file (``grid.tau[2]``,
+        ``random.parameters.x0[0].std``) or the parameter that is wrong.
+    """
+
+    path = Path(path)
+    document = read_document(path, "study", "name, base, methods, grid, random, ...")
+    _mapping(document, "", TOP_KEYS, required=("base", "methods"))
+    methods = document["methods"]
+    if not (isinstance(methods, list) and methods):
+        raise ConfigError("methods", f"must be a non-empty list of method names, got "
+                                     f"{methods!r}")
+    for j, method in enumerate(methods):
+        if method not in METHODS:
+            raise ConfigError(f"methods[{j}]", f"unknown method {method!r}; known: "
+                                               f"{sorted(METHODS)}")
+        if method in methods[:j]:
+            raise ConfigError(f"methods[{j}]", f"{method!r} is given twice")
+    config, label, base = read_base(document, path)
     threshold = _number(document.get("threshold", 0.05), "threshold", positive=True)
     worst = _integer(document.get("worst", 3), "worst", 0)
     grid = document.get("grid") or {}
