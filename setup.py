@@ -13,6 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/studies', sorted(glob('config/studies/*.yaml'))),
+        ('share/' + package_name + '/config/tuning', sorted(glob('config/tuning/*.yaml'))),
     ],
     install_requires=[
         'numpy',
@@ -25,6 +26,7 @@ setup(
         'pyarrow',
         'jsonschema',
         'rosbags>=0.10',
+        'optuna>=5.0',
     ],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],

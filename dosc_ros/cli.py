@@ -34,6 +34,7 @@ SUBCOMMANDS = {
     "sweep": "dosc_ros.commands.sweep",
     "margin": "dosc_ros.commands.margin",
     "study": "dosc_ros.commands.study",
+    "tune": "dosc_ros.commands.tune",
     "bench": "dosc_ros.commands.bench",
     "echo": "dosc_ros.commands.echo",
     "param": "dosc_ros.commands.param",
