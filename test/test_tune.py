@@ -133,3 +133,17 @@ def test_tune_killed_mid_batch_resumes_counts_each_trial_once_and_reproduces_the
     assert (killed / "optimization_history.png").stat().st_size > 0
     assert (killed / "param_importances.png").stat().st_size > 0
     assert "| number | score |" in (killed / "tuning.md").read_text()
+
+
+def test_tau_option_replaces_every_scenario_delay_and_trials_the_budget():
+    spec = load_tuning(SMOKE, trials=3, tau=0.5)
+    assert spec.trials == 3
+    assert [(s["tau.offset"], s["tau.amplitude"]) for s in spec.scenarios] == [(0.5, 0.0)]
+    params = spec.trial_params({"pid.p": 2.0, "pid.i": 0.5, "pid.d": 0.25})[0]
+    assert (params["pid.p"], params["pid.i"], params["pid.d"]) == (2.0, 0.5, 0.25)
+
+
+def test_shipped_tuning_files_are_valid():
+    for path in sorted(SMOKE.parent.glob("*.yaml")):
+        spec = load_tuning(path, tau=0.5)
+        assert spec.parameters and spec.method in path.stem

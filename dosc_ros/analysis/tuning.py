@@ -265,8 +265,11 @@ def _scenario(j: int, spec, base: dict) -> tuple[dict, str]:
     return params, label
 
 
-def load_tuning(path, trials: int | None = None) -> TuningSpec:
+def load_tuning(path, trials: int | None = None, tau: float | None = None) -> TuningSpec:
     """Read and check a tuning file (the nominal draw of each scenario is validated too).
+
+    ``trials`` replaces the file's budget; ``tau`` the delay of every scenario (a
+    constant delay, as ``simulate --tau``), e.g. to run one file at several delays.
 
     Raises
     ------
@@ -286,6 +289,10 @@ def load_tuning(path, trials: int | None = None) -> TuningSpec:
     scenario_specs = document.get("scenarios") or [{}]
     if not isinstance(scenario_specs, list):
         raise ConfigError("scenarios", f"must be a list of mappings, got {scenario_specs!r}")
+    if tau is not None:
+        tau = _number(tau, "--tau")
+        scenario_specs = [{**{k: v for k, v in s.items() if k != "tau"}, "tau": tau}
+                          if isinstance(s, dict) else s for s in scenario_specs]
     scenarios, labels = zip(*(_scenario(j, s, base) for j, s in enumerate(scenario_specs)))
     table = document["parameters"]
     if not isinstance(table, dict) or not table:

@@ -32,6 +32,8 @@ def add_arguments(parser) -> None:
                              "resumes a search")
     parser.add_argument("--trials", type=int, default=None,
                         help="the budget of trials (default: the file's trials, else 60)")
+    parser.add_argument("--tau", type=float, default=None,
+                        help="a constant delay (s) replacing every scenario's")
     parser.add_argument("--jobs", type=int, default=None,
                         help="worker processes of the embedded Dask cluster (default: the "
                              "machine's cores; 1: in this process)")
@@ -51,7 +53,7 @@ def main(args) -> int:
     if args.trials is not None and args.trials < 1:
         raise CommandLineError(f"--trials: expected an integer >= 1, got {args.trials}")
     check_scheduler(args.scheduler)
-    spec = load_tuning(args.spec, trials=args.trials)
+    spec = load_tuning(args.spec, trials=args.trials, tau=args.tau)
     for line in spec.describe():
         print(line)
     if args.dry_run:
