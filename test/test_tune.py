@@ -147,3 +147,12 @@ def test_shipped_tuning_files_are_valid():
     for path in sorted(SMOKE.parent.glob("*.yaml")):
         spec = load_tuning(path, tau=0.5)
         assert spec.parameters and spec.method in path.stem
+
+
+@pytest.mark.slow
+def test_bench_tune_prints_its_figures(capsys):
+    assert cli_main(["bench", "tune", "--trials", "2", "--duration", "0.05",
+                     "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "tune on 1 Dask worker(s)" in out and "trials/s" in out
+    assert "the same trial values on every engine: True" in out

@@ -14,6 +14,7 @@ SUITES = {
     "predictor": "dosc_ros.benchmarks.predictor_bench",
     "soak": "dosc_ros.benchmarks.soak_bench",
     "study": "dosc_ros.benchmarks.study_bench",
+    "tune": "dosc_ros.benchmarks.tune_bench",
     "machine": "dosc_ros.benchmarks.machine",
 }
 
