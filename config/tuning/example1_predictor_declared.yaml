@@ -1,7 +1,7 @@
 # Best-tuned comparison: the admissible predictor with the declared basis (config/predictor_example1_declared.yaml) on Example 1, its
 # DSC gains, filter time constants, observer gain and RLS gain scaled by a factor each (one
 # decade either side, log scale). The delay: --tau T.
-# Run:  dosc-ros tune config/tuning/example1_predictor.yaml --tau 0.5 --trials 16 --out DIR
+# Run:  dosc-ros tune config/tuning/example1_predictor.yaml --tau 0.5 --trials 12 --out DIR
 name: example1-predictor-declared
 base: {config: ../predictor_example1_declared.yaml}
 method: predictor
@@ -11,6 +11,7 @@ parameters:
   predictor.eps: {low: 0.1, high: 10, log: true, mode: scale}
   predictor.observer_gain: {low: 0.1, high: 10, log: true, mode: scale}
   predictor.rls_gamma: {low: 0.1, high: 10, log: true, mode: scale}
-sampler: {name: tpe, seed: 1}
+sampler: {name: tpe, seed: 1, startup_trials: 4}
 trials: 60
 batch: 2
+start: nominal

@@ -14,3 +14,4 @@ parameters:
 sampler: {name: tpe, seed: 7}
 trials: 12
 batch: 2
+start: nominal

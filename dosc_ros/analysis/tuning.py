@@ -16,14 +16,21 @@ method, one or more scenarios, the search space, the objectives and the sampler:
       pid.antiwindup: {choices: [none, back_calculation]}
     objectives: [score]           # optional: score (default), rms_error, max_abs_v
     aggregate: mean               # over the scenarios: mean (default) or max
-    sampler: {name: tpe, seed: 1} # tpe or cmaes (Optuna's TPESampler / CmaEsSampler)
+    sampler: {name: tpe, seed: 1} # tpe or cmaes (Optuna's TPESampler / CmaEsSampler);
+                                  # startup_trials: TPE's random trials first (10)
     trials: 60                    # the budget (--trials overrides it)
     batch: 2                      # trials asked, run and told together (default 2)
+    start: nominal                # optional: trial 0 is the base's own values (scale 1)
 
 A parameter of the search space is a target of :mod:`dosc_ros.analysis.study`
 (``pid.p``, ``k[0]``, ``tau``...); ``mode: scale`` multiplies the base value
 (a whole array at once) by the drawn factor, ``set`` (the default) sets it;
 ``log: true`` draws on a log scale; ``integer: true`` draws integers.
+``start: nominal`` makes trial 0 the base configuration itself (every scale
+factor 1, every set parameter at its base value when that lies within its
+bounds; the others drawn), so the best found is never worse than the
+configuration the search starts from; ``start: {name: value, ...}`` gives
+trial 0's values instead.
 
 The score of one run (the ``score`` objective) is its ``rms_error_last10s``
 when it finished; a run that diverged at ``t_d`` scores
@@ -62,7 +69,7 @@ from .study import (_integer, _mapping, _number, describe_point, execute, format
                     parse_target, read_base, read_document, run_key)
 
 TOP_KEYS = ("name", "base", "method", "duration", "dt", "set", "threshold", "scenarios",
-            "parameters", "objectives", "aggregate", "sampler", "trials", "batch")
+            "parameters", "objectives", "aggregate", "sampler", "trials", "batch", "start")
 OBJECTIVES = ("score", "rms_error", "max_abs_v")
 AGGREGATES = ("mean", "max")
 SAMPLERS = ("tpe", "cmaes")
@@ -133,6 +140,8 @@ class TuningSpec:
     trials: int = 60
     batch: int = 2
     criterion: TrackingCriterion = field(default_factory=TrackingCriterion)
+    start: dict | None = None
+    startup_trials: int = 10
 
     def trial_params(self, values: dict) -> list[dict]:
         """Each scenario's validated parameters for the drawn ``values`` (name -> value).
@@ -156,18 +165,24 @@ class TuningSpec:
         seed = int(np.random.SeedSequence([self.seed, number]).generate_state(1)[0] >> 1)
         if self.sampler == "cmaes":
             return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True)
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True,
+                                          n_startup_trials=self.startup_trials)
 
     def describe(self) -> list[str]:
+        startup = f", {self.startup_trials} random trials first" if self.sampler == "tpe" else ""
         lines = [f"Tuning {self.name!r} ({self.source}): base {self.base_label}, method "
                  f"{self.method}; {self.base['duration']:g} s runs, dt "
                  f"{self.base['dt'] * 1e3:g} ms; {self.trials} trials in batches of "
-                 f"{self.batch}, sampler {self.sampler} (seed {self.seed}).",
+                 f"{self.batch}, sampler {self.sampler} (seed {self.seed}{startup}).",
                  f"Objective(s): {', '.join(self.objectives)} ({self.aggregate} over "
                  f"{len(self.scenarios)} scenario(s)); criterion: {self.criterion.describe()}.",
                  "Scenarios: " + "; ".join(self.scenario_labels) + ".",
                  "Search space:"]
         lines += [f"  {p.describe()}" for p in self.parameters]
+        if self.start is not None:
+            lines.append("Trial 0: " + (", ".join(f"{k} = {format_value(v)}"
+                                                  for k, v in self.start.items()) or
+                                        "all drawn") + ".")
         return lines
 
 
@@ -265,6 +280,33 @@ def _scenario(j: int, spec, base: dict) -> tuple[dict, str]:
     return params, label
 
 
+def _start(value, parameters: list, base: dict) -> dict | None:
+    """Trial 0's values: None, ``nominal`` (the base's) or a mapping name -> value."""
+    if value is None:
+        return None
+    if value == "nominal":
+        start = {}
+        for p in parameters:
+            nominal = 1.0 if p.mode == "scale" else p.target.current(base)
+            if p.choices is not None:
+                if nominal in p.choices:
+                    start[p.name] = nominal
+            elif isinstance(nominal, (int, float)) and p.low <= nominal <= p.high:
+                start[p.name] = nominal
+        return start
+    if not isinstance(value, dict):
+        raise ConfigError("start", f"must be nominal or a mapping name -> value, got {value!r}")
+    names = {p.name: p for p in parameters}
+    for name, item in value.items():
+        if name not in names:
+            raise ConfigError(f"start.{name}", f"is not a parameter of the search (known: "
+                                               f"{', '.join(names)})")
+        if not names[name].distribution()._contains(
+                names[name].distribution().to_internal_repr(item)):
+            raise ConfigError(f"start.{name}", f"{item!r} is outside its search space")
+    return dict(value)
+
+
 def load_tuning(path, trials: int | None = None, tau: float | None = None) -> TuningSpec:
     """Read and check a tuning file (the nominal draw of each scenario is validated too).
 
@@ -312,7 +354,9 @@ def load_tuning(path, trials: int | None = None, tau: float | None = None) -> Tu
     aggregate = document.get("aggregate", "mean")
     if aggregate not in AGGREGATES:
         raise ConfigError("aggregate", f"must be one of {AGGREGATES}, got {aggregate!r}")
-    sampler = _mapping(document.get("sampler", {}), "sampler", ("name", "seed"))
+    sampler = _mapping(document.get("sampler", {}), "sampler", ("name", "seed",
+                                                                "startup_trials"))
+    startup = _integer(sampler.get("startup_trials", 10), "sampler.startup_trials", 0)
     sampler_name = sampler.get("name", "tpe")
     if sampler_name not in SAMPLERS:
         raise ConfigError("sampler.name", f"must be one of {SAMPLERS}, got {sampler_name!r}")
@@ -326,11 +370,13 @@ def load_tuning(path, trials: int | None = None, tau: float | None = None) -> Tu
     name = document.get("name", path.stem)
     if not isinstance(name, str) or not name.strip():
         raise ConfigError("name", f"must be a non-empty string, got {name!r}")
+    start = _start(document.get("start"), parameters, scenarios[0])
     spec = TuningSpec(name=name, source=str(path), base_label=label, base=base, method=method,
                       scenarios=list(scenarios), scenario_labels=list(labels),
                       parameters=parameters, objectives=list(objectives), aggregate=aggregate,
                       sampler=sampler_name, seed=seed, trials=budget, batch=batch,
-                      criterion=TrackingCriterion(threshold))
+                      criterion=TrackingCriterion(threshold), start=start,
+                      startup_trials=startup)
     for j, params in enumerate(spec.scenarios):      # each scenario built once, now
         try:
             Loop(params)

@@ -47,6 +47,8 @@ def open_study(spec: TuningSpec, out_dir):
     study = optuna.create_study(storage=storage, study_name=STUDY_NAME, load_if_exists=True,
                                 directions=["minimize"] * len(spec.objectives),
                                 sampler=spec.make_sampler(0))
+    if spec.start is not None and not study.get_trials(deepcopy=False):
+        study.enqueue_trial(spec.start, skip_if_exists=True)
     return study
 
 
@@ -101,7 +103,8 @@ def run_search(spec: TuningSpec, study, engine, progress=None) -> dict:
         asked = list(pending)
         counts["reevaluated"] += len(pending)
         for _ in range(size - len(members)):
-            number = len(study.get_trials(deepcopy=False))
+            number = sum(1 for t in study.get_trials(deepcopy=False)
+                         if t.state != TrialState.WAITING)
             study.sampler = spec.make_sampler(number)
             trial = study.ask(fixed_distributions=distributions)
             trial.set_user_attr("batch", batch_index)
