@@ -168,7 +168,8 @@ def tuning_markdown(spec: TuningSpec, study, frame: pd.DataFrame, best, out_dir:
     key = spec.objectives[0]
     top = frame[frame["state"] == "COMPLETE"].sort_values([key, "number"]).head(TOP)
     columns = ["number", *spec.objectives, *[p.name for p in spec.parameters],
-               *[c for c in frame.columns if c.endswith("_verdict")]]
+               *[c for c in frame.columns if c.endswith(("_verdict", "_diverged_at",
+                                                          "_rms_error_last10s"))]]
     lines.append("| " + " | ".join(columns) + " |")
     lines.append("|" + "---|" * len(columns))
     for _, row in top.iterrows():
