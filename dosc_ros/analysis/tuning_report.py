@@ -115,7 +115,8 @@ def _plots(spec: TuningSpec, study, out_dir: Path) -> list[Path]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExperimentalWarning)
         ax = ovm.plot_optimization_history(study, target=target, target_name=name)
-        if min(t.values[0] for t in complete) > 0:
+        low, high = (f(t.values[0] for t in complete) for f in (min, max))
+        if low > 0 and high > 10 * low:
             ax.set_yscale("log")      # finished runs' rms and divergence scores together
         ax.set_title(f"{spec.name}: optimization history ({name}; divergence scores > "
                      f"{spec.base['divergence_bound']:g})", fontsize=9)
