@@ -120,6 +120,7 @@ def _plots(spec: TuningSpec, study, out_dir: Path) -> list[Path]:
             ax.set_yscale("log")      # finished runs' rms and divergence scores together
         ax.set_title(f"{spec.name}: optimization history ({name}; divergence scores > "
                      f"{spec.base['divergence_bound']:g})", fontsize=9)
+        ax.figure.tight_layout()
         written.append(save_png(ax.figure, out_dir / "optimization_history.png", dpi=110))
         if len(complete) >= 2 and len(spec.parameters) >= 2:
             try:
@@ -127,6 +128,7 @@ def _plots(spec: TuningSpec, study, out_dir: Path) -> list[Path]:
             except (RuntimeError, ValueError) as exc:   # e.g. every value the same
                 print(f"note: no parameter-importance plot: {exc}")
             else:
+                ax.figure.tight_layout()      # room for the parameter names
                 written.append(save_png(ax.figure, out_dir / "param_importances.png",
                                         dpi=110))
     return written
