@@ -42,6 +42,8 @@ def searches(out: Path) -> list[dict]:
         if report.is_file():
             result = json.loads(report.read_text())["margins"][0]
             margin = "none" if result["margin"] is None else f"{result['margin']:g} s"
+            if result.get("first_fail") is not None:
+                margin += f" ({result['first_fail']:g} s did not track)"
         found.append({"example": int(match.group(1)), "method": match.group(2),
                       "tau": float(match.group(3)), "trials": len(frame),
                       "own": outcome(own), "best": outcome(best),
