@@ -27,6 +27,7 @@ setup(
         'jsonschema',
         'rosbags>=0.10',
         'optuna>=5.0',
+        'cmaes',           # optuna's CmaEsSampler (tune's sampler: cmaes)
     ],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],

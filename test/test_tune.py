@@ -156,3 +156,17 @@ def test_bench_tune_prints_its_figures(capsys):
     out = capsys.readouterr().out
     assert "tune on 1 Dask worker(s)" in out and "trials/s" in out
     assert "the same trial values on every engine: True" in out
+
+
+def test_cmaes_sampler_searches_and_repeats_itself(tmp_path):
+    document = {**yaml.safe_load(SMOKE.read_text()), "sampler": {"name": "cmaes", "seed": 2},
+                "duration": 2.0, "trials": 4}
+    spec = tmp_path / "cmaes.yaml"
+    spec.write_text(yaml.safe_dump(document))
+    frames = []
+    for run in ("a", "b"):
+        assert cli_main(["tune", str(spec), "--jobs", "1", "--out", str(tmp_path / run)]) == 0
+        frames.append(pd.read_parquet(tmp_path / run / "trials.parquet")[COLUMNS])
+    assert list(frames[0]["state"]) == ["COMPLETE"] * 4
+    assert frames[0]["pid.p"].nunique() == 4
+    pd.testing.assert_frame_equal(frames[0], frames[1])
