@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/config/studies', sorted(glob('config/studies/*.yaml'))),
         ('share/' + package_name + '/config/models', sorted(glob('config/models/*.xml'))),
+        ('share/' + package_name + '/config/tuning', sorted(glob('config/tuning/*.yaml'))),
     ],
     install_requires=[
         'numpy',
@@ -27,6 +28,8 @@ setup(
         'jsonschema',
         'rosbags>=0.10',
         'mujoco>=3.1',
+        'optuna>=5.0',
+        'cmaes',           # optuna's CmaEsSampler (tune's sampler: cmaes)
     ],
     extras_require={
         'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],
