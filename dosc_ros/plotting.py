@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.recording import open_new_file
+from .safe_files import open_new_file
 
 
 def _pyplot():

@@ -79,6 +79,12 @@ def broken_parameter(draw):
     if spec.kind == "bool":
         return {name: draw(st.one_of(st.integers(), st.floats(), st.text(max_size=3),
                                      st.none()))}, name
+    if spec.kind == "string_array":
+        # Not a list, or a list with an entry that is not a string: refused, naming it.
+        return {name: draw(st.one_of(
+            st.text(max_size=4), finite, st.none(), st.booleans(),
+            st.lists(st.one_of(finite, st.none(), st.booleans()), min_size=1,
+                     max_size=3)))}, name
     # double_array
     length = _want_length(spec) or len(BASE[name]) or 1
     value = draw(st.lists(_valid_entry(spec), min_size=length, max_size=length))

@@ -26,7 +26,7 @@ import pandas as pd
 from scipy.stats import binomtest
 
 from ..core.config import write_params_file
-from ..core.recording import open_new_file
+from ..safe_files import open_new_file
 from ..plotting import save_png
 
 from .criterion import BEYOND_ESCAPE, DIVERGED, NOT_TRACKED, TRACKED, verdict_legend

@@ -33,7 +33,7 @@ import stat
 import sys
 from pathlib import Path
 
-from ..core.recording import open_new_file
+from ..safe_files import open_new_file
 from ..errors import CommandLineError
 
 #: Files a run (simulate or run) writes into its folder, besides the figures

@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 
 from .parameters import SCHEMA, ConfigError, defaults, node_parameters, validate
-from .recording import open_new_file
+from ..safe_files import open_new_file
 
 _SPEC_KIND = {spec.name: spec.kind for spec in SCHEMA}
 

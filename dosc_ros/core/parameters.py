@@ -528,7 +528,9 @@ def _array_family(name: str) -> str | None:
 def _sized_for_method(name: str, p: dict) -> bool:
     """Whether ``name``'s length is checked against n for the method of ``p`` (False only
     for another method's array at its default)."""
-    family, wanted = _array_family(name), _METHOD_ARRAYS.get(p.get("method"))
+    method = p.get("method")
+    family = _array_family(name)
+    wanted = _METHOD_ARRAYS.get(method) if isinstance(method, str) else None
     value = p.get(name)
     return family is None or wanted is None or family == wanted or \
         not isinstance(value, (list, tuple)) or list(value) != SPEC_BY_NAME[name].default

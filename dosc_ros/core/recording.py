@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
@@ -12,6 +11,8 @@ from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
+
+from ..safe_files import open_new_file  # noqa: F401 - also offered here
 
 #: Rows per chunk of a :class:`ChunkedRows` record: 4096 rows of 23 doubles are 754 KiB.
 CHUNK_ROWS = 4096
@@ -426,19 +427,6 @@ def temporary_path(path) -> Path:
     """Where a file is written before it is renamed into place: ``<name>.tmp``."""
     path = Path(path)
     return path.with_name(path.name + ".tmp")
-
-
-def open_new_file(path, binary: bool = False):
-    """Open ``path`` for writing as a new file of its own: a file or symlink already there
-    is removed (the link, never its target) and the file created with ``O_EXCL |
-    O_NOFOLLOW``, so a symlink planted at a temporary name cannot redirect the write."""
-    path = Path(path)
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(path)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
-    if binary:
-        return os.fdopen(fd, "wb")
-    return os.fdopen(fd, "w", newline="", encoding="utf-8")
 
 
 def write_atomically(path, write) -> Path:

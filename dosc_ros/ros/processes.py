@@ -23,7 +23,7 @@ from pathlib import Path
 import yaml
 
 from ..core.config import node_params
-from ..core.recording import open_new_file
+from ..safe_files import open_new_file
 
 from . import scheduling
 
