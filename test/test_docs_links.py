@@ -17,7 +17,8 @@ OUTSIDE = ["../" + "shared", "shared" + "/docs", "/" + "work/"]
 
 
 def documents():
-    return [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+    return [REPO / "README.md", *sorted((REPO / "docs").glob("*.md")),
+            *sorted((REPO / "docs" / "results").glob("*.md"))]
 
 
 def relative_links(path: Path):
