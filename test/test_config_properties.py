@@ -1,7 +1,7 @@
 """Property-based tests (hypothesis) over the configuration validator and the loader.
 
 - Any configuration that breaks a rule is refused with a ConfigError naming the parameter.
-  Rules per parameter are taken from the SCHEMA itself (kind, positive, minimum, choices,
+  Rules per parameter are taken from the specs themselves (kind, positive, minimum, choices,
   length), so parameters other developers add are covered too; the cross-parameter rules
   (b_l < 0, duration >= dt, the design conditions on h and g, the delay's sign and slope,
   equal reference lengths) have their own generators.
@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from dosc_ros.core.config import example_config_path, load_suite_params
-from dosc_ros.core.parameters import SCHEMA, SPEC_BY_NAME, ConfigError, validate
+from dosc_ros.core.parameters import SPEC_BY_NAME, ConfigError, all_specs, validate
 
 BASE = load_suite_params(example_config_path(1))          # valid, n = 3
 N = BASE["n"]
@@ -50,7 +50,7 @@ def _valid_entry(spec):
 @st.composite
 def broken_parameter(draw):
     """``(overrides, name the error must carry)`` breaking one parameter's own rule."""
-    spec = draw(st.sampled_from([s for s in SCHEMA if s.name != "n"]))
+    spec = draw(st.sampled_from([s for s in all_specs() if s.name != "n"]))
     name = spec.name
     if spec.kind == "double":
         options = [non_finite, not_a_number.filter(lambda v: not isinstance(v, (int, float))
@@ -79,6 +79,10 @@ def broken_parameter(draw):
     if spec.kind == "bool":
         return {name: draw(st.one_of(st.integers(), st.floats(), st.text(max_size=3),
                                      st.none()))}, name
+    if spec.kind == "string_array":
+        return {name: draw(st.one_of(st.text(max_size=4), finite, st.none(), st.booleans(),
+                                     st.lists(st.one_of(finite, st.none()), min_size=1,
+                                              max_size=3)))}, name
     # double_array
     length = _want_length(spec) or len(BASE[name]) or 1
     value = draw(st.lists(_valid_entry(spec), min_size=length, max_size=length))
@@ -233,7 +237,7 @@ def _load_text(tmp_path_factory, text):
 
 node_keys = st.sampled_from(["/**", "/**/plant", "/**/actuator", "/**/controller", "plant",
                              "controller", "/ns/controller", "other", "*"])
-param_names = st.one_of(st.sampled_from([s.name for s in SCHEMA]), st.text(max_size=8))
+param_names = st.one_of(st.sampled_from([s.name for s in all_specs()]), st.text(max_size=8))
 
 
 def _nest(flat):
@@ -297,7 +301,7 @@ def test_a_file_that_is_not_utf8_gives_a_config_error(tmp_path):
 
 
 @PROFILE
-@given(st.sampled_from([s.name for s in SCHEMA]), anything)
+@given(st.sampled_from([s.name for s in all_specs()]), anything)
 def test_any_value_for_any_parameter_gives_a_config_error_or_is_valid(name, value):
     try:
         validate({**BASE, name: value})

@@ -15,10 +15,8 @@ from pathlib import Path
 
 import yaml
 
-from .parameters import SCHEMA, ConfigError, defaults, node_parameters, validate
+from .parameters import SPEC_BY_NAME, ConfigError, defaults, node_parameters, validate
 from .recording import open_new_file
-
-_SPEC_KIND = {spec.name: spec.kind for spec in SCHEMA}
 
 NODES = ("plant", "actuator", "controller")
 #: rclpy's own node parameters and their defaults: every ``ros2 param dump`` holds them.
@@ -146,7 +144,8 @@ def load_suite_params(path=None, overrides: dict | None = None) -> dict:
     """All parameters of the suite as one validated flat dict.
 
     Defaults, then the file's blocks (``/**`` first, then each node's), then
-    ``overrides``. Names a node does not declare are refused.
+    ``overrides``. Names a node does not declare are refused; a controller block may hold
+    the parameters of any method (``--method`` switches methods on the same file).
     """
     params = defaults()
     if path is not None:
@@ -165,8 +164,10 @@ def load_suite_params(path=None, overrides: dict | None = None) -> dict:
 
 
 def node_params(params: dict, node: str) -> dict:
-    """The subset of ``params`` that ``node`` declares."""
-    return {s.name: params[s.name] for s in node_parameters(node) if s.name in params}
+    """The subset of ``params`` that ``node`` declares (a controller: the common
+    parameters and those of the method ``params`` names)."""
+    specs = node_parameters(node, params.get("method", SPEC_BY_NAME["method"].default))
+    return {s.name: params[s.name] for s in specs if s.name in params}
 
 
 #: Parameters each host may set for itself (where a node streams its record, how the
@@ -185,7 +186,7 @@ def agreeing_params(params: dict, node: str) -> dict:
     for name, value in node_params(params, node).items():
         if name in HOST_LOCAL_PARAMETERS:
             continue
-        kind = _SPEC_KIND[name]
+        kind = SPEC_BY_NAME[name].kind
         if kind == "double_array":
             value = [float(v) for v in value]
         elif kind == "double":

@@ -17,6 +17,7 @@ from operator import mul
 import numpy as np
 
 from .delay import DelayLine
+from .parameters import MAX_RBF_CENTRES, MethodParameters, ParamSpec
 from .rbf import RBFBasis
 
 #: [reading] Where sigma sits in the weight law: ``outside`` is
@@ -591,3 +592,88 @@ def paper_gains_from_params(params: dict, **options) -> PaperGains:
         m=params["deadzone.m"], rbf_centres=tuple(params["rbf.centres"]),
         rbf_width=params["rbf.width"], sigma_placement=params["sigma_placement"],
         omega_init=params["omega_init"], **options)
+
+
+# --- the parameters of the paper's family (paper, no-compensation, no-observer) ----------
+_C = ("controller",)
+
+
+def _gain(name, default, what, length="n"):
+    return ParamSpec(name, "double_array", default, what, _C, positive=True, length=length,
+                     live=True)
+
+
+def _rule_design(p):
+    """The paper's conditions on the auxiliary gains h and g."""
+    if "h" not in p or "g" not in p:
+        return None
+    h, g = list(p["h"]), list(p["g"])
+    n = len(h)
+    if len(g) != n - 1 or n < 2:
+        return None
+    for i in range(n):
+        if i == 0:
+            bound = abs(1 - g[0]) / 2
+            text = "|1 - g_1|/2"
+        elif i == n - 1:
+            bound = abs(1 - g[n - 2]) / 2
+            text = f"|1 - g_{n - 1}|/2"
+        else:
+            bound = (abs(1 - g[i]) + abs(1 - g[i - 1])) / 2
+            text = f"(|1 - g_{i + 1}| + |1 - g_{i}|)/2"
+        if not h[i] > bound:
+            return "h", (f"design condition h_{i + 1} > {text} = {bound:g} fails "
+                         f"(h_{i + 1} = {h[i]:g})")
+    return None
+
+
+#: The paper's gains (docs/algorithm.md), read by the three methods of its family.
+PAPER_GROUP = MethodParameters("paper", "the paper's gains (methods paper, "
+                                    "no-compensation, no-observer)", (
+    _gain("k", [20.0, 30.0, 40.0], "surface gains k_i > 0"),
+    _gain("h", [2.0, 4.0, 3.0], "auxiliary-system gains h_i > 0"),
+    ParamSpec("g", "double_array", [1.0, 1.0], "auxiliary-system couplings g_1..g_{n-1}", _C,
+              length="n-1", live=True),
+    _gain("Lambda", [0.01, 0.02, 0.01], "weight-adaptation gains Lambda_i > 0 (times I)"),
+    _gain("sigma", [5.0, 8.0, 15.0], "sigma-modification leak sigma_i > 0"),
+    _gain("p", [8.0, 10.0, 15.0], "observer gains p_i > 0"),
+    _gain("l", [20.0, 20.0, 50.0], "observer gains l_i > 0"),
+    _gain("eps", [0.015, 0.01], "DSC filter time constants eps_2..eps_n > 0", length="n-1"),
+), rules=(_rule_design,))
+
+#: The smallest RBF width: the Gaussians use 1 / width**2, which must be a finite number.
+MIN_RBF_WIDTH = 1e-150
+
+
+def _rule_rbf(p):
+    if "rbf.centres" in p and len(list(p["rbf.centres"])) == 0:
+        return "rbf.centres", "must have at least one centre, got []"
+    width = p.get("rbf.width")
+    if width is not None and 0 < width < MIN_RBF_WIDTH:
+        return "rbf.width", (f"must be >= {MIN_RBF_WIDTH:g} (1 / width**2 must be a finite "
+                             f"number), got {width!r}")
+    return None
+
+
+def _rule_rbf_centres_bound(p):
+    centres = p.get("rbf.centres")
+    if centres is not None and len(list(centres)) > MAX_RBF_CENTRES:
+        return "rbf.centres", (f"{len(list(centres))} centres (n x centres Gaussians four "
+                               f"times a sample), more than the limit of {MAX_RBF_CENTRES:.0e}")
+    return None
+
+
+#: The RBF networks and the paper's two readings, shared by the paper's family and pade.
+RBF_GROUP = MethodParameters("rbf", "RBF networks and readings of the paper (methods "
+                                  "paper, no-compensation, no-observer, pade)", (
+    ParamSpec("W0", "double", 0.1, "initial value of every RBF weight", _C),
+    ParamSpec("rbf.centres", "double_array", [float(c) for c in range(-5, 6)],
+              "RBF centres c_j (node j at c_j (1,...,1))", _C),
+    ParamSpec("rbf.width", "double", 1.0, "RBF width eta > 0", _C, positive=True),
+    ParamSpec("sigma_placement", "string", "outside",
+              "[reading] weight law: outside = Lambda z Phi - sigma W; "
+              "inside = Lambda (z Phi - sigma W)", _C, choices=("outside", "inside")),
+    ParamSpec("omega_init", "string", "zero",
+              "[reading] DSC filter initial value: zero (the paper's simulation) or "
+              "alpha (omega_i(0) = alpha_{i-1}(0), eq. 11)", _C, choices=("zero", "alpha")),
+), rules=(_rule_rbf, _rule_rbf_centres_bound))

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controller import OMEGA_INITS, SIGMA_PLACEMENTS, ControlOutput, sub_step_count
+from .parameters import MethodParameters, ParamSpec
 from .rbf import RBFBasis
 
 #: The parameters of the method, ``pade.<name>``, and what each is in the design.
@@ -435,3 +436,38 @@ class PadeController:
         self.advance(dt)
         return out
 
+
+# --- the Padé comparator (docs/pade.md; dosc_ros/core/pade.py): the gains the paper
+# prints for [53] in Example 1, mapped onto this design; k_last, beta_last it does not print.
+_C = ("controller",)
+PADE_GROUP = MethodParameters("pade", "the Padé comparator (method pade)", (
+    ParamSpec("pade.k", "double_array", [20.0, 30.0, 40.0],
+              "pade: surface gains k_1..k_n > 0 (the paper's k_i for [53])", _C, positive=True,
+              length="n", live=True),
+    ParamSpec("pade.k_last", "double", 40.0,
+              "pade: gain k_{n+1} > 0 of the extra (Padé-state) step; not printed by the paper "
+              "(default: k_n)", _C, positive=True, live=True),
+    ParamSpec("pade.Lambda", "double_array", [0.01, 0.02, 0.01],
+              "pade: RBF weight-adaptation gains lambda_i > 0", _C, positive=True, length="n",
+              live=True),
+    ParamSpec("pade.sigma", "double_array", [5.0, 8.0, 15.0],
+              "pade: sigma-modification leaks sigma_i > 0", _C, positive=True, length="n",
+              live=True),
+    ParamSpec("pade.c", "double_array", [8.0, 10.0, 15.0],
+              "pade: disturbance-observer gains c_i > 0 (the paper's c_i for [53])", _C,
+              positive=True, length="n", live=True),
+    ParamSpec("pade.l", "double_array", [20.0, 20.0, 50.0],
+              "pade: disturbance-observer gains l_i > 0", _C, positive=True, length="n",
+              live=True),
+    ParamSpec("pade.beta", "double_array", [0.015, 0.01],
+              "pade: DSC filter time constants eps_2..eps_n > 0 (the paper's beta_1, beta_2)",
+              _C, positive=True, length="n-1", live=True),
+    ParamSpec("pade.form", "string", "direct",
+              "pade: how step n takes the Padé state: direct (the family's construction: "
+              "alpha_n asked of x_{n+1}, all of -m v left to a Young inequality) or half "
+              "(x_n' = f_n + x_{n+1}/2 - (tau/4) x_{n+1}': alpha_n asked of x_{n+1}/2)", _C,
+              choices=("direct", "half")),
+    ParamSpec("pade.beta_last", "double", 0.01,
+              "pade: time constant eps_{n+1} > 0 of the filter of alpha_n; not printed by the "
+              "paper (default: beta_{n-1})", _C, positive=True, live=True),
+))

@@ -5,6 +5,16 @@ The same names are used in the YAML files under ``config/`` (ROS 2
 which declare them with descriptors built from this schema and validate
 every change with :func:`validate`. Nested YAML keys become dotted names
 (``deadzone: {m: 1}`` is ``deadzone.m``), as ROS 2 does.
+
+:data:`SCHEMA` holds what every run shares (order, sampling, delay, dead-zone, reference,
+plant, node and run parameters). Each controller method owns its parameters: its module
+defines a :class:`MethodParameters` group (specs and rules, next to the code that reads
+them) and the method registry (:mod:`.methods`, above this module) hands the groups over
+with :func:`register_method_parameters`. A controller node declares the common
+parameters and its method's groups only (:func:`node_parameters`); :func:`validate`
+checks every registered group, so a params file may keep another method's parameters
+(``--method`` switches methods on the same file): they are checked by their own method's
+specs and rules and not read.
 """
 
 from __future__ import annotations
@@ -68,9 +78,70 @@ _AC = ("actuator", "controller")
 _C = ("controller",)
 
 
-def _gain(name, default, what, length="n"):
-    return ParamSpec(name, "double_array", default, what, _C, positive=True, length=length,
-                     live=True)
+@dataclass(frozen=True)
+class MethodParameters:
+    """The parameters one or more methods own: their specs and cross-parameter rules.
+
+    Attributes
+    ----------
+    group : str
+        A short name (``paper``, ``rbf``, ``predictor``, ``pade``, ``pid``).
+    title : str
+        What the group is, for the docs' table heading.
+    specs : tuple of ParamSpec
+    rules : tuple of callables
+        ``rule(params) -> (name, message) or None``, as :data:`RULES`; each sees the whole
+        (partial) parameter dict and checks only what it finds.
+    """
+
+    group: str
+    title: str
+    specs: tuple
+    rules: tuple = ()
+
+
+#: The registered groups (group name -> MethodParameters), filled by the method registry.
+_GROUPS: dict = {}
+
+
+def register_method_parameters(group: MethodParameters) -> None:
+    """Add a method's parameter group to the specs :func:`validate` knows (idempotent).
+
+    Raises
+    ------
+    ValueError
+        A spec whose name is taken by the common schema or by another group.
+    """
+    if _GROUPS.get(group.group) is group:
+        return
+    for spec in group.specs:
+        owner = SPEC_BY_NAME.get(spec.name)
+        if owner is not None and owner is not spec:
+            raise ValueError(f"parameter group {group.group!r}: {spec.name} is already a "
+                             "parameter of another group or of the common schema")
+    _GROUPS[group.group] = group
+    SPEC_BY_NAME.update({spec.name: spec for spec in group.specs})
+
+
+def method_groups(method: str | None) -> tuple | None:
+    """The names of the parameter groups ``method`` reads, or None for an unknown method."""
+    entry = _METHODS.get(method) if isinstance(method, str) else None
+    if entry is None:
+        return None
+    return tuple(group.group for group in entry.parameters)
+
+
+def group_of(name: str) -> str | None:
+    """The group that owns parameter ``name`` (None: the common schema or unknown)."""
+    for group in _GROUPS.values():
+        if any(spec.name == name for spec in group.specs):
+            return group.group
+    return None
+
+
+def parameter_groups() -> tuple:
+    """The registered :class:`MethodParameters`, in registration order."""
+    return tuple(_GROUPS.values())
 
 
 #: The controller methods the schema accepts (name -> method). The registry above the
@@ -80,7 +151,8 @@ _METHODS: dict = {}
 
 
 def use_method_registry(registry: dict) -> None:
-    """Check ``method`` against ``registry`` (name -> an object with ``needs_positive_delay``)."""
+    """Check ``method`` against ``registry`` (name -> an object with ``needs_positive_delay``
+    and ``parameters``, its tuple of :class:`MethodParameters`)."""
     global _METHODS
     _METHODS = registry
 
@@ -198,25 +270,6 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("disturbance.channels", "double_array", [1.0, 2.0, 3.0, 3.0],
               "disturbance terms: the channel i (1..n) of d_i each term adds to", ("plant",)),
     ParamSpec("method", "string", "paper", "controller method", _C),
-    _gain("k", [20.0, 30.0, 40.0], "surface gains k_i > 0"),
-    _gain("h", [2.0, 4.0, 3.0], "auxiliary-system gains h_i > 0"),
-    ParamSpec("g", "double_array", [1.0, 1.0], "auxiliary-system couplings g_1..g_{n-1}", _C,
-              length="n-1", live=True),
-    _gain("Lambda", [0.01, 0.02, 0.01], "weight-adaptation gains Lambda_i > 0 (times I)"),
-    _gain("sigma", [5.0, 8.0, 15.0], "sigma-modification leak sigma_i > 0"),
-    _gain("p", [8.0, 10.0, 15.0], "observer gains p_i > 0"),
-    _gain("l", [20.0, 20.0, 50.0], "observer gains l_i > 0"),
-    _gain("eps", [0.015, 0.01], "DSC filter time constants eps_2..eps_n > 0", length="n-1"),
-    ParamSpec("W0", "double", 0.1, "initial value of every RBF weight", _C),
-    ParamSpec("rbf.centres", "double_array", [float(c) for c in range(-5, 6)],
-              "RBF centres c_j (node j at c_j (1,...,1))", _C),
-    ParamSpec("rbf.width", "double", 1.0, "RBF width eta > 0", _C, positive=True),
-    ParamSpec("sigma_placement", "string", "outside",
-              "[reading] weight law: outside = Lambda z Phi - sigma W; "
-              "inside = Lambda (z Phi - sigma W)", _C, choices=("outside", "inside")),
-    ParamSpec("omega_init", "string", "zero",
-              "[reading] DSC filter initial value: zero (the paper's simulation) or "
-              "alpha (omega_i(0) = alpha_{i-1}(0), eq. 11)", _C, choices=("zero", "alpha")),
     # -- node-only parameters (the ROS node suite; the offline simulator ignores them) --
     ParamSpec("mode", "string", "lockstep",
               "lockstep: the plant advances a sample only when its torque has come; "
@@ -267,135 +320,6 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "digits); loop and record messages carry it and a node takes only its own run's; "
               "empty: no run identity (a standalone node takes any message)", _ALL),
     *_PLANT_INTERFACE,
-    # --- the predictor method (docs/predictor.md; dosc_ros/core/predictor.py) ---
-    ParamSpec("predictor.k", "double_array", [3.0, 3.0, 3.0],
-              "predictor: DSC surface gains k_i > 0", _C, positive=True, length="n", live=True),
-    ParamSpec("predictor.eps", "double_array", [0.02, 0.02],
-              "predictor: DSC filter time constants eps_2..eps_n > 0 (s, arrival time)", _C,
-              positive=True, length="n-1", live=True),
-    ParamSpec("predictor.b", "double", 1.0,
-              "predictor: the plant's input gain b (known to the controller), nonzero", _C,
-              live=True),
-    ParamSpec("predictor.observer_gain", "double", 20.0,
-              "predictor: gain l of the lumped-term observer and regressor filter (1/s)", _C,
-              positive=True, live=True),
-    ParamSpec("predictor.observer_startup_gain", "double", 0.0,
-              "predictor: gain of the lumped-term observer over its first "
-              "observer_startup_time seconds (1/s), then observer_gain; 0: observer_gain "
-              "throughout", _C, minimum=0.0),
-    ParamSpec("predictor.observer_startup_time", "double", 0.0,
-              "predictor: how long (s, from the first sample) the observer runs at "
-              "observer_startup_gain", _C, minimum=0.0),
-    ParamSpec("predictor.rls_gamma", "double", 1.0,
-              "predictor: least-squares adaptation gain gamma > 0", _C, positive=True,
-              live=True),
-    ParamSpec("predictor.rls_forgetting", "double", 0.2,
-              "predictor: least-squares forgetting factor beta >= 0 (1/s)", _C, minimum=0.0,
-              live=True),
-    ParamSpec("predictor.rls_initial_covariance", "double", 100.0,
-              "predictor: initial covariance Gamma_i(0) = g0 I, g0 > 0", _C, positive=True),
-    ParamSpec("predictor.max_step", "double", 0.005,
-              "predictor: largest RK4 step of the prediction (s), 0 < max_step <= 0.005", _C,
-              positive=True, live=True),
-    ParamSpec("predictor.identification", "bool", False,
-              "predictor: run the open-loop identification phase first (refused unless "
-              "predictor.plant_open_loop_stable)", _C),
-    ParamSpec("predictor.identification_time", "double", 6.0,
-              "predictor: length of the identification phase (s)", _C, minimum=0.0),
-    ParamSpec("predictor.identification_amplitude", "double", 2.0,
-              "predictor: identification input u_c = A sum_j sin(w_j t): A", _C, minimum=0.0),
-    ParamSpec("predictor.identification_frequencies", "double_array", [1.1, 2.3, 3.7],
-              "predictor: identification input frequencies w_j (rad/s)", _C),
-    ParamSpec("predictor.applied_input", "string", "measured",
-              "predictor: the torque that drives its lumped-term observer: measured (what the "
-              "plant reports it applied over the last sample, on plant/state) or committed "
-              "(its own record of what the actuator releases; a late or missed torque in real "
-              "time makes the two differ)", _C, choices=("measured", "committed")),
-    ParamSpec("predictor.plant_open_loop_stable", "bool", False,
-              "predictor: the configuration declares the plant stable with u = 0 (required "
-              "by the identification phase)", _C),
-    # The predictor's disturbance forecaster (dosc_ros/core/forecaster.py).
-    ParamSpec("predictor.disturbance_model", "string", "hold",
-              "predictor: the residual r = F_hat - f_hat(x) over the horizon: hold (constant) "
-              "or ar (forecast by an AR model where its back-test beats the hold) or harmonic "
-              "(a declared sum of sinusoids of known frequencies fitted online)", _C,
-              choices=("hold", "ar", "harmonic")),
-    ParamSpec("predictor.ar_order", "integer", 6, "predictor: AR order p >= 1 of the "
-              "forecaster", _C, minimum=1),
-    ParamSpec("predictor.ar_window", "double", 10.0,
-              "predictor: the forecaster's fitting window (s)", _C, positive=True),
-    ParamSpec("predictor.ar_sample_period", "double", 0.1,
-              "predictor: the forecaster's sampling period of r (s)", _C, positive=True),
-    ParamSpec("predictor.ar_refit_period", "double", 0.1,
-              "predictor: time between the forecaster's fits (s), >= ar_sample_period", _C,
-              positive=True),
-    ParamSpec("predictor.ar_ridge", "double", 1e-8,
-              "predictor: the forecaster's ridge weight (relative to the lagged samples' mean "
-              "square), >= 0", _C, minimum=0.0),
-    ParamSpec("predictor.ar_backtest_origins", "integer", 20,
-              "predictor: forecast origins over which the AR forecast's and the hold's squared "
-              "errors are compared (per channel) before the forecast is used", _C, minimum=1),
-    ParamSpec("predictor.ar_lag_correction", "bool", True,
-              "predictor: advance the forecast by the observer's lag 1/l", _C),
-    ParamSpec("predictor.regressor_mask", "double_array", [-1.0],
-              "predictor: a user-given basis for the least squares, n (n + 1) entries 0 or 1: "
-              "row i (constant, x_1..x_n) says which regressors F_i's model uses, within the "
-              "strict-feedback pattern; [-1] (the default): the whole pattern 1, x_1..x_i", _C),
-    ParamSpec("predictor.basis", "string", "generic",
-              "predictor: the least squares' regressors: generic (1, x_1..x_i, with "
-              "regressor_mask) or declared (the plant's own regressor functions 1, phi_i(x); "
-              "dosc_ros/core/plants.py)", _C, choices=("generic", "declared")),
-    ParamSpec("predictor.model_input_clamp", "bool", False,
-              "predictor: with basis: declared, evaluate the learned model at the state clipped "
-              "to the box of the states seen so far", _C),
-    ParamSpec("predictor.recovery_time", "double", 0.0,
-              "predictor: time constant T (s) of a recovery reference that starts at the "
-              "predicted output and rate and reaches y_d smoothly; 0: off", _C, minimum=0.0),
-    ParamSpec("predictor.prediction_integrator", "string", "rk4",
-              "predictor: integrator of a nonlinear model's prediction (the oracle's true f, "
-              "basis: declared): rk4 or rosenbrock (ROS2, L-stable, for a stiff model)", _C,
-              choices=("rk4", "rosenbrock")),
-    ParamSpec("predictor.recovery_torque_bound", "double", 0.0,
-              "predictor: U > 0 turns on the recovery mode (a cascade that aims the predicted "
-              "x_n at the level that stops the chain, its torque bounded by U) while the "
-              "prediction is outside recovery_region; 0: off", _C, minimum=0.0),
-    ParamSpec("predictor.recovery_region", "double", 1.0,
-              "predictor: r > 0: the recovery mode is active while |P_i - a_{i-1}| > r for "
-              "some i < n (its cascade's targets) and hands back to the DSC inside", _C,
-              positive=True),
-    ParamSpec("predictor.oracle_disturbance", "string", "estimate",
-              "predictor-true-f only: the disturbance over the horizon: estimate (the "
-              "observer's residual, held or forecast) or plant (the plant's own d(t): a "
-              "perfect prediction, a further oracle)", _C, choices=("estimate", "plant")),
-    # The harmonic forecaster (dosc_ros/core/harmonic.py): its declared frequencies as
-    # terms, as the plant's disturbance.* (defaults: Example 1's, the paper's).
-    ParamSpec("predictor.harmonic_frequencies", "double_array", [1.0, 0.5, 0.2, 0.1],
-              "predictor: disturbance_model harmonic: the declared frequencies w_k (rad/s, "
-              ">= 0; 0 a constant) of the residual's model, a cos w t + b sin w t each", _C),
-    ParamSpec("predictor.harmonic_channels", "double_array", [1.0, 2.0, 3.0, 3.0],
-              "predictor: disturbance_model harmonic: the channel i (1..n) of each declared "
-              "frequency; a channel with none is held", _C),
-    ParamSpec("predictor.harmonic_forgetting_time", "double", 10.0,
-              "predictor: time constant (s) of the harmonic fit's exponential forgetting", _C,
-              positive=True),
-    ParamSpec("predictor.harmonic_ridge", "double", 1e-9,
-              "predictor: the harmonic fit's ridge weight (relative to its Gram matrix's mean "
-              "diagonal), >= 0", _C, minimum=0.0),
-    ParamSpec("predictor.harmonic_gate", "double", 0.1,
-              "predictor: a residual sample off the harmonic fit by more than this (after "
-              "harmonic_warmup) is left out of the fit and counted; 0: no gate", _C,
-              minimum=0.0),
-    ParamSpec("predictor.harmonic_warmup", "double", 0.1,
-              "predictor: seconds from the first sample before the harmonic fit's gate "
-              "applies", _C, minimum=0.0),
-    ParamSpec("predictor.model_filter", "string", "euler",
-              "predictor: how the known model's f(x) (predictor-true-f) or phi(x) (basis: "
-              "declared) steps through the observer's filter: euler (its value at the step's "
-              "start) or trapezoid (the mean of the step's two ends, as the observer's estimate "
-              "moves)", _C, choices=("euler", "trapezoid")),
-    ParamSpec("predictor.ar_blend_time", "double", 0.0,
-              "predictor: seconds over which a channel blends between hold and forecast when "
-              "its back-test's verdict changes (0: switch at once)", _C, minimum=0.0),
     # --- a MuJoCo model as the plant (dosc_ros/mujoco_plant; docs/mujoco.md) ---
     ParamSpec("mujoco.model", "string", "",
               "the MJCF file of a MuJoCo plant (mujoco_plant_node, dosc_ros.mujoco_plant); a "
@@ -408,37 +332,6 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("mujoco.substeps", "integer", 1,
               "MuJoCo steps per sample (the model's timestep is set to dt / substeps)",
               ("plant",), minimum=1),
-    # --- the Padé comparator (docs/pade.md; dosc_ros/core/pade.py): the gains the paper
-    # prints for [53] in Example 1, mapped onto this design; k_last, beta_last it does not print.
-    ParamSpec("pade.k", "double_array", [20.0, 30.0, 40.0],
-              "pade: surface gains k_1..k_n > 0 (the paper's k_i for [53])", _C, positive=True,
-              length="n", live=True),
-    ParamSpec("pade.k_last", "double", 40.0,
-              "pade: gain k_{n+1} > 0 of the extra (Padé-state) step; not printed by the paper "
-              "(default: k_n)", _C, positive=True, live=True),
-    ParamSpec("pade.Lambda", "double_array", [0.01, 0.02, 0.01],
-              "pade: RBF weight-adaptation gains lambda_i > 0", _C, positive=True, length="n",
-              live=True),
-    ParamSpec("pade.sigma", "double_array", [5.0, 8.0, 15.0],
-              "pade: sigma-modification leaks sigma_i > 0", _C, positive=True, length="n",
-              live=True),
-    ParamSpec("pade.c", "double_array", [8.0, 10.0, 15.0],
-              "pade: disturbance-observer gains c_i > 0 (the paper's c_i for [53])", _C,
-              positive=True, length="n", live=True),
-    ParamSpec("pade.l", "double_array", [20.0, 20.0, 50.0],
-              "pade: disturbance-observer gains l_i > 0", _C, positive=True, length="n",
-              live=True),
-    ParamSpec("pade.beta", "double_array", [0.015, 0.01],
-              "pade: DSC filter time constants eps_2..eps_n > 0 (the paper's beta_1, beta_2)",
-              _C, positive=True, length="n-1", live=True),
-    ParamSpec("pade.form", "string", "direct",
-              "pade: how step n takes the Padé state: direct (the family's construction: "
-              "alpha_n asked of x_{n+1}, all of -m v left to a Young inequality) or half "
-              "(x_n' = f_n + x_{n+1}/2 - (tau/4) x_{n+1}': alpha_n asked of x_{n+1}/2)", _C,
-              choices=("direct", "half")),
-    ParamSpec("pade.beta_last", "double", 0.01,
-              "pade: time constant eps_{n+1} > 0 of the filter of alpha_n; not printed by the "
-              "paper (default: beta_{n-1})", _C, positive=True, live=True),
     # --- a real-time run's quality (issue 22; dosc_ros/commands/run.py)
     ParamSpec("missed_tolerance", "double", 0.001,
               "real time: share of the samples (0..1) that may miss their torque (integrated "
@@ -446,18 +339,35 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "warns and its quality is degraded", ("plant",), minimum=0.0),
 )
 
+#: Every known spec by name: the common schema's, then each registered group's (kept up to
+#: date in place by :func:`register_method_parameters`).
 SPEC_BY_NAME = {spec.name: spec for spec in SCHEMA}
 
 
+def all_specs() -> tuple[ParamSpec, ...]:
+    """The common schema's specs, then every registered method group's."""
+    return SCHEMA + tuple(spec for group in _GROUPS.values() for spec in group.specs)
+
+
 def defaults() -> dict:
-    """Every parameter's default value."""
+    """Every parameter's default value (the common ones and every method's)."""
     return {s.name: (list(s.default) if isinstance(s.default, list) else s.default)
-            for s in SCHEMA}
+            for s in all_specs()}
 
 
-def node_parameters(node: str) -> tuple[ParamSpec, ...]:
-    """The specs a node declares."""
-    return tuple(s for s in SCHEMA if node in s.nodes)
+def node_parameters(node: str, method: str | None = None) -> tuple[ParamSpec, ...]:
+    """The specs a node declares.
+
+    With ``method``, the common specs of ``node`` and those of the method's groups (what a
+    controller running ``method`` declares; an unknown method: the common ones only);
+    without, the common specs and every group's (everything a node of that role may take).
+    """
+    if method is None:
+        specs = all_specs()
+    else:
+        wanted = method_groups(method) or ()
+        specs = SCHEMA + tuple(spec for name in wanted for spec in _GROUPS[name].specs)
+    return tuple(s for s in specs if node in s.nodes)
 
 
 def _finite(name, value):
@@ -509,29 +419,23 @@ def _check_one(spec: ParamSpec, value, n: int | None):
         raise AssertionError(spec.kind)
 
 
-#: Which family of n-sized arrays each method reads (the paper's k, h, g, Lambda, sigma, p,
-#: l, eps; ``predictor.*``; ``pade.*``). Another method's array left at its (n = 3) default
-#: is not read, so it need not fit n: a user of order n != 3 gives the arrays of the method
-#: they run. Every array given is checked; a method not listed has every array checked.
-_METHOD_ARRAYS = {"paper": "paper", "no-compensation": "paper", "no-observer": "paper",
-                  "predictor": "predictor", "predictor-true-f": "predictor", "pade": "pade"}
-_PAPER_ARRAYS = ("k", "h", "g", "Lambda", "sigma", "p", "l", "eps")
-
-
-def _array_family(name: str) -> str | None:
-    if name in _PAPER_ARRAYS:
-        return "paper"
-    prefix = name.split(".", 1)[0]
-    return prefix if prefix in ("predictor", "pade") and "." in name else None
-
-
 def _sized_for_method(name: str, p: dict) -> bool:
-    """Whether ``name``'s length is checked against n for the method of ``p`` (False only
-    for another method's array at its default)."""
-    family, wanted = _array_family(name), _METHOD_ARRAYS.get(p.get("method"))
+    """Whether ``name``'s length is checked against n for the method of ``p``.
+
+    Another method's array left at its (n = 3) default is not read, so it need not fit n:
+    a user of order n != 3 gives the arrays of the method they run. Every array given is
+    checked; with no known method every array is checked.
+    """
+    group, wanted = group_of(name), method_groups(p.get("method"))
     value = p.get(name)
-    return family is None or wanted is None or family == wanted or \
+    return group is None or wanted is None or group in wanted or \
         not isinstance(value, (list, tuple)) or list(value) != SPEC_BY_NAME[name].default
+
+
+def reads_group(p: dict, group: str) -> bool:
+    """Whether the method of ``p`` reads ``group`` (True when no known method is named)."""
+    wanted = method_groups(p.get("method"))
+    return wanted is None or group in wanted
 
 
 #: Cross-parameter rules: (parameters involved, check(params) -> message or None).
@@ -546,29 +450,6 @@ def _rule_duration(p):
         return "duration", f"must be >= dt ({p['dt']}), got {p['duration']!r}"
     return None
 
-
-def _rule_design(p):
-    """The paper's conditions on the auxiliary gains h and g."""
-    if "h" not in p or "g" not in p:
-        return None
-    h, g = list(p["h"]), list(p["g"])
-    n = len(h)
-    if len(g) != n - 1 or n < 2:
-        return None
-    for i in range(n):
-        if i == 0:
-            bound = abs(1 - g[0]) / 2
-            text = "|1 - g_1|/2"
-        elif i == n - 1:
-            bound = abs(1 - g[n - 2]) / 2
-            text = f"|1 - g_{n - 1}|/2"
-        else:
-            bound = (abs(1 - g[i]) + abs(1 - g[i - 1])) / 2
-            text = f"(|1 - g_{i + 1}| + |1 - g_{i}|)/2"
-        if not h[i] > bound:
-            return "h", (f"design condition h_{i + 1} > {text} = {bound:g} fails "
-                         f"(h_{i + 1} = {h[i]:g})")
-    return None
 
 
 def _rule_tau(p):
@@ -612,45 +493,18 @@ def _rule_disturbance(p):
             list(p["disturbance.channels"]) == SPEC_BY_NAME["disturbance.channels"].default:
         return None    # the unread default terms (n = 3): they need not fit another n
     for j, channel in enumerate(p["disturbance.channels"]):
-        error = _channel_error(j, channel, n)
+        error = channel_error(j, channel, n)
         if error is not None:
             return "disturbance.channels", error
     return None
 
 
-def _channel_error(j: int, channel, n: int) -> str | None:
+def channel_error(j: int, channel, n: int) -> str | None:
     """Why term ``j``'s channel (a ROS 2 double) is not an integer in ``1..n``, or None."""
     if channel == int(channel) and 1 <= channel <= n:
         return None
     return f"entry {j} must be an integer in 1..n = {n}, got {channel!r}"
 
-
-def _rule_harmonic(p):
-    """The harmonic forecaster's terms: equal lengths, channels 1..n, frequencies >= 0,
-    none repeated within a channel (two equal columns: the fit could not tell them apart)."""
-    names = ("predictor.harmonic_frequencies", "predictor.harmonic_channels")
-    if not all(name in p for name in names):
-        return None
-    frequencies, channels = list(p[names[0]]), list(p[names[1]])
-    if len(channels) != len(frequencies):
-        return names[1], (f"must have as many entries as predictor.harmonic_frequencies "
-                          f"({len(frequencies)}), got {len(channels)}")
-    n = p.get("n", 3)
-    unread = _array_family(names[1]) != _METHOD_ARRAYS.get(p.get("method"), "predictor") or \
-        p.get("predictor.disturbance_model", "harmonic") != "harmonic"
-    if unread and channels == SPEC_BY_NAME[names[1]].default:
-        n = math.inf   # the unread default terms (n = 3): they need not fit another n
-    seen = set()
-    for j, (w, channel) in enumerate(zip(frequencies, channels)):
-        if not (math.isfinite(w) and w >= 0):
-            return names[0], f"entry {j} must be finite and >= 0 (rad/s), got {w!r}"
-        error = _channel_error(j, channel, n)
-        if error is not None:
-            return names[1], error
-        if (w, channel) in seen:
-            return names[0], (f"entry {j} repeats frequency {w!r} in channel {int(channel)}")
-        seen.add((w, channel))
-    return None
 
 
 def _rule_choices(p):
@@ -659,7 +513,7 @@ def _rule_choices(p):
     return _rule_plant_order(p)
 
 
-def _plant_of(p):
+def plant_of(p):
     """The nominal plant ``p["plant"]`` names (cached), or None when unset or unresolved."""
     if "plant" not in p:
         return None
@@ -685,7 +539,7 @@ def _rule_plant_order(p):
 
 def _rule_plant_coefficients(p):
     """The coefficients' number and range the plant declares (empty: its nominal ones)."""
-    values, plant = p.get("plant_coefficients"), _plant_of(p)
+    values, plant = p.get("plant_coefficients"), plant_of(p)
     if not values or plant is None:
         return None
     try:
@@ -695,87 +549,11 @@ def _rule_plant_coefficients(p):
     return None
 
 
-def _rule_predictor(p):
-    """The predictor's step bound, input gain, Euler-step and identification rules."""
-    step = p.get("predictor.max_step")
-    if step is not None and step > 0.005:
-        return "predictor.max_step", (f"must be <= 0.005 s (a coarser prediction step "
-                                      f"destabilised the loop), got {step!r}")
-    if p.get("predictor.b", 1.0) == 0:
-        return "predictor.b", "must be nonzero, got 0"
-    dt = p.get("dt")
-    for name in ("predictor.observer_gain", "predictor.observer_startup_gain"):
-        gain = p.get(name)
-        if gain is not None and dt is not None and gain * dt >= 1:
-            return name, (f"l * dt = {gain * dt:g} must be < 1 (forward Euler of the observer "
-                          "over one sample)")
-    startup = p.get("predictor.observer_startup_gain")
-    if startup and not p.get("predictor.observer_startup_time"):
-        return "predictor.observer_startup_time", (
-            f"must be > 0 with observer_startup_gain = {startup:g} (it would never be used)")
-    gamma, g0 = p.get("predictor.rls_gamma"), p.get("predictor.rls_initial_covariance")
-    beta = p.get("predictor.rls_forgetting", 0.0)
-    learns = p.get("method") == "predictor"     # the oracle has no least squares
-    if learns and None not in (gamma, g0, dt) and dt * gamma * g0 >= 1 + dt * beta:
-        # Gamma+ = (1 + dt beta) Gamma - dt gamma (Gamma phi)(Gamma phi)^T stays positive
-        # definite only while dt gamma phi^T Gamma phi < 1 + dt beta; at the first sample
-        # phi^T Gamma phi >= g0 in a row with the constant regressor: this much is needed.
-        return "predictor.rls_initial_covariance", (
-            f"dt * rls_gamma * rls_initial_covariance = {dt * gamma * g0:g} must be < 1 + dt * "
-            f"rls_forgetting = {1 + dt * beta:g} (forward Euler of the least squares' "
-            f"covariance over one sample; at dt = {dt:g} s take rls_initial_covariance < "
-            f"{(1 + dt * beta) / (dt * gamma):g})")
-    mask, n = p.get("predictor.regressor_mask"), p.get("n")
-    if mask is not None and n is not None and list(mask) != [-1.0]:
-        values = list(mask)
-        if len(values) != n * (n + 1) or any(v not in (0.0, 1.0) for v in values):
-            return "predictor.regressor_mask", (f"must be n (n + 1) = {n * (n + 1)} entries "
-                                                f"0 or 1, got {values!r}")
-        for j, value in enumerate(values):
-            row, column = divmod(j, n + 1)
-            if value and column > row + 1:
-                return "predictor.regressor_mask", (
-                    f"entry {j} (row {row + 1}, x_{column}) must be 0: F_{row + 1}'s model may "
-                    f"use only the constant and x_1..x_{row + 1} (strict feedback)")
-    if p.get("predictor.basis") == "declared":
-        if mask is not None and list(mask) != [-1.0]:
-            return "predictor.regressor_mask", ("applies to the generic basis only "
-                                                "(predictor.basis: declared takes the plant's "
-                                                "own regressors); set it to [-1]")
-        if _plant_of(p) is not None and _plant_of(p).basis is None:
-            return "predictor.basis", (f"declared: plant {p['plant']!r} declares no regressor "
-                                       "functions")
-    if p.get("predictor.disturbance_model") == "ar" and all(
-            name in p for name in ("predictor.ar_order", "predictor.ar_window",
-                                   "predictor.ar_sample_period", "predictor.ar_refit_period")):
-        period = p["predictor.ar_sample_period"]
-        if p["predictor.ar_refit_period"] < period * (1 - 1e-9):
-            return "predictor.ar_refit_period", (f"must be >= predictor.ar_sample_period "
-                                                 f"({period}), got "
-                                                 f"{p['predictor.ar_refit_period']!r}")
-        forecasts = p.get("method") in ("predictor", "predictor-true-f")
-        if forecasts and dt is not None and (round(period / dt) < 1 or abs(
-                period / dt - round(period / dt)) > 1e-6 * period / dt):
-            return "predictor.ar_sample_period", (
-                f"must be a whole number of samples of dt = {dt:g} s (the AR model assumes "
-                f"equally spaced samples), got {period!r}")
-        if round(p["predictor.ar_window"] / period) < p["predictor.ar_order"] + 2:
-            return "predictor.ar_window", (f"must hold at least ar_order + 2 = "
-                                           f"{p['predictor.ar_order'] + 2} samples of "
-                                           f"{period} s, got {p['predictor.ar_window']!r} s")
-    if p.get("predictor.identification") and \
-            p.get("predictor.plant_open_loop_stable") is False:
-        return "predictor.identification", (
-            "the identification phase drives the plant open loop and is refused: set "
-            "predictor.plant_open_loop_stable: true only for a plant that is stable with u = 0")
-    return None
 
 
 #: The most samples a run may have (duration / dt): 1e9 is 11.6 days at dt = 1 ms. A run
 #: also has to fit in memory and on the disk; the commands check that before they start.
 MAX_SAMPLES = 10 ** 9
-#: The smallest RBF width: the Gaussians use 1 / width**2, which must be a finite number.
-MIN_RBF_WIDTH = 1e-150
 
 
 def _rule_samples(p):
@@ -789,15 +567,6 @@ def _rule_samples(p):
                             "raise dt")
     return None
 
-
-def _rule_rbf(p):
-    if "rbf.centres" in p and len(list(p["rbf.centres"])) == 0:
-        return "rbf.centres", "must have at least one centre, got []"
-    width = p.get("rbf.width")
-    if width is not None and 0 < width < MIN_RBF_WIDTH:
-        return "rbf.width", (f"must be >= {MIN_RBF_WIDTH:g} (1 / width**2 must be a finite "
-                             f"number), got {width!r}")
-    return None
 
 
 def _rule_x0(p):
@@ -853,118 +622,43 @@ MAX_AR_ORDER, MAX_AR_WINDOW_SAMPLES, MAX_AR_BACKTEST = 10 ** 3, 10 ** 6, 10 ** 5
 
 
 def _rule_work_bounds(p):
-    """Refuse a parameter whose implied work (steps a sample, centres, terms, memory) is
-    beyond what a run can do, naming what it implies and the limit."""
-    step, offset = p.get("predictor.max_step"), p.get("tau.offset")
-    if step is not None and step > 0 and offset is not None:
-        horizon = offset + abs(p.get("tau.amplitude", 0.0))
-        steps = horizon / step
-        if steps > MAX_PREDICTION_STEPS:
-            return "predictor.max_step", (
-                f"the prediction over the delay (up to {horizon:g} s) would take "
-                f"{horizon:g} / {step:g} = {steps:.3g} RK4 steps every sample, more than the "
-                f"limit of {MAX_PREDICTION_STEPS:.0e}: raise max_step to >= "
-                f"{horizon / MAX_PREDICTION_STEPS:.3g}")
+    """Refuse a common parameter whose implied work (steps a sample, terms, memory) is
+    beyond what a run can do, naming what it implies and the limit (the methods' groups
+    bound their own: the prediction's steps, the RBF centres, the AR forecaster)."""
     bounded = (("plant_substeps", p.get("plant_substeps"), MAX_PLANT_SUBSTEPS,
                 "RK4 steps of the plant every sample"),
                ("state_queue_depth", p.get("state_queue_depth"), MAX_STATE_QUEUE,
-                "plant states queued in memory"),
-               ("predictor.ar_order", p.get("predictor.ar_order"), MAX_AR_ORDER,
-                "AR coefficients fitted (a p x p solve every fit)"),
-               ("predictor.ar_backtest_origins", p.get("predictor.ar_backtest_origins"),
-                MAX_AR_BACKTEST, "back-test forecasts kept"))
+                "plant states queued in memory"))
     for name, value, limit, what in bounded:
         if isinstance(value, int) and value > limit:
             return name, f"{value} {what}, more than the limit of {limit:.0e}"
-    centres = p.get("rbf.centres")
-    if centres is not None and len(list(centres)) > MAX_RBF_CENTRES:
-        return "rbf.centres", (f"{len(list(centres))} centres (n x centres Gaussians four "
-                               f"times a sample), more than the limit of {MAX_RBF_CENTRES:.0e}")
-    for name, limit in MAX_TERMS.items():
-        if p.get(name) is not None and len(list(p[name])) > limit:
-            return name, (f"{len(list(p[name]))} terms evaluated every sample, more than the "
-                          f"limit of {limit:.0e}")
+    for name in ("reference.amplitudes", "disturbance.amplitudes"):
+        broken = too_many_terms(p, name)
+        if broken:
+            return broken
     if p.get("missed_tolerance", 0.0) > 1:
         return "missed_tolerance", (f"must be a share of the samples, <= 1, got "
                                     f"{p['missed_tolerance']!r}")
-    window, period = p.get("predictor.ar_window"), p.get("predictor.ar_sample_period")
-    if window is not None and period is not None and period > 0 \
-            and window / period > MAX_AR_WINDOW_SAMPLES:
-        return "predictor.ar_window", (f"ar_window / ar_sample_period = {window / period:.3g} "
-                                       f"samples held for the fit, more than the limit of "
-                                       f"{MAX_AR_WINDOW_SAMPLES:.0e}")
     return None
 
 
+def too_many_terms(p: dict, name: str) -> tuple | None:
+    """``(name, message)`` when ``p[name]`` has more terms than :data:`MAX_TERMS` allows."""
+    limit = MAX_TERMS[name]
+    if p.get(name) is not None and len(list(p[name])) > limit:
+        return name, (f"{len(list(p[name]))} terms evaluated every sample, more than the "
+                      f"limit of {limit:.0e}")
+    return None
+
+
+#: The common rules; each method group brings its own (:class:`MethodParameters`).
 RULES: tuple[Callable[[dict], tuple | None], ...] = (
-    _rule_bl, _rule_duration, _rule_design, _rule_tau, _rule_reference, _rule_choices,
-    _rule_predictor, _rule_disturbance, _rule_harmonic, _rule_positive_delay, _rule_run_id,
-    _rule_plant_coefficients, _rule_samples, _rule_rbf, _rule_x0, _rule_work_bounds,
+    _rule_bl, _rule_duration, _rule_tau, _rule_reference, _rule_choices,
+    _rule_disturbance, _rule_positive_delay, _rule_run_id,
+    _rule_plant_coefficients, _rule_samples, _rule_x0, _rule_work_bounds,
     _rule_plant_interface)
 
 
-# --- the PID baseline (dosc_ros/core/pid.py: control_toolbox's discrete Pid on y_d - y) ---
-# Its own block: the specs join SCHEMA and the rule joins RULES here. 1e300 stands for the
-# Pid's infinite clamps (the schema's doubles are finite).
-PID_NO_CLAMP = 1e300
-PID_SCHEMA: tuple[ParamSpec, ...] = (
-    ParamSpec("pid.p", "double", 10.0, "pid: proportional gain", _C, live=True),
-    ParamSpec("pid.i", "double", 0.0, "pid: integral gain", _C, live=True),
-    ParamSpec("pid.d", "double", 0.0, "pid: derivative gain (on the filtered error)", _C,
-              live=True),
-    ParamSpec("pid.i_min", "double", -PID_NO_CLAMP, "pid: lower clamp of the integral term "
-              "(<= 0; -1e300: none)", _C, live=True),
-    ParamSpec("pid.i_max", "double", PID_NO_CLAMP, "pid: upper clamp of the integral term "
-              "(>= 0; 1e300: none)", _C, live=True),
-    ParamSpec("pid.u_min", "double", -PID_NO_CLAMP, "pid: lower clamp of the command "
-              "(-1e300: none)", _C, live=True),
-    ParamSpec("pid.u_max", "double", PID_NO_CLAMP, "pid: upper clamp of the command "
-              "(> u_min; 1e300: none)", _C, live=True),
-    ParamSpec("pid.antiwindup", "string", "none",
-              "pid: anti-windup strategy: none, back_calculation (tracking time constant) or "
-              "conditional_integration (control_toolbox's)", _C,
-              choices=("none", "back_calculation", "conditional_integration"), live=True),
-    ParamSpec("pid.tracking_time_constant", "double", 0.0,
-              "pid: back_calculation's T_t >= 0 (0: sqrt(d / i), or p / i when d = 0)", _C,
-              minimum=0.0, live=True),
-    ParamSpec("pid.error_deadband", "double", 2.220446049250313e-16,
-              "pid: no integration while |e| <= this (>= 0)", _C, minimum=0.0, live=True),
-    ParamSpec("pid.derivative_filter", "double", 1.0,
-              "pid: exponential filter coefficient a in (0, 1] of the error the derivative "
-              "takes (1: none)", _C, positive=True, live=True),
-    ParamSpec("pid.feedforward", "double", 0.0,
-              "pid: gain of the feed-forward of dy_d/dt added to the command (0: none)", _C,
-              live=True),
-)
-
-
-def _rule_pid(p):
-    """The Pid's own rules on its clamps, filter and back-calculation time constant."""
-    low, high = p.get("pid.i_min"), p.get("pid.i_max")
-    if low is not None and low > 0:
-        return "pid.i_min", f"must be <= 0, got {low!r}"
-    if high is not None and high < 0:
-        return "pid.i_max", f"must be >= 0, got {high!r}"
-    low, high = p.get("pid.u_min"), p.get("pid.u_max")
-    if low is not None and high is not None and not low < high:
-        return "pid.u_max", f"must be > pid.u_min ({low!r}), got {high!r}"
-    a = p.get("pid.derivative_filter")
-    if a is not None and a > 1:
-        return "pid.derivative_filter", f"must be in (0, 1], got {a!r}"
-    if p.get("pid.antiwindup") == "back_calculation" and p.get("pid.i", 0.0) != 0.0 \
-            and p.get("pid.tracking_time_constant", 0.0) == 0.0:
-        i, d, gain = p.get("pid.i", 0.0), p.get("pid.d", 0.0), p.get("pid.p", 0.0)
-        default = (d / i if d / i > 0 else 0.0) if d != 0.0 else gain / i
-        if not default > 0:
-            return "pid.tracking_time_constant", (
-                f"back_calculation needs T_t > 0 and its default from the gains is not (d = "
-                f"{d:g}, i = {i:g}, p = {gain:g}): give one")
-    return None
-
-
-SCHEMA = SCHEMA + PID_SCHEMA
-SPEC_BY_NAME.update({spec.name: spec for spec in PID_SCHEMA})
-RULES = RULES + (_rule_pid,)
 
 
 def validate(params: dict, extra_rules=()) -> dict:
@@ -973,7 +667,9 @@ def validate(params: dict, extra_rules=()) -> dict:
     Parameters
     ----------
     params : dict
-        Parameter name to value; names not in the schema are refused.
+        Parameter name to value; names neither in the common schema nor in a registered
+        method's group are refused. Every method's parameters are checked by their own
+        specs and rules, whichever method ``params`` runs.
 
     Raises
     ------
@@ -1004,7 +700,8 @@ def validate(params: dict, extra_rules=()) -> dict:
                 raise ConfigError(*broken)
     for name, value in out.items():
         _check_one(SPEC_BY_NAME[name], value, n if _sized_for_method(name, out) else None)
-    for rule in RULES + tuple(extra_rules):
+    group_rules = tuple(rule for group in _GROUPS.values() for rule in group.rules)
+    for rule in RULES + group_rules + tuple(extra_rules):
         broken = rule(out)
         if broken:
             raise ConfigError(*broken)

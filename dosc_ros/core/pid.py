@@ -47,6 +47,7 @@ import math
 from dataclasses import dataclass, replace
 
 from .controller import ControlOutput
+from .parameters import MethodParameters, ParamSpec
 
 #: Anti-windup strategies of ``control_toolbox::AntiWindupStrategy`` (lower case).
 ANTIWINDUP_STRATEGIES = ("none", "back_calculation", "conditional_integration")
@@ -276,3 +277,66 @@ def pid_gains_from_params(params: dict) -> PidGains:
         error_deadband=params["pid.error_deadband"],
         derivative_filter=params["pid.derivative_filter"],
         feedforward=params["pid.feedforward"])
+
+
+# --- the PID baseline's parameters (control_toolbox's discrete Pid on y_d - y) -----------
+# 1e300 stands for the Pid's infinite clamps (the schema's doubles are finite).
+_C = ("controller",)
+PID_NO_CLAMP = 1e300
+PID_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("pid.p", "double", 10.0, "pid: proportional gain", _C, live=True),
+    ParamSpec("pid.i", "double", 0.0, "pid: integral gain", _C, live=True),
+    ParamSpec("pid.d", "double", 0.0, "pid: derivative gain (on the filtered error)", _C,
+              live=True),
+    ParamSpec("pid.i_min", "double", -PID_NO_CLAMP, "pid: lower clamp of the integral term "
+              "(<= 0; -1e300: none)", _C, live=True),
+    ParamSpec("pid.i_max", "double", PID_NO_CLAMP, "pid: upper clamp of the integral term "
+              "(>= 0; 1e300: none)", _C, live=True),
+    ParamSpec("pid.u_min", "double", -PID_NO_CLAMP, "pid: lower clamp of the command "
+              "(-1e300: none)", _C, live=True),
+    ParamSpec("pid.u_max", "double", PID_NO_CLAMP, "pid: upper clamp of the command "
+              "(> u_min; 1e300: none)", _C, live=True),
+    ParamSpec("pid.antiwindup", "string", "none",
+              "pid: anti-windup strategy: none, back_calculation (tracking time constant) or "
+              "conditional_integration (control_toolbox's)", _C,
+              choices=("none", "back_calculation", "conditional_integration"), live=True),
+    ParamSpec("pid.tracking_time_constant", "double", 0.0,
+              "pid: back_calculation's T_t >= 0 (0: sqrt(d / i), or p / i when d = 0)", _C,
+              minimum=0.0, live=True),
+    ParamSpec("pid.error_deadband", "double", 2.220446049250313e-16,
+              "pid: no integration while |e| <= this (>= 0)", _C, minimum=0.0, live=True),
+    ParamSpec("pid.derivative_filter", "double", 1.0,
+              "pid: exponential filter coefficient a in (0, 1] of the error the derivative "
+              "takes (1: none)", _C, positive=True, live=True),
+    ParamSpec("pid.feedforward", "double", 0.0,
+              "pid: gain of the feed-forward of dy_d/dt added to the command (0: none)", _C,
+              live=True),
+)
+
+
+def _rule_pid(p):
+    """The Pid's own rules on its clamps, filter and back-calculation time constant."""
+    low, high = p.get("pid.i_min"), p.get("pid.i_max")
+    if low is not None and low > 0:
+        return "pid.i_min", f"must be <= 0, got {low!r}"
+    if high is not None and high < 0:
+        return "pid.i_max", f"must be >= 0, got {high!r}"
+    low, high = p.get("pid.u_min"), p.get("pid.u_max")
+    if low is not None and high is not None and not low < high:
+        return "pid.u_max", f"must be > pid.u_min ({low!r}), got {high!r}"
+    a = p.get("pid.derivative_filter")
+    if a is not None and a > 1:
+        return "pid.derivative_filter", f"must be in (0, 1], got {a!r}"
+    if p.get("pid.antiwindup") == "back_calculation" and p.get("pid.i", 0.0) != 0.0 \
+            and p.get("pid.tracking_time_constant", 0.0) == 0.0:
+        i, d, gain = p.get("pid.i", 0.0), p.get("pid.d", 0.0), p.get("pid.p", 0.0)
+        default = (d / i if d / i > 0 else 0.0) if d != 0.0 else gain / i
+        if not default > 0:
+            return "pid.tracking_time_constant", (
+                f"back_calculation needs T_t > 0 and its default from the gains is not (d = "
+                f"{d:g}, i = {i:g}, p = {gain:g}): give one")
+    return None
+
+
+PID_GROUP = MethodParameters("pid", "the PID baseline (method pid)", PID_SPECS,
+                                  rules=(_rule_pid,))

@@ -47,6 +47,7 @@ from .lumped_observer import LumpedObserver
 from .parameters import ConfigError
 from .model_errors import ModelDomainError
 from .plant_registry import PlantReferenceError, nominal_plant
+from .predictor_params import PREDICTOR_SPECS
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 #: Settings that may change on a running controller (the others need a new run).
@@ -284,6 +285,10 @@ class PredictorSettings:
         if self.identification and not self.plant_open_loop_stable:
             raise ValueError("predictor: the identification phase runs the plant open loop and "
                              "is refused unless the plant is declared open-loop stable")
+
+
+#: The settings' field names (what :func:`predictor_settings_from_params` fills from specs).
+_SETTINGS_FIELDS = frozenset(f.name for f in fields(PredictorSettings))
 
 
 # --- the prediction ----------------------------------------------------------
@@ -1017,45 +1022,26 @@ class PredictorController:
 # --- from the flat parameter namespace -------------------------------------------
 
 def predictor_settings_from_params(params: dict) -> PredictorSettings:
-    """The ``predictor.*`` block of a (validated) parameter dict."""
+    """The ``predictor.*`` block of a (validated) parameter dict.
+
+    Derived from the specs (:data:`~dosc_ros.core.predictor_params.PREDICTOR_SPECS`): each
+    spec ``predictor.<name>`` whose name is a settings field gives that field (arrays as
+    tuples). Two fields are read in their own way: ``harmonic_frequencies`` (by channel,
+    with ``harmonic_channels``) and ``regressor_mask`` (``[-1]``: none).
+    """
+    values = {}
+    for spec in PREDICTOR_SPECS:
+        name = spec.name[len("predictor."):]
+        if name in _SETTINGS_FIELDS:
+            value = params[spec.name]
+            values[name] = tuple(value) if isinstance(value, (list, tuple)) else value
     p = "predictor."
-    return PredictorSettings(
-        k=tuple(params[p + "k"]), eps=tuple(params[p + "eps"]), b=params[p + "b"],
-        observer_gain=params[p + "observer_gain"],
-        observer_startup_gain=params[p + "observer_startup_gain"],
-        observer_startup_time=params[p + "observer_startup_time"],
-        rls_gamma=params[p + "rls_gamma"],
-        rls_forgetting=params[p + "rls_forgetting"],
-        rls_initial_covariance=params[p + "rls_initial_covariance"],
-        max_step=params[p + "max_step"], identification=params[p + "identification"],
-        identification_time=params[p + "identification_time"],
-        identification_amplitude=params[p + "identification_amplitude"],
-        identification_frequencies=tuple(params[p + "identification_frequencies"]),
-        plant_open_loop_stable=params[p + "plant_open_loop_stable"],
-        applied_input=params[p + "applied_input"],
-        disturbance_model=params[p + "disturbance_model"], ar_order=params[p + "ar_order"],
-        ar_window=params[p + "ar_window"], ar_sample_period=params[p + "ar_sample_period"],
-        ar_refit_period=params[p + "ar_refit_period"], ar_ridge=params[p + "ar_ridge"],
-        ar_backtest_origins=params[p + "ar_backtest_origins"],
-        ar_lag_correction=params[p + "ar_lag_correction"],
-        ar_blend_time=params[p + "ar_blend_time"],
-        # Read only by the harmonic model (the n = 3 default terms need not fit another n).
-        harmonic_frequencies=frequencies_by_channel(params[p + "harmonic_frequencies"],
-                                                    params[p + "harmonic_channels"],
-                                                    len(params[p + "k"]))
-        if params[p + "disturbance_model"] == "harmonic" else (),
-        harmonic_forgetting_time=params[p + "harmonic_forgetting_time"],
-        harmonic_ridge=params[p + "harmonic_ridge"],
-        harmonic_gate=params[p + "harmonic_gate"],
-        harmonic_warmup=params[p + "harmonic_warmup"],
-        model_filter=params[p + "model_filter"],
-        regressor_mask=() if list(params[p + "regressor_mask"]) == [-1.0]
-        else tuple(params[p + "regressor_mask"]),
-        basis=params[p + "basis"], model_input_clamp=params[p + "model_input_clamp"],
-        recovery_time=params[p + "recovery_time"],
-        prediction_integrator=params[p + "prediction_integrator"],
-        recovery_torque_bound=params[p + "recovery_torque_bound"],
-        recovery_region=params[p + "recovery_region"])
+    values["harmonic_frequencies"] = frequencies_by_channel(
+        params[p + "harmonic_frequencies"], params[p + "harmonic_channels"],
+        len(params[p + "k"])) if params[p + "disturbance_model"] == "harmonic" else ()
+    values["regressor_mask"] = () if list(params[p + "regressor_mask"]) == [-1.0] \
+        else tuple(params[p + "regressor_mask"])
+    return PredictorSettings(**values)
 
 
 def check_identification_allowed(params: dict) -> None:

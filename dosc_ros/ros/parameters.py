@@ -1,6 +1,8 @@
-"""Declaring the suite's parameters on a node from :data:`dosc_ros.core.parameters.SCHEMA`.
+"""Declaring the suite's parameters on a node from :data:`dosc_ros.core.parameters.SCHEMA`
+and its method's parameter groups.
 
-Each node declares exactly the specs whose ``nodes`` name it, with a
+Each node declares exactly the specs whose ``nodes`` name it (a controller: the common
+ones and those of the method it runs, read first), with a
 ``ParameterDescriptor`` built from the spec (type, description, a range for
 positive or bounded scalars, ``read_only`` for parameters that cannot change
 while a run is going). Values come, in rising priority, from the schema's
@@ -82,26 +84,37 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
     """
     params = params or {}
     values = {}
-    for spec in node_parameters(node_name):
-        default = params.get(spec.name, spec.default)
-        if spec.kind == "double_array":
-            default = [float(v) for v in default]
-        elif spec.kind == "double" and isinstance(default, int):
-            default = float(default)
-        if spec.kind == "string_array":
-            default = [str(v) for v in default]
-        try:
-            if spec.kind in ("double_array", "string_array") and not default:
-                parameter = declare_empty_array(node, spec)
-            else:
-                parameter = node.declare_parameter(spec.name, default, descriptor(spec))
-        except InvalidParameterTypeException as exc:
-            raise ConfigError(spec.name, f"has the wrong type ({exc}); expected {spec.kind}"
-                              + float_hint(spec)) from None
-        except InvalidParameterValueException as exc:
-            raise ConfigError(spec.name, f"value refused: {exc}") from None
-        values[spec.name] = to_python(parameter.value) if parameter.value is not None else []
+    # The common specs first: a controller's method (common) picks the groups it declares.
+    common = node_parameters(node_name, method="")    # "": no method, the common specs
+    for spec in common:
+        values[spec.name] = _declare(node, spec, params)
+    if isinstance(values.get("method"), str) and values["method"]:
+        for spec in node_parameters(node_name, method=values["method"])[len(common):]:
+            values[spec.name] = _declare(node, spec, params)
     return validate(values)
+
+
+def _declare(node, spec: ParamSpec, params: dict):
+    """Declare one spec on ``node`` (default: ``params``' value, else the spec's); return its
+    value as plain Python."""
+    default = params.get(spec.name, spec.default)
+    if spec.kind == "double_array":
+        default = [float(v) for v in default]
+    elif spec.kind == "double" and isinstance(default, int):
+        default = float(default)
+    if spec.kind == "string_array":
+        default = [str(v) for v in default]
+    try:
+        if spec.kind in ("double_array", "string_array") and not default:
+            parameter = declare_empty_array(node, spec)
+        else:
+            parameter = node.declare_parameter(spec.name, default, descriptor(spec))
+    except InvalidParameterTypeException as exc:
+        raise ConfigError(spec.name, f"has the wrong type ({exc}); expected {spec.kind}"
+                          + float_hint(spec)) from None
+    except InvalidParameterValueException as exc:
+        raise ConfigError(spec.name, f"value refused: {exc}") from None
+    return to_python(parameter.value) if parameter.value is not None else []
 
 
 def declare_empty_array(node, spec: ParamSpec) -> Parameter:
