@@ -36,8 +36,10 @@ def test_the_schema_sits_below_the_registry_and_the_builders():
         tree = ast.parse((CORE / f"{name}.py").read_text(encoding="utf-8"))
         return {module.lstrip(".") for _, module in imports(tree) if module.startswith(".")}
     assert not relative("parameters") & {"methods", "builders", "components", "simulator",
-                                         "controller", "predictor", "pade", "config"}
+                                         "controller", "predictor", "pade", "config",
+                                         "pid", "predictor_params", "parameter_docs"}
     assert not relative("components") & {"methods", "builders", "simulator"}
-    for component in ("controller", "predictor", "pade"):
+    # Each method's parameter group sits in its module, below the registry that collects it.
+    for component in ("controller", "predictor", "pade", "pid", "predictor_params"):
         assert not relative(component) & {"methods", "builders", "simulator", "config"}
-    assert not relative("methods") & {"builders", "simulator", "config"}
+    assert not relative("methods") & {"builders", "simulator", "config", "parameter_docs"}
