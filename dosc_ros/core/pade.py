@@ -437,7 +437,7 @@ class PadeController:
         return out
 
 
-# --- the Padé comparator (docs/pade.md; dosc_ros/core/pade.py): the gains the paper
+# --- the Padé comparator's parameters (docs/pade.md): the gains the paper
 # prints for [53] in Example 1, mapped onto this design; k_last, beta_last it does not print.
 _C = ("controller",)
 PADE_GROUP = MethodParameters("pade", "the Padé comparator (method pade)", (
