@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -24,6 +25,9 @@ from dosc_ros.core.recording import read_csv  # noqa: E402
 
 TOPICS = ["plant/state", "plant/applied", "plant/disturbance_truth", "controller/command",
           "controller/estimates", "controller/internals", "actuator/torque"]
+
+
+ARRAY = "std_msgs/msg/Float64MultiArray"
 
 
 def read_bag(bag_dir):
@@ -47,7 +51,29 @@ def columns_of(header, data, n):
     return col, block
 
 
-def check_bag_against_csv(out, n, deadzone):
+def custom_data(out):
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    return meta["rosbag2_bagfile_information"]["custom_data"]
+
+
+def one_per_sample(got, topic):
+    """The messages of ``got`` one per sample index: a lock-step repeat (a resend) must be
+    equal to the first, and is dropped."""
+    first = {}
+    for stamp, message, name in got:
+        k = int(message.data[0])
+        if k in first:
+            assert list(first[k][1].data) == list(message.data), (topic, k)
+        else:
+            first[k] = (stamp, message, name)
+    return [first[k] for k in sorted(first)]
+
+
+def check_bag_against_csv(out, n, deadzone, wire=False):
+    """Every array topic against trajectory.csv, each stamp wall_start + t (ns since the
+    epoch, wall_start in the metadata). ``wire``: a local run's bag, of what the nodes
+    published (a repeat once, the live internals' recorded fields, no estimates or /clock:
+    nobody read them)."""
     header, data = read_csv(out / "trajectory.csv")
     rows = len(data)
     col, block = columns_of(header, data, n)
@@ -63,35 +89,60 @@ def check_bag_against_csv(out, n, deadzone):
                                                  block("mu"), block("Dhat"), block("Wnorm")]),
         "actuator/torque": np.column_stack([k, t, u]),
     }
+    recorded = ["k", "t", "v", "yd"] + [f"{stem}{i}" for stem in ("z", "mu", "Dhat", "Wnorm")
+                                        for i in range(1, n + 1)]
+    meta = custom_data(out)
+    wall_start = int(meta["dosc_ros.wall_start_ns"])
+    assert meta["dosc_ros.stamps"].startswith("wall_start + t")
+    assert meta["dosc_ros.source"].startswith("wire" if wire else "record")
+    assert "disturbance_truth: derived, not received" in meta["dosc_ros.derived"]
+    assert abs(wall_start / 1e9 - time.time()) < 600   # the calendar, not 1970
     bag = read_bag(out / "bag")
     for topic in TOPICS:
-        got = bag[f"/dosc/{topic}"]
+        got = bag.get(f"/dosc/{topic}", [])
+        if wire and topic == "controller/estimates":
+            assert not got   # published only to a reader: a run has none
+            continue
+        assert [stamp for stamp, _, _ in got] == [wall_start + round(m.data[1] * 1e9)
+                                                  for _, m, _ in got], topic
+        if wire:
+            got = one_per_sample(got, topic)
         assert len(got) == rows, topic
         assert {name for _, _, name in got} == {"std_msgs/msg/Float64MultiArray"}
         values = np.array([list(m.data) for _, m, _ in got])
+        labels = got[0][1].layout.dim[0].label.split("|run=")[0].split(",")
+        if topic == "controller/internals":
+            values = values[:, [labels.index(name) for name in recorded]]
+            labels = recorded
         assert np.array_equal(values, expected[topic]), topic   # every sample, exactly
-        labels = got[0][1].layout.dim[0].label.split(",")
         assert len(labels) == values.shape[1] and labels[:2] == ["k", "t"]
-        assert [stamp for stamp, _, _ in got] == [round(x * 1e9) for x in t]
-    clock = bag["/clock"]
-    assert len(clock) == rows
-    last = clock[-1][1].clock
-    assert last.sec * 10 ** 9 + last.nanosec == round(rows * (t[1] - t[0]) * 1e9)
+    if wire:
+        assert "/clock" not in bag   # published only to a reader: a run has none
+    else:
+        clock = bag["/clock"]
+        assert len(clock) == rows
+        last = clock[-1][1].clock
+        assert last.sec * 10 ** 9 + last.nanosec == round(rows * (t[1] - t[0]) * 1e9)
     # One start: a plain Empty (simulate, a suite without a run id), or run's, naming its run.
     starts = bag.get("/dosc/plant/start", []) + bag.get("/dosc/plant/start_run", [])
     assert len(starts) == 1, sorted(bag)
+    assert starts[0][0] == wall_start
     return bag, rows
 
 
-def check_metadata(out, rows, mode):
+def check_metadata(out, rows, mode, wire=False):
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
     meta = meta["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap"
     topics = {entry["topic_metadata"]["name"]: entry
               for entry in meta["topics_with_message_count"]}
+    bag = read_bag(out / "bag")
     for topic in TOPICS:
+        if wire and topic == "controller/estimates":
+            continue
         entry = topics[f"/dosc/{topic}"]
-        assert entry["message_count"] == rows
+        assert entry["message_count"] == len(bag[f"/dosc/{topic}"])
+        assert entry["message_count"] == rows or wire
         qos = entry["topic_metadata"]["offered_qos_profiles"]
         assert qos, topic
     state_qos = topics["/dosc/plant/state"]["topic_metadata"]["offered_qos_profiles"]
@@ -118,30 +169,164 @@ def test_simulate_writes_a_bag_equal_to_its_trajectory(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.ros
-def test_run_writes_the_same_bag_as_simulate_with_the_statuses(ros_domain, tmp_path):
+def test_a_lockstep_run_bags_what_its_nodes_published_at_wall_start_plus_t(ros_domain,
+                                                                          tmp_path):
+    """Issue 25 item 3, lock-step: the bag holds what the nodes published (labels with the
+    run id, bytes as each node serialises them), stamped wall start + t, the wall start
+    (when run sent the start) in metadata.yaml; its data is simulate's."""
+    from array import array
+
     from dosc_ros.cli import main
     from dosc_ros.core.builders import make_deadzone_from_params
     from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.ros.messages import ArrayEncoder
 
     args = ["--example", "1", "--tau", "0.1", "--duration", "0.3", "--no-figures"]
+    before = time.time_ns()
     done = subprocess.run([sys.executable, "-m", "dosc_ros.cli", "run", *args,
                            "--out", str(tmp_path / "run")],
                           capture_output=True, text=True, timeout=180)
+    after = time.time_ns()
     assert done.returncode == 0, done.stderr
     assert main(["simulate", *args, "--out", str(tmp_path / "sim")]) == 0
     deadzone = make_deadzone_from_params(load_suite_params(example_config_path(1), {}))
-    run_bag, rows = check_bag_against_csv(tmp_path / "run", 3, deadzone)
+    run_bag, rows = check_bag_against_csv(tmp_path / "run", 3, deadzone, wire=True)
+    meta = custom_data(tmp_path / "run")
+    assert before < int(meta["dosc_ros.wall_start_ns"]) < after
     run_id = json.loads((tmp_path / "run" / "summary.json").read_text())["run_id"]
+    assert meta["dosc_ros.run_id"] == run_id
     ((_, start, kind),) = run_bag["/dosc/plant/start_run"]
     assert kind == "std_msgs/msg/String" and start.data == run_id
     sim_bag = read_bag(tmp_path / "sim" / "bag")
-    for topic in TOPICS:
-        run_values = [list(m.data) for _, m, _ in run_bag[f"/dosc/{topic}"]]
+    for topic in set(TOPICS) - {"controller/estimates", "controller/internals"}:
+        run_values = [list(m.data) for _, m, _ in
+                      one_per_sample(run_bag[f"/dosc/{topic}"], topic)]
         assert run_values == [list(m.data) for _, m, _ in sim_bag[f"/dosc/{topic}"]], topic
     for role in ("plant", "actuator", "controller"):
         (status,) = run_bag[f"/dosc/{role}/status"]
         assert '"state": "finished"' in status[1].data
-    check_metadata(tmp_path / "run", rows, "lockstep")
+    check_metadata(tmp_path / "run", rows, "lockstep", wire=True)
+    for topic in ("controller/internals", "actuator/torque", "plant/state"):
+        for _, msg, _ in run_bag[f"/dosc/{topic}"][:20]:
+            label = msg.layout.dim[0].label
+            assert label.endswith(f"|run={run_id}"), (topic, label)
+            fields = label.split("|run=")[0].split(",")
+            assert len(fields) == len(msg.data)
+    # Each message is the message its node publishes (rclpy's serialization, label and run
+    # id; decoded, as CDR's alignment padding bytes are unspecified).
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    raw = _raw_messages(tmp_path / "run" / "bag", "/dosc/controller/internals")
+    for (_, msg, _), data in zip(run_bag["/dosc/controller/internals"], raw):
+        fields = msg.layout.dim[0].label.split("|run=")[0].split(",")
+        sent = ArrayEncoder(fields, run_id).encode(array("d", msg.data))
+        ours, theirs = (store.deserialize_cdr(bytes(b), ARRAY) for b in (data, sent))
+        assert len(data) == len(sent) and ours.layout == theirs.layout
+        assert ours.data.tobytes() == theirs.data.tobytes()
+
+
+def _raw_messages(bag_dir, topic):
+    (path,) = sorted(bag_dir.glob("*.mcap"))
+    with open(path, "rb") as stream:
+        return [bytes(message.data) for _, _, message in
+                mcap_reader.make_reader(stream).iter_messages(topics=[topic])]
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_a_real_time_bag_shows_the_missed_samples_and_the_gaps(ros_domain, tmp_path):
+    """Issue 25 item 3, real time: the actuator stopped (SIGSTOP) for 0.3 s makes missed
+    samples; the bag holds only what was published: one controller/command and
+    controller/internals per sample the controller answered (steps - controller_gaps of
+    summary.json), no torque before the plant's deadline for a sample it reports missed
+    (a torque stamped after the plant's next state is one of its missed samples), each
+    on-time sample's applied torque one the actuator sent; stamps are publish times in
+    the run's wall window."""
+    import os
+    import re
+    import signal
+
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / "run"
+    before = time.time_ns()
+    proc = subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
+                             "--tau", "0.1", "--mode", "realtime", "--duration", "3",
+                             "--no-figures", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    actuator = None
+    said = ""
+    try:
+        for line in proc.stderr:   # bounded: the run ends, closing stderr, or is killed
+            said += line
+            if "loop started" in line:
+                break
+        actuator = int(re.search(r"'actuator': (\d+)", said).group(1))
+        time.sleep(0.5)            # into the run (the fault's place, not a wait for state)
+        os.kill(actuator, signal.SIGSTOP)
+        time.sleep(0.3)            # the fault itself: a stall of the actuator
+        os.kill(actuator, signal.SIGCONT)
+        _, rest = proc.communicate(timeout=120)
+    finally:
+        if actuator is not None:
+            try:
+                os.kill(actuator, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=30)
+    after = time.time_ns()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] in ("finished", "diverged"), rest
+    steps, missed, gaps = summary["steps"], summary["missed"], summary["controller_gaps"]
+    assert missed > 0 and summary["slip_windows_dropped"] == 0, summary
+    missed_set = {k for k0, k1 in summary["slip_windows"] for k in range(k0, k1 + 1)}
+    assert len(missed_set) == missed
+    bag = read_bag(out / "bag")
+    meta = custom_data(out)
+    assert meta["dosc_ros.stamps"].startswith("publish")
+    run_id = summary["run_id"]
+    for topic in TOPICS:
+        for stamp, msg, _ in bag.get(f"/dosc/{topic}", []):
+            assert before < stamp < after, topic
+            assert msg.layout.dim[0].label.endswith(f"|run={run_id}"), topic
+    answered = {int(m.data[0]) for _, m, _ in bag["/dosc/controller/internals"]}
+    commands = {int(m.data[0]) for _, m, _ in bag["/dosc/controller/command"]}
+    assert len(answered) == len(bag["/dosc/controller/internals"]) == steps - gaps
+    assert commands == answered
+    # The plant's state k + 1 goes out right after it integrated sample k (stamped after
+    # the publish; a torque before it): a torque of k stamped later came too late for k.
+    state_at = {}
+    for stamp, msg, _ in bag["/dosc/plant/state"]:
+        state_at.setdefault(int(msg.data[0]), stamp)
+    torques = {}
+    for stamp, msg, _ in bag["/dosc/actuator/torque"]:
+        torques.setdefault(int(msg.data[0]), []).append((stamp, msg.data[2]))
+    too_late = {k for k in range(steps - 1)
+                if all(stamp > state_at.get(k + 1, float("inf"))
+                       for stamp, _ in torques.get(k, []))}
+    assert too_late and too_late <= missed_set, (sorted(too_late)[:10], missed)
+    assert len(bag["/dosc/actuator/torque"]) != steps or too_late   # not a perfect series
+    applied = {int(m.data[0]): m.data[-1] for _, m, _ in bag["/dosc/plant/applied"]}
+    assert len(applied) == steps
+    for k, u in applied.items():
+        if k not in missed_set:
+            assert u in [sent for _, sent in torques[k]], k   # the torque as sent
+    header, data = read_csv(out / "trajectory.csv")
+    assert np.array_equal(np.array([applied[k] for k in range(steps)]),
+                          data[:, header.index("u")])
+    # rosbags reads it too (the mcap library above).
+    store = get_typestore(Stores.ROS2_KILTED)
+    with Reader(out / "bag") as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        first = next(reader.messages())
+        store.deserialize_cdr(first[2], first[0].msgtype)
+    assert counts["/dosc/controller/command"] == len(bag["/dosc/controller/command"])
+    print(f"real-time bag: {steps} samples, missed {missed}, controller gaps {gaps}; "
+          f"messages {counts}")
 
 
 @pytest.mark.slow

@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -21,7 +22,8 @@ from dosc_ros.core.parameters import ConfigError  # noqa: E402
 from dosc_ros.ros.messages import (COMMAND_FIELDS, TORQUE_FIELDS, ArrayEncoder,  # noqa: E402
                                    MessageError, decode_array, make_array_message,
                                    applied_fields, state_fields, truth_fields)
-from dosc_ros.ros.records import RecordReader, RecordWriter  # noqa: E402
+from dosc_ros.ros.records import (STAMP, RecordReader, RecordWriter,  # noqa: E402
+                                  open_record)
 from dosc_ros.ros.scheduling import (default_scheduling, parse_scheduling,  # noqa: E402
                                      tune_process)
 
@@ -73,19 +75,25 @@ def test_record_rows_stream_to_the_reader_and_a_torn_row_is_never_read(tmp_path)
     writer.open(fields)
     rows = [array.array("d", [k, k * 1e-3] + [k + i / 10 for i in range(len(fields) - 2)])
             for k in range(3)]
+    before = time.time_ns()
     for row in rows[:2]:
         assert writer.write(row)
     got = reader.poll()
     assert reader.labels == fields and got.shape == (2, len(fields))
     assert got.tobytes() == rows[0].tobytes() + rows[1].tobytes()
+    # Each row's wall time of the write follows it (the bag's publish times).
+    assert before <= reader.stamps[0] <= reader.stamps[1] <= time.time_ns()
     # Half a row (a writer killed mid-write) waits; the rest of it completes the row.
-    whole = rows[2].tobytes()
+    whole = rows[2].tobytes() + STAMP.pack(1234)
     with open(writer.data_path, "ab") as stream:
         stream.write(whole[:20])
     assert reader.poll().shape == (0, len(fields))
     with open(writer.data_path, "ab") as stream:
         stream.write(whole[20:])
-    assert reader.poll().tobytes() == whole
+    assert reader.poll().tobytes() == rows[2].tobytes() and list(reader.stamps) == [1234]
+    labels, whole_rows, stamps = open_record(tmp_path, "disturbance_truth")
+    assert labels == fields and whole_rows.shape == (3, len(fields))
+    assert list(stamps)[2] == 1234 and np.array_equal(whole_rows[2], rows[2])
     # A row of another width would break the framing: refused and counted, not written.
     assert not writer.write(array.array("d", [1.0, 2.0]))
     assert writer.refused == 1 and reader.poll().shape == (0, len(fields))

@@ -165,6 +165,7 @@ def main(args) -> int:
         previous = {signum: signal.signal(signum, watch.note)
                     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         supervisor = Supervisor(recorder, executor, params, alive=watch)
+        recording_from = time.time_ns()   # the bag's wall start (the plant starts later)
         outcome = supervisor.run(start_timeout=args.timeout, send_start=False)
         if watch.left and outcome.state == "died":
             outcome.state = "stopped"
@@ -187,7 +188,10 @@ def main(args) -> int:
                       params=params)
         bag = write_run_bag(out_dir, result.trajectory, params,
                             statuses=outcome.recorder_status, namespace=namespace,
-                            run_id=params.get("run_id", ""))
+                            run_id=params.get("run_id", ""), wall_start_ns=recording_from,
+                            source="record: rebuilt from the recorded topics, one message "
+                                   "per topic and sample; wall start: when dosc-ros record "
+                                   "began to record")
         print(f"wrote {out_dir}/trajectory.csv, summary.json, {bag}", file=sys.stderr)
         if outcome.state == "finished":
             print(report_line(summary))

@@ -391,10 +391,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures,
                           params=params)
             if bag:
-                from ..ros.bag import write_run_bag
-                bag_path = write_run_bag(out_dir, outcome.result.trajectory, params,
-                                         statuses=outcome.recorder_status,
-                                         namespace=namespace, run_id=run_id)
+                bag_path = _write_bag(out_dir, record_dir.name, outcome, recorder, params,
+                                      namespace, run_id, wire=local and not external)
                 say(f"wrote {bag_path} (rosbag2, MCAP)")
     finally:
         executor.shutdown(timeout_sec=1.0)
@@ -553,6 +551,25 @@ def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
     finally:
         executor.remove_node(look)
         look.destroy_node()
+
+
+def _write_bag(out_dir, record_dir, outcome, recorder, params, namespace, run_id, wire):
+    """The run's bag: what was on the wire (the nodes' record files, every node here), else
+    rebuilt from the record (across hosts, an external plant); see docs/ros.md, Bags."""
+    from ..ros.bag import write_run_bag
+    from ..ros.wire_bag import write_wire_bag
+
+    wall_start = recorder.start_sent_ns
+    if wire:
+        return write_wire_bag(out_dir, record_dir, outcome.result.trajectory, params,
+                              wall_start_ns=wall_start or time.time_ns(),
+                              statuses=recorder.status_received, namespace=namespace,
+                              run_id=run_id)
+    return write_run_bag(out_dir, outcome.result.trajectory, params,
+                         statuses=outcome.recorder_status, namespace=namespace, run_id=run_id,
+                         wall_start_ns=wall_start,
+                         source="record: rebuilt from the run's record, one message per "
+                                "topic and sample (the nodes' records are on their hosts)")
 
 
 def _foreign_line(summary: dict) -> str | None:

@@ -12,6 +12,7 @@ or an output folder that cannot take the files, 130 interrupted.
 from __future__ import annotations
 
 import sys
+import time
 
 from ..errors import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_OK, CommandLineError
 from .common import add_run_arguments, params_from_args
@@ -69,6 +70,7 @@ def main(args) -> int:
         # The record goes to disk in the output folder as it grows (an unnamed file, freed
         # when the command ends): memory stays flat however long the run.
         with output_errors(out_dir, "the record of the simulation"):
+            wall_start = time.time_ns()   # the bag's stamps: this plus simulated time
             result = simulate(params, progress=progress, stop=guard.requested, spill=out_dir)
         progress(result.steps, result.steps)   # where it ended: the end, or the divergence
         progress.close()
@@ -81,7 +83,8 @@ def main(args) -> int:
                       params=params)
         if not args.no_bag:
             from ..ros.bag import write_run_bag
-            print(f"wrote {write_run_bag(out_dir, result.trajectory, params)} (rosbag2, MCAP)")
+            bag = write_run_bag(out_dir, result.trajectory, params, wall_start_ns=wall_start)
+            print(f"wrote {bag} (rosbag2, MCAP)")
         result.trajectory.close()
     print(report_line(summary), file=sys.stdout if result.finished else sys.stderr)
     print(f"wrote {out_dir}/trajectory.csv, summary.json"

@@ -67,7 +67,7 @@ from ..ros.base import SuiteNode, run_node
 from ..ros.joint_state import COMMAND_LABEL, JOINT_STATE_TOPICS, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
                             TORQUE_LOOKAHEAD, MessageError, doubles, sample_index)
-from ..ros.records import TORQUE_RECORD, RecordWriter
+from ..ros.records import SENT_TORQUE_RECORD, TORQUE_RECORD, RecordWriter
 
 
 class ActuatorNode(SuiteNode):
@@ -100,6 +100,11 @@ class ActuatorNode(SuiteNode):
         self._command_size = len(COMMAND_FIELDS)
         self.torque_pub = self.create_publisher(Float64MultiArray, TOPICS["torque"],
                                                 self.writer_profile("loop"))
+        # Every torque as published, for the run's bag (ros/records.py).
+        self.sent_record = None
+        if p["record_dir"]:
+            self.sent_record = RecordWriter(p["record_dir"], SENT_TORQUE_RECORD)
+            self.sent_record.open(TORQUE_FIELDS)
         self.command_sub = self.array_subscription(TOPICS["command"], self.on_command,
                                                    self.profile("command"))
         # Lock-step: how far ahead of the newest command a torque may go (the reader queues
@@ -137,6 +142,9 @@ class ActuatorNode(SuiteNode):
         if p["record_dir"]:
             self.record = RecordWriter(p["record_dir"], TORQUE_RECORD)
             self.record.open(["k", "t", "u"])
+
+    def record_writers(self) -> list:
+        return super().record_writers() + ([self.sent_record] if self.sent_record else [])
 
     def own_links(self) -> list:
         if self.external:   # actuator/torque is for the record only: no reader needed
@@ -238,6 +246,8 @@ class ActuatorNode(SuiteNode):
 
     def _publish_torque_message(self) -> None:
         """Publish the torque message as it stands (also a repeat's answer, from the cache)."""
+        if self.sent_record is not None:   # stamped just before it goes out
+            self.sent_record.write(self._torque_msg.data)
         self.torque_pub.publish(self._torque_encoder.encode(self._torque_msg.data))
         if self.external:
             self._forward()

@@ -49,7 +49,8 @@ from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, s
 from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, doubles, estimate_fields,
                             flatten_extras, internals_fields, numbered, state_fields)
 from ..ros.parameters import suite_changes
-from ..ros.records import INTERNALS_RECORD, SEEN_STATE_RECORD, RecordWriter
+from ..ros.records import (COMMAND_RECORD, ESTIMATES_RECORD, INTERNALS_RECORD,
+                           SEEN_STATE_RECORD, RecordWriter)
 
 
 class ControllerNode(SuiteNode):
@@ -96,6 +97,13 @@ class ControllerNode(SuiteNode):
         # opened at the first sample, whose extras fix the layout.
         self.record = RecordWriter(p["record_dir"], INTERNALS_RECORD) \
             if p["record_dir"] else None
+        # What went out on command and estimates, for the run's bag (ros/records.py).
+        self.command_record = self.estimates_record = None
+        if p["record_dir"]:
+            self.command_record = RecordWriter(p["record_dir"], COMMAND_RECORD)
+            self.command_record.open(COMMAND_FIELDS)
+            self.estimates_record = RecordWriter(p["record_dir"], ESTIMATES_RECORD)
+            self.estimates_record.open(estimate_fields(self.n))
         state_qos = self.profile("loop")
         if self.mode == "realtime" and "loop" not in self.qos_overrides:
             state_qos.depth = p["state_queue_depth"]   # a reader-side queue (best effort)
@@ -139,7 +147,8 @@ class ControllerNode(SuiteNode):
             self.seen_record.open(seen)
 
     def record_writers(self) -> list:
-        return super().record_writers() + ([self.seen_record] if self.seen_record else [])
+        extra = [self.seen_record, self.command_record, self.estimates_record]
+        return super().record_writers() + [record for record in extra if record is not None]
 
     def own_links(self) -> list:
         links = [(self.state_sub, 1), (self.command_pub, 1)]
@@ -314,6 +323,8 @@ class ControllerNode(SuiteNode):
     def _publish_command(self) -> None:
         """Publish the command message as it stands (also a repeat's answer, from the cache)."""
         self.command_pub.publish(self._command_encoder.encode(self._command_msg.data))
+        if self.command_record is not None:
+            self.command_record.write(self._command_msg.data)
 
     def _publish_signals(self, k: int, t: float, out) -> None:
         # Nobody reads the estimates during most runs (run's recorder reads a file):
@@ -324,6 +335,8 @@ class ControllerNode(SuiteNode):
             est.data[1] = t
             est.data[2:] = doubles(out.d_hat)
             self.estimates_pub.publish(est)
+            if self.estimates_record is not None:
+                self.estimates_record.write(est.data)
         extras = out.extras or {}
         if self._internals_keys != tuple(extras):
             self._internals_keys = tuple(extras)

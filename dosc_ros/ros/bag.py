@@ -1,9 +1,13 @@
-"""Every run as a ROS 2 bag: rosbag2 with MCAP storage, written from the run's record.
+"""A run as a ROS 2 bag rebuilt from its record: rosbag2 with MCAP storage.
 
-``dosc-ros simulate`` and ``dosc-ros run`` write ``<out>/bag/`` (``metadata.yaml`` and
-``bag.mcap``), which ``ros2 bag info`` / ``ros2 bag play``, Foxglove and PlotJuggler
-open. It holds the suite's topics as the nodes publish them, one message per sample,
-stamped with the simulated time t_k (nanoseconds from 0), each topic with the QoS its
+``dosc-ros simulate`` (no wire: nothing is published), ``dosc-ros record`` and a ``run``
+across hosts (``--nodes``: the nodes' record files are on their hosts) write
+``<out>/bag/`` (``metadata.yaml`` and ``bag.mcap``) with this; a local ``dosc-ros run``
+writes what was on the wire instead (:mod:`dosc_ros.ros.wire_bag`). ``ros2 bag info`` /
+``ros2 bag play``, Foxglove and PlotJuggler open both. This one holds the suite's topics
+as the nodes publish them, one message per sample, stamped with the wall start given
+plus the simulated time t_k (ns since the epoch; ``metadata.yaml``'s ``custom_data``
+says so: :func:`~dosc_ros.ros.wire_bag.stamp_metadata`), each topic with the QoS its
 writer offers (:mod:`dosc_ros.ros.qos`) and each ``Float64MultiArray`` with its field
 labels in ``layout.dim[0].label`` (:mod:`dosc_ros.ros.messages`):
 
@@ -30,6 +34,8 @@ from __future__ import annotations
 import json
 import shutil
 import struct
+import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -145,8 +151,27 @@ def clock_cdr_head(store) -> bytes:
     return head
 
 
+def stamp_metadata(mode: str, wall_start_ns: int, source: str) -> dict:
+    """The ``custom_data`` entries (str -> str) that say what a bag's log times are."""
+    start = datetime.fromtimestamp(wall_start_ns / 1e9, tz=timezone.utc)
+    stamps = ("publish: the publishing node's wall clock at each publish (ns since the "
+              "epoch); a status when the recorder received it" if mode == "realtime" else
+              "wall_start + t: the run's wall start plus the simulated time t of each "
+              "message's sample (ns since the epoch); the statuses at wall_start + duration")
+    return {"dosc_ros.source": source, "dosc_ros.stamps": stamps,
+            "dosc_ros.wall_start_ns": str(wall_start_ns),
+            "dosc_ros.wall_start": start.isoformat(timespec="microseconds")}
+
+
+DERIVED_TRUTH = ("{ns}/plant/disturbance_truth: derived, not received (the recorder computes "
+                 "it from plant/applied and the controller's v_k; no node publishes it)")
+
+
 def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = None,
-                  namespace: str = "/dosc", run_id: str = "") -> Path:
+                  namespace: str = "/dosc", run_id: str = "", *,
+                  wall_start_ns: int | None = None,
+                  source: str = "record: rebuilt from the run's record, one message per "
+                                "topic and sample (simulate: no wire)") -> Path:
     """Write ``<out_dir>/bag`` (rosbag2, MCAP) from ``trajectory``; return its path.
 
     Parameters
@@ -161,7 +186,13 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         Role -> the node's last status (``run``), written on ``<role>/status``.
     run_id : str
         ``run``'s id: the start is its ``plant/start_run``; empty: a ``plant/start``.
+    wall_start_ns : int, optional
+        The run's wall start (ns since the epoch): each message is stamped with it plus
+        its sample's t; None: the time of this call.
+    source : str
+        What the bag was made from, for its metadata (``dosc_ros.source``).
     """
+    wall_start_ns = time.time_ns() if wall_start_ns is None else int(wall_start_ns)
 
     out_dir = Path(out_dir)
     final = out_dir / BAG_DIR
@@ -187,8 +218,13 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         start_topic, start_type, start_msg = (
             ("start_run", "std_msgs/msg/String", types["std_msgs/msg/String"](data=run_id))
             if run_id else ("start", "std_msgs/msg/Empty", types["std_msgs/msg/Empty"]()))
+        # Lock-step stamps in this bag whatever the mode: its rows carry no wall times.
+        for key, value in stamp_metadata("lockstep", wall_start_ns, source).items():
+            bag.set_custom_data(key, value)
+        bag.set_custom_data("dosc_ros.run_id", run_id)
+        bag.set_custom_data("dosc_ros.derived", DERIVED_TRUTH.format(ns=ns))
         start = connect(f"{ns}/{TOPICS[start_topic]}", start_type, qos["start"])
-        bag.write(start, 0, store.serialize_cdr(start_msg, start_type))
+        bag.write(start, wall_start_ns, store.serialize_cdr(start_msg, start_type))
         layout_type = types["std_msgs/msg/MultiArrayLayout"]
         dim_type = types["std_msgs/msg/MultiArrayDimension"]
         clock = connect("/clock", "rosgraph_msgs/msg/Clock", start_qos())
@@ -209,13 +245,13 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
             rows = [(connection, head, size, tables[key].tobytes())
                     for key, connection, head, size in streams]
             for i in range(len(block)):   # in time order: sample k's messages, its clock
-                stamp = round(times[i] * 1e9)
+                stamp = wall_start_ns + round(times[i] * 1e9)
                 for connection, head, size, raw in rows:
                     write(connection, stamp, head + raw[i * size:(i + 1) * size])
                 tick = round((first + i + 1) * dt * 1e9)
-                write(clock, tick, clock_head + clock_body(tick // 1_000_000_000,
-                                                           tick % 1_000_000_000))
-        end = round(len(trajectory) * dt * 1e9)
+                write(clock, wall_start_ns + tick,   # /clock carries simulated time
+                      clock_head + clock_body(tick // 1_000_000_000, tick % 1_000_000_000))
+        end = wall_start_ns + round(len(trajectory) * dt * 1e9)
         for role, status in (statuses or {}).items():
             if status is None:
                 continue

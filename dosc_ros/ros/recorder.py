@@ -36,6 +36,7 @@ and knows no disturbance truth: x comes from the state the controller took (its
 from __future__ import annotations
 
 import array
+import time
 
 import numpy as np
 from rclpy.node import Node
@@ -122,6 +123,10 @@ class Recorder(Node):
         self.newest_state = -1       # the plant's newest published state (its state record)
         self.received = {"truth": 0, "internals": 0}
         self.status = {role: None for role in ROLES}
+        # For the bag: each node's last status as received (its text, the wall ns it came)
+        # and the wall ns of the first start sent (the run's wall start).
+        self.status_received = {role: None for role in ROLES}
+        self.start_sent_ns = None
         self.first_gap = None        # the first row trajectory() filled (real time)
         self._applied_size = len(applied_fields(n))
         self.readers = {}
@@ -156,6 +161,8 @@ class Recorder(Node):
 
     def send_start(self) -> None:
         """Start this run's plant (it ignores a start once it runs)."""
+        if self.start_sent_ns is None:
+            self.start_sent_ns = time.time_ns()
         self.start_pub.publish(String(data=self.run_id) if self.run_id else Empty())
 
     # -- callbacks (kept small: checks, then one copy into a row of a chunk) -------------
@@ -318,6 +325,7 @@ class Recorder(Node):
     def on_status(self, role: str, msg) -> None:
         try:
             self.status[role] = parse_status(msg.data, role, self.run_id)
+            self.status_received[role] = (msg.data, time.time_ns())
         except ForeignMessage as exc:
             self._note_run(exc.run_id)
             self.reject("foreign", exc)

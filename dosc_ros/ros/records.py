@@ -15,12 +15,22 @@ never read: only whole rows count.
 The topics themselves (``plant/applied``, ``controller/internals``) are still
 published every sample, as serialized bytes, for any other reader (``ros2 topic echo``,
 a bag, a test probe; TRANSIENT_LOCAL, so a late one gets the history).
+
+Each record holds exactly the rows its node published on the topic it mirrors (a
+lock-step repeat included), and beside each row the wall time of that publish: a row is
+its float64 values then one int64, ``time.time_ns()`` taken at the write next to the
+publish call (both in one ``os.writev``). The run's bag is written from these files
+(:mod:`dosc_ros.ros.wire_bag`): what was on the wire, when it went out. ``command``
+(the controller's commands), ``estimates`` (only when published: they have a reader)
+and ``torque_sent`` (every torque the actuator published) exist for the bag alone.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import struct
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +48,13 @@ STATE_RECORD = "state"
 #: the plant (k, t, u); the run's trajectory joins them with the internals.
 SEEN_STATE_RECORD = "controller_state"
 TORQUE_RECORD = "torque"
+#: Kept for the bag only: every message published on controller/command,
+#: controller/estimates and actuator/torque, as sent.
+COMMAND_RECORD = "command"
+ESTIMATES_RECORD = "estimates"
+SENT_TORQUE_RECORD = "torque_sent"
+#: The wall time (ns since the epoch) after each row's values.
+STAMP = struct.Struct("=q")
 
 
 def record_paths(directory, name: str) -> tuple[Path, Path]:
@@ -54,7 +71,8 @@ class RecordWriter:
     directory : str or Path
         Must exist (``dosc-ros run`` creates it).
     name : str
-        ``applied``, ``internals``, ``state``, ``controller_state`` or ``torque``.
+        ``applied``, ``internals``, ``state``, ``controller_state``, ``torque``,
+        ``command``, ``estimates`` or ``torque_sent``.
     """
 
     def __init__(self, directory, name: str):
@@ -89,12 +107,12 @@ class RecordWriter:
         """Append one row (an ``array('d')`` or any buffer of float64) of the header's width.
 
         Returns whether it was written (a row of another width is refused and counted:
-        it would break the file's framing).
+        it would break the file's framing). The wall time of the write follows the row.
         """
         if self._fd is None or len(row) != self.width:
             self.refused += 1
             return False
-        os.write(self._fd, row)
+        os.writev(self._fd, (row, STAMP.pack(time.time_ns())))
         return True
 
     def close(self) -> None:
@@ -109,11 +127,13 @@ class RecordReader:
     def __init__(self, directory, name: str):
         self.labels_path, self.data_path = record_paths(directory, name)
         self.labels = None
+        self.stamps = np.zeros(0, dtype=np.int64)   # the wall times of the last poll's rows
         self._stream = None
         self._rest = b""
 
     def poll(self) -> np.ndarray | None:
-        """The new complete rows (rows x width), or None while the header is not written."""
+        """The new complete rows (rows x width, without their wall times: those are in
+        ``stamps``), or None while the header is not written."""
         if self.labels is None:
             try:
                 self.labels = json.loads(self.labels_path.read_text(encoding="utf-8"))["labels"]
@@ -125,12 +145,34 @@ class RecordReader:
             except FileNotFoundError:
                 return None
         chunk = self._rest + self._stream.read()
-        row_bytes = 8 * len(self.labels)
+        width = len(self.labels)
+        row_bytes = 8 * (width + 1)
         whole = len(chunk) - len(chunk) % row_bytes
         self._rest = chunk[whole:]
-        return np.frombuffer(chunk[:whole], dtype=np.float64).reshape(-1, len(self.labels))
+        rows = np.frombuffer(chunk[:whole], dtype=np.float64).reshape(-1, width + 1)
+        self.stamps = rows.view(np.int64)[:, width]
+        return rows[:, :width]
 
     def close(self) -> None:
         if self._stream is not None:
             self._stream.close()
             self._stream = None
+
+
+def open_record(directory, name: str):
+    """``(labels, rows, stamps)`` of a whole record, memory-mapped (read as it is used):
+    ``rows`` (rows x width float64), ``stamps`` (int64 wall ns of each row); None when
+    the node kept no such record. A torn last row is left out."""
+    labels_path, data_path = record_paths(directory, name)
+    try:
+        labels = json.loads(labels_path.read_text(encoding="utf-8"))["labels"]
+        size = data_path.stat().st_size
+    except FileNotFoundError:
+        return None
+    width = len(labels)
+    count = size // (8 * (width + 1))
+    if count == 0:
+        empty = np.zeros((0, width + 1))
+        return labels, empty[:, :width], empty.view(np.int64)[:, width]
+    whole = np.memmap(data_path, dtype=np.float64, mode="r", shape=(count, width + 1))
+    return labels, whole[:, :width], whole.view(np.int64)[:, width]
