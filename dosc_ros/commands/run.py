@@ -171,8 +171,10 @@ def internals_width(n: int) -> int:
 def record_bytes_per_sample(n: int) -> int:
     """Disk bytes per sample of ``run``'s working record: the plant's and the controller's
     record files and the recorder's three tables (state, truth, internals), spilled to
-    disk in the output folder while the run lasts."""
-    nodes = 2 * (n + 3) + internals_width(n)   # the plant's two records, the internals
+    disk in the output folder while the run lasts. Each record row carries its wall time
+    (one more 8-byte value); the commands, the torques and the bag's derived truth too."""
+    nodes = 2 * (n + 4) + internals_width(n) + 1   # the plant's two records, the internals
+    nodes += 2 * 4 + (2 * n + 4) + 1               # command, torque_sent; the truth
     recorder = n + (n + 2) + internals_width(n)
     return 8 * (nodes + recorder)
 

@@ -19,7 +19,7 @@ a bag, a test probe; TRANSIENT_LOCAL, so a late one gets the history).
 Each record holds exactly the rows its node published on the topic it mirrors (a
 lock-step repeat included), and beside each row the wall time of that publish: a row is
 its float64 values then one int64, ``time.time_ns()`` taken at the write next to the
-publish call (both in one ``os.writev``). The run's bag is written from these files
+publish call (both in one ``os.write``). The run's bag is written from these files
 (:mod:`dosc_ros.ros.wire_bag`): what was on the wire, when it went out. ``command``
 (the controller's commands), ``estimates`` (only when published: they have a reader)
 and ``torque_sent`` (every torque the actuator published) exist for the bag alone.
@@ -112,7 +112,7 @@ class RecordWriter:
         if self._fd is None or len(row) != self.width:
             self.refused += 1
             return False
-        os.writev(self._fd, (row, STAMP.pack(time.time_ns())))
+        os.write(self._fd, bytes(row) + STAMP.pack(time.time_ns()))
         return True
 
     def close(self) -> None:
