@@ -18,6 +18,7 @@ SUITES = {
     "machine": "dosc_ros.benchmarks.machine",
     "mujoco": "dosc_ros.benchmarks.mujoco_bench",
     "startup": "dosc_ros.benchmarks.startup_bench",
+    "records": "dosc_ros.benchmarks.records_bench",
 }
 
 

@@ -67,7 +67,7 @@ from ..ros.base import SuiteNode, run_node
 from ..ros.joint_state import COMMAND_LABEL, JOINT_STATE_TOPICS, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
                             TORQUE_LOOKAHEAD, MessageError, doubles, sample_index)
-from ..ros.records import SENT_TORQUE_RECORD, TORQUE_RECORD, RecordWriter
+from ..ros.records import BAG_BATCH, SENT_TORQUE_RECORD, TORQUE_RECORD, RecordWriter
 
 
 class ActuatorNode(SuiteNode):
@@ -103,7 +103,7 @@ class ActuatorNode(SuiteNode):
         # Every torque as published, for the run's bag (ros/records.py).
         self.sent_record = None
         if p["record_dir"]:
-            self.sent_record = RecordWriter(p["record_dir"], SENT_TORQUE_RECORD)
+            self.sent_record = RecordWriter(p["record_dir"], SENT_TORQUE_RECORD, BAG_BATCH)
             self.sent_record.open(TORQUE_FIELDS)
         self.command_sub = self.array_subscription(TOPICS["command"], self.on_command,
                                                    self.profile("command"))

@@ -49,7 +49,7 @@ from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, s
 from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, doubles, estimate_fields,
                             flatten_extras, internals_fields, numbered, state_fields)
 from ..ros.parameters import suite_changes
-from ..ros.records import (COMMAND_RECORD, ESTIMATES_RECORD, INTERNALS_RECORD,
+from ..ros.records import (BAG_BATCH, COMMAND_RECORD, ESTIMATES_RECORD, INTERNALS_RECORD,
                            SEEN_STATE_RECORD, RecordWriter)
 
 
@@ -100,9 +100,9 @@ class ControllerNode(SuiteNode):
         # What went out on command and estimates, for the run's bag (ros/records.py).
         self.command_record = self.estimates_record = None
         if p["record_dir"]:
-            self.command_record = RecordWriter(p["record_dir"], COMMAND_RECORD)
+            self.command_record = RecordWriter(p["record_dir"], COMMAND_RECORD, BAG_BATCH)
             self.command_record.open(COMMAND_FIELDS)
-            self.estimates_record = RecordWriter(p["record_dir"], ESTIMATES_RECORD)
+            self.estimates_record = RecordWriter(p["record_dir"], ESTIMATES_RECORD, BAG_BATCH)
             self.estimates_record.open(estimate_fields(self.n))
         state_qos = self.profile("loop")
         if self.mode == "realtime" and "loop" not in self.qos_overrides:

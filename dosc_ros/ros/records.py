@@ -22,7 +22,9 @@ its float64 values then one int64, ``time.time_ns()`` taken at the write next to
 publish call (both in one ``os.write``). The run's bag is written from these files
 (:mod:`dosc_ros.ros.wire_bag`): what was on the wire, when it went out. ``command``
 (the controller's commands), ``estimates`` (only when published: they have a reader)
-and ``torque_sent`` (every torque the actuator published) exist for the bag alone.
+and ``torque_sent`` (every torque the actuator published) exist for the bag alone; their
+rows are written :data:`BAG_BATCH` at a time (and the rest when the node closes them), so
+a node killed outright (SIGKILL) leaves up to that many of its last rows out of the bag.
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ TORQUE_RECORD = "torque"
 COMMAND_RECORD = "command"
 ESTIMATES_RECORD = "estimates"
 SENT_TORQUE_RECORD = "torque_sent"
+#: Rows the bag-only records hold before a write.
+BAG_BATCH = 64
 #: The wall time (ns since the epoch) after each row's values.
 STAMP = struct.Struct("=q")
 
@@ -75,12 +79,17 @@ class RecordWriter:
         ``command``, ``estimates`` or ``torque_sent``.
     """
 
-    def __init__(self, directory, name: str):
+    def __init__(self, directory, name: str, batch: int = 1):
         self.labels_path, self.data_path = record_paths(directory, name)
         self.labels = None
         self.width = None
         self.refused = 0      # rows of another width than the header's (never written)
         self._fd = None
+        # Rows held before one os.write (the bag-only records: a write a sample less on
+        # the loop's cores); close() writes the rest. 1: each row at once (a killed node
+        # keeps every row it wrote), as the records the trajectory is made from need.
+        self.batch = max(1, int(batch))
+        self._held = []
 
     def open(self, labels: list[str]) -> None:
         """Write the header atomically and open (truncate) the data file.
@@ -112,11 +121,24 @@ class RecordWriter:
         if self._fd is None or len(row) != self.width:
             self.refused += 1
             return False
-        os.write(self._fd, bytes(row) + STAMP.pack(time.time_ns()))
+        if self.batch == 1:
+            os.write(self._fd, bytes(row) + STAMP.pack(time.time_ns()))
+            return True
+        held = self._held
+        held.append(bytes(row) + STAMP.pack(time.time_ns()))
+        if len(held) >= self.batch:
+            self.flush()
         return True
+
+    def flush(self) -> None:
+        """Write the rows held (``batch``)."""
+        if self._held and self._fd is not None:
+            os.write(self._fd, b"".join(self._held))
+        self._held = []
 
     def close(self) -> None:
         if self._fd is not None:
+            self.flush()
             os.close(self._fd)
             self._fd = None
 
