@@ -269,6 +269,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
     recorder = None
+    recording_from = time.time_ns()
     outcome = None
     start_failed = False
     writes = False      # set once the run goes on to write its files (not an early return)
@@ -315,6 +316,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             spill=record_dir.name, external=external,
                             truth_of=None if external else plant_truth(params))
         executor.add_node(recorder)
+        recording_from = time.time_ns()   # the bag's wall start if no start is sent here
         processes.start()
         started_at = time.monotonic()
         started = "plant, actuator, controller in one process" if composed \
@@ -394,7 +396,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                           params=params)
             if bag:
                 bag_path = _write_bag(out_dir, record_dir.name, outcome, recorder, params,
-                                      namespace, run_id, wire=local and not external)
+                                      namespace, run_id, wire=local and not external,
+                                      recording_from=recording_from)
                 say(f"wrote {bag_path} (rosbag2, MCAP)")
     finally:
         executor.shutdown(timeout_sec=1.0)
@@ -555,16 +558,19 @@ def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
         look.destroy_node()
 
 
-def _write_bag(out_dir, record_dir, outcome, recorder, params, namespace, run_id, wire):
+def _write_bag(out_dir, record_dir, outcome, recorder, params, namespace, run_id, wire,
+               recording_from):
     """The run's bag: what was on the wire (the nodes' record files, every node here), else
-    rebuilt from the record (across hosts, an external plant); see docs/ros.md, Bags."""
+    rebuilt from the record (across hosts, an external plant); see docs/ros.md, Bags. The
+    wall start is when the start was sent, else (no start sent here) when the nodes were
+    started."""
     from ..ros.bag import write_run_bag
     from ..ros.wire_bag import write_wire_bag
 
-    wall_start = recorder.start_sent_ns
+    wall_start = recorder.start_sent_ns or recording_from
     if wire:
         return write_wire_bag(out_dir, record_dir, outcome.result.trajectory, params,
-                              wall_start_ns=wall_start or time.time_ns(),
+                              wall_start_ns=wall_start,
                               statuses=recorder.status_received, namespace=namespace,
                               run_id=run_id)
     return write_run_bag(out_dir, outcome.result.trajectory, params,
