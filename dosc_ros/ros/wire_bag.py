@@ -85,6 +85,8 @@ def _merged(streams):
         order = None if len(stamps) < 2 or (np.diff(stamps) >= 0).all() \
             else np.argsort(stamps, kind="stable")
         ordered.append((rows, stamps if order is None else stamps[order], order))
+    sizes = np.array([8 * rows.shape[1] for rows, _, _ in ordered])
+    sizes_list = sizes.tolist()
     total = sum(len(s) for _, s, _ in ordered)
     if total == 0:
         return
@@ -111,11 +113,10 @@ def _merged(streams):
         which = np.concatenate(streams_in)
         stamp = np.concatenate(stamps_in)
         place = np.concatenate(offsets)
-        for j in np.argsort(stamp, kind="stable").tolist():
-            i = int(which[j])
-            size = 8 * ordered[i][0].shape[1]
-            at = int(place[j]) * size
-            yield i, int(stamp[j]), raws[i][at:at + size]
+        order = np.argsort(stamp, kind="stable")
+        at = (place * sizes[which])[order].tolist()
+        for i, stamp_j, start in zip(which[order].tolist(), stamp[order].tolist(), at):
+            yield i, stamp_j, raws[i][start:start + sizes_list[i]]
 
 
 def write_wire_bag(out_dir, record_dir, trajectory, params: dict, *, wall_start_ns: int,
