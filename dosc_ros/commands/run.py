@@ -171,8 +171,10 @@ def internals_width(n: int) -> int:
 def record_bytes_per_sample(n: int) -> int:
     """Disk bytes per sample of ``run``'s working record: the plant's and the controller's
     record files and the recorder's three tables (state, truth, internals), spilled to
-    disk in the output folder while the run lasts."""
-    nodes = 2 * (n + 3) + internals_width(n)   # the plant's two records, the internals
+    disk in the output folder while the run lasts. Each record row carries its wall time
+    (one more 8-byte value); the commands, the torques and the bag's derived truth too."""
+    nodes = 2 * (n + 4) + internals_width(n) + 1   # the plant's two records, the internals
+    nodes += 2 * 4 + (2 * n + 4) + 1               # command, torque_sent; the truth
     recorder = n + (n + 2) + internals_width(n)
     return 8 * (nodes + recorder)
 
@@ -267,6 +269,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     executor = make_executor(context)
     recorder = None
+    recording_from = time.time_ns()
     outcome = None
     start_failed = False
     writes = False      # set once the run goes on to write its files (not an early return)
@@ -313,6 +316,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                             spill=record_dir.name, external=external,
                             truth_of=None if external else plant_truth(params))
         executor.add_node(recorder)
+        recording_from = time.time_ns()   # the bag's wall start if no start is sent here
         processes.start()
         started_at = time.monotonic()
         started = "plant, actuator, controller in one process" if composed \
@@ -391,10 +395,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures,
                           params=params)
             if bag:
-                from ..ros.bag import write_run_bag
-                bag_path = write_run_bag(out_dir, outcome.result.trajectory, params,
-                                         statuses=outcome.recorder_status,
-                                         namespace=namespace, run_id=run_id)
+                bag_path = _write_bag(out_dir, record_dir.name, outcome, recorder, params,
+                                      namespace, run_id, wire=local and not external,
+                                      recording_from=recording_from)
                 say(f"wrote {bag_path} (rosbag2, MCAP)")
     finally:
         executor.shutdown(timeout_sec=1.0)
@@ -553,6 +556,28 @@ def preflight(context, executor, namespace: str, run_id: str) -> list[str]:
     finally:
         executor.remove_node(look)
         look.destroy_node()
+
+
+def _write_bag(out_dir, record_dir, outcome, recorder, params, namespace, run_id, wire,
+               recording_from):
+    """The run's bag: what was on the wire (the nodes' record files, every node here), else
+    rebuilt from the record (across hosts, an external plant); see docs/ros.md, Bags. The
+    wall start is when the start was sent, else (no start sent here) when the nodes were
+    started."""
+    from ..ros.bag import write_run_bag
+    from ..ros.wire_bag import write_wire_bag
+
+    wall_start = recorder.start_sent_ns or recording_from
+    if wire:
+        return write_wire_bag(out_dir, record_dir, outcome.result.trajectory, params,
+                              wall_start_ns=wall_start,
+                              statuses=recorder.status_received, namespace=namespace,
+                              run_id=run_id)
+    return write_run_bag(out_dir, outcome.result.trajectory, params,
+                         statuses=outcome.recorder_status, namespace=namespace, run_id=run_id,
+                         wall_start_ns=wall_start,
+                         source="record: rebuilt from the run's record, one message per "
+                                "topic and sample (the nodes' records are on their hosts)")
 
 
 def _foreign_line(summary: dict) -> str | None:
