@@ -181,15 +181,18 @@ def test_controller_never_uses_a_rejected_state(ros_context, ros_executor, param
     assert probe.wait("command", 2)
     probe.send(state, [1, DT, 9.0, 9.0, 9.0, 0.0])   # duplicate: answered from the cache
     assert probe.wait("command", 3)
-    probe.send(state, [0, 0.0, 9.0, 9.0, 9.0, 0.0])  # older than the last accepted state
+    # Older than the last accepted state: stale, answered with its command from the cache
+    # (the plant's retry re-sends its recent states), the controller not advanced again.
+    probe.send(state, [0, 0.0, 9.0, 9.0, 9.0, 0.0])
+    assert probe.wait("command", 4)
     probe.send(state, [2, 2 * DT, *x[2], 0.0])
-    assert probe.wait("command", 4) and probe.wait("internals", 3)
+    assert probe.wait("command", 5) and probe.wait("internals", 3)
     spin_until(ros_executor, lambda: False, 0.3)
 
     core = make_controller_from_params(params)
     v = [core.update(k * DT, xk, DT).v for k, xk in enumerate(x)]
     assert [list(m.data) for m in probe.got["command"]] == [
-        [0, 0.0, v[0]], [1, DT, v[1]], [1, DT, v[1]], [2, 2 * DT, v[2]]]
+        [0, 0.0, v[0]], [1, DT, v[1]], [1, DT, v[1]], [0, 0.0, v[0]], [2, 2 * DT, v[2]]]
     assert len(probe.got["internals"]) == 3
     want = {**controller.counters, "length": 2, "non_finite": 2, "time": 1, "duplicate": 1,
             "stale": 1}

@@ -4,8 +4,9 @@ Takes ``controller/command`` (k, t, v), records ``D(v)`` at the command's
 time stamp ``t_k`` and releases ``D(v(t_k - tau(t_k)))`` on
 ``actuator/torque`` as (k, t, u): the plant needs nothing else (the observer's
 ground truth is computed from the record, off the loop). In lock-step a
-repeated command is answered with its sample's torque from the cache and a
-command for any sample but the next is refused; in real time any newer
+repeat of the last command is answered with the torques released since it, from
+the cache (the plant's retry makes a lost torque good that way), and a
+command for any other sample but the next is refused; in real time any newer
 command is taken (release by time stamp).
 
 Release ahead (lock-step): command j fixes the torque of every sample whose
@@ -199,7 +200,7 @@ class ActuatorNode(SuiteNode):
         self.actuator.record(t_j, v)
         released = self._released_u
         for old in [k for k in released if k < j]:
-            del released[old]   # a repeat of command j asks for torque j only
+            del released[old]   # a repeat of command j asks for torques j.. only
         next_time = sample_time(j + 1, self.dt)
         for k in range(self.released_k + 1, min(j + self.window, self.last_sample) + 1):
             t = sample_time(k, self.dt)
@@ -212,11 +213,13 @@ class ActuatorNode(SuiteNode):
         self._say_finished(j)
 
     def _answer_repeat(self) -> None:
-        """A repeat of the last command: lock-step resends the torque of its sample with
-        it (from the cache); real time the torque message as it stands."""
+        """A repeat of the last command: lock-step resends the torques released since it,
+        its own sample's first (from the cache: the plant may have lost any of them and
+        takes each sample's once); real time the torque message as it stands."""
         k = self.last_k
         if self.mode != "realtime" and k in self._released_u:
-            self._publish_torque(k, sample_time(k, self.dt), self._released_u[k])
+            for j in sorted(self._released_u):
+                self._publish_torque(j, sample_time(j, self.dt), self._released_u[j])
         else:
             self._publish_torque_message()
 

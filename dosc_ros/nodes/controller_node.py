@@ -46,8 +46,9 @@ from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
 from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, stamp_ns
-from ..ros.messages import (COMMAND_FIELDS, TOPICS, MessageError, doubles, estimate_fields,
-                            flatten_extras, internals_fields, numbered, state_fields)
+from ..ros.messages import (COMMAND_FIELDS, RESEND_WINDOW, TOPICS, MessageError, doubles,
+                            estimate_fields, flatten_extras, internals_fields, numbered,
+                            state_fields)
 from ..ros.parameters import suite_changes
 from ..ros.records import INTERNALS_RECORD, SEEN_STATE_RECORD, RecordWriter
 
@@ -82,6 +83,7 @@ class ControllerNode(SuiteNode):
         self._measured = bool(getattr(self.controller, "wants_applied_input", False))
         self._command_msg = self.array_message(COMMAND_FIELDS)
         self._command_encoder = self.array_encoder(COMMAND_FIELDS)
+        self._sent_commands = {}   # lock-step: k -> the command sent, the last RESEND_WINDOW
         self._estimates_msg = self.array_message(estimate_fields(self.n))
         self._internals_msg = None
         self._internals_encoder = None
@@ -211,7 +213,7 @@ class ControllerNode(SuiteNode):
         if k is None or not self._in_run(k):
             return
         if not self.stamped_at_sample(k, data[1], "state") or not self.next_in_sequence(
-                k, "state", self._publish_command):
+                k, "state", self._publish_command, self._answer_older):
             return
         self._answer(k, data[2:-1], data[-1])
 
@@ -302,7 +304,11 @@ class ControllerNode(SuiteNode):
         cmd[0] = k
         cmd[1] = t
         cmd[2] = out.v
-        self._publish_command()
+        raw = self._command_encoder.encode(cmd)
+        self.command_pub.publish(raw)
+        if self.mode != "realtime":   # kept to answer the plant's re-sent states
+            self._sent_commands[k] = raw
+            self._sent_commands.pop(k - RESEND_WINDOW, None)
         if self.mode == "realtime" or self._measured:
             self._deferred_advance = True
         else:
@@ -310,6 +316,13 @@ class ControllerNode(SuiteNode):
         self._publish_signals(k, t, out)
         if k >= self.last_sample:
             self.publish_status("finished", **{**self._status_fields, "k": k})
+
+    def _answer_older(self, k: int) -> None:
+        """Lock-step: an older state again (the plant's retry): its command from the cache
+        (the actuator takes it if it lost it, else counts it)."""
+        raw = self._sent_commands.get(k)
+        if raw is not None:
+            self.command_pub.publish(raw)
 
     def _publish_command(self) -> None:
         """Publish the command message as it stands (also a repeat's answer, from the cache)."""

@@ -10,9 +10,10 @@ disturbance truth from it and the controller's command, off the loop). With a
 release ahead the actuator sends torques up to ``LOCKSTEP_WINDOW`` samples
 before their command; they come in order. A torque for another sample is
 refused (counted), so no step is lost or applied twice; a state whose torque
-does not come within ``retry_period`` is published again (the other nodes
-answer a repeat from their cache), and after ``silence_timeout`` the plant
-stops and reports itself stalled.
+does not come within ``retry_period`` is published again with the states
+before it (``RESEND_WINDOW``: the other nodes answer each from their caches,
+so one lost state, command or torque is made good), and after
+``silence_timeout`` the plant stops and reports itself stalled.
 
 Real time: a wall-clock timer at ``dt``; at each tick the plant integrates
 the past sample with the torque that answered it if it came in time (else
@@ -41,8 +42,8 @@ from std_msgs.msg import Empty, Float64MultiArray, String
 from ..core.builders import make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..ros.base import SuiteNode, run_node
-from ..ros.messages import (TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD, applied_fields, doubles,
-                            start_is_for, state_fields)
+from ..ros.messages import (RESEND_WINDOW, TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD,
+                            applied_fields, doubles, start_is_for, state_fields)
 from ..ros.records import APPLIED_RECORD, STATE_RECORD, RecordWriter
 
 try:  # rosgraph_msgs ships with the Kilted wheels; without it /clock is not published.
@@ -111,6 +112,7 @@ class PlantNode(SuiteNode):
         self._last_progress = time.monotonic()
         self._last_publish = time.monotonic()
         self.repeats = 0
+        self._sent_states = {}   # lock-step: k -> the state sent, the last RESEND_WINDOW
         # Real-time bookkeeping: publish time of each state, arrival latency of each torque.
         self._published_at = np.full(self.steps + 1, math.nan)
         self.latency = np.full(self.steps + 1, math.nan)
@@ -204,7 +206,7 @@ class PlantNode(SuiteNode):
             self._stop("stalled")
         elif now - self._last_publish > self.params["retry_period"]:
             self.repeats += 1
-            self._publish_state()
+            self._resend_states()
 
     # -- the loop ---------------------------------------------------------------
     def _publish_state(self) -> None:
@@ -217,9 +219,21 @@ class PlantNode(SuiteNode):
         self._published_at[k] = self._last_publish
         if k in self._pending and math.isnan(self.latency[k]):
             self.latency[k] = 0.0   # its torque came before its state (released ahead)
-        self.state_pub.publish(self._state_encoder.encode(msg.data))
+        raw = self._state_encoder.encode(msg.data)
+        self.state_pub.publish(raw)
+        if self.mode != "realtime":   # kept for a retry
+            self._sent_states[k] = raw
+            self._sent_states.pop(k - RESEND_WINDOW, None)
         if self.state_record is not None:
             self.state_record.write(msg.data)
+
+    def _resend_states(self) -> None:
+        """Lock-step, no torque for ``retry_period``: send the last ``RESEND_WINDOW`` states
+        again, oldest first (``RESEND_WINDOW`` in ``ros/messages.py``: whichever state,
+        command or torque was lost, the others answer from their caches by sample index)."""
+        self._last_publish = time.monotonic()
+        for k in sorted(self._sent_states):
+            self.state_pub.publish(self._sent_states[k])
 
     def _state_values(self):
         """``x_k`` and the torque integrated over sample k - 1 (a torque measurement)."""

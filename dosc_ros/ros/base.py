@@ -41,6 +41,7 @@ from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex
                        message_label, run_tag, sample_index)
 from .parameters import declare_node_parameters, descriptor, integers_as_floats
 from .qos import offered
+from .run_filter import own_run_filter
 from .scheduling import tune_process
 
 DEFAULT_NAMESPACE = "/dosc"
@@ -150,6 +151,7 @@ class SuiteNode(Node):
         self.foreign_publishers = []   # "topic: node (gid ...)" of others seen since
         self._seen_foreign = {}        # input topic -> GIDs of the others named
         self.counters = {reason: 0 for reason in REJECT_REASONS}
+        self.filtered_links = {}       # loop topic -> whether DDS filters it on the run id
         self._last_log = {}
         self.state = "ready"
         self._status_fields = {}
@@ -200,7 +202,10 @@ class SuiteNode(Node):
 
         The bytes are decoded straight into an ``array('d')`` (:func:`decode_array`, ~3 us
         where rclpy's message object cost ~15 us) and ``callback`` gets an object with
-        that ``data``; a malformed message is rejected (``length``) and counted.
+        that ``data``; a malformed message is rejected (``length``) and counted. With a run
+        id the reader is content-filtered on it (:mod:`dosc_ros.ros.run_filter`): another
+        run's messages never take a place in its queue (``filtered_links`` says where the
+        middleware applies the filter).
         """
         from std_msgs.msg import Float64MultiArray
 
@@ -212,7 +217,12 @@ class SuiteNode(Node):
                 return
             callback(ArrayData(data, label))
 
-        return self.create_subscription(Float64MultiArray, topic, take, qos, raw=True)
+        options = own_run_filter(self.run_id)
+        sub = self.create_subscription(Float64MultiArray, topic, take, qos, raw=True,
+                                       content_filter_options=options)
+        if options is not None:
+            self.filtered_links[topic] = sub.is_cft_enabled
+        return sub
 
     def array_encoder(self, fields: list[str]) -> ArrayEncoder:
         """Serializes the loop messages of ``fields`` (and this node's run id) for
@@ -282,12 +292,14 @@ class SuiteNode(Node):
             return False
         return True
 
-    def next_in_sequence(self, k: int, what: str, answer_repeat) -> bool:
+    def next_in_sequence(self, k: int, what: str, answer_repeat, answer_older=None) -> bool:
         """Whether sample ``k`` is the one to handle after ``self.last_k``.
 
         A repeat of the last sample is counted as ``duplicate`` and answered with
-        ``answer_repeat()`` (from the cache); an older one is ``stale``; in lock-step a
-        gap is ``future``. In real time any newer sample is taken.
+        ``answer_repeat()`` (from the cache); an older one is ``stale`` (and, in lock-step,
+        answered with ``answer_older(k)`` from the cache if given: the plant's retry
+        re-sends its recent states so that one lost message on any link is made good);
+        in lock-step a gap is ``future``. In real time any newer sample is taken.
         """
         if k == self.last_k:
             self.counters["duplicate"] += 1
@@ -295,6 +307,8 @@ class SuiteNode(Node):
             return False
         if k < self.last_k:
             self.reject("stale", f"{what} for sample {k} after sample {self.last_k}")
+            if answer_older is not None and self.mode != "realtime":
+                answer_older(k)
             return False
         if self.mode != "realtime" and k != self.last_k + 1:
             self.reject("future", f"{what} for sample {k} while expecting {self.last_k + 1}")

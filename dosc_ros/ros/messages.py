@@ -74,6 +74,16 @@ TORQUE_LOOKAHEAD = 64
 #: a window's messages with room to spare). 0 where the delay is shorter than a sample.
 LOCKSTEP_WINDOW = 32
 
+#: Lock-step: how many of its latest messages the plant (states) and the controller
+#: (commands) keep, by sample index, to send again. When no torque comes within
+#: ``retry_period`` the plant re-sends its last ``RESEND_WINDOW`` states, the controller
+#: answers each state it has answered before with that sample's command from its cache, and
+#: the actuator a repeat of its last command with every torque it released since: one
+#: message lost on any link (state, command, torque) is made good, and nothing is applied
+#: twice (each node takes each sample index once). The plant is at most
+#: ``LOCKSTEP_WINDOW`` + 1 samples past the newest command, hence the size.
+RESEND_WINDOW = LOCKSTEP_WINDOW + 2
+
 COMMAND_FIELDS = ["k", "t", "v"]
 #: The torque u of sample k: all the plant needs (the disturbance truth, which also needs
 #: the command, is computed from the record, off the loop).
