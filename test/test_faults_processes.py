@@ -36,7 +36,7 @@ from conftest import claim_domain_id, spin_until  # noqa: E402
 from dosc_ros.core.config import example_config_path, load_suite_params  # noqa: E402
 from dosc_ros.core.recording import read_csv  # noqa: E402
 from dosc_ros.core.simulator import simulate  # noqa: E402
-from dosc_ros.ros.messages import LOCKSTEP_WINDOW, TOPICS, run_tag  # noqa: E402
+from dosc_ros.ros.messages import TOPICS, run_tag  # noqa: E402
 from dosc_ros.ros.qos import loop_qos, status_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -157,7 +157,15 @@ def assert_prefix_of_simulate(out_dir, tau: float, at_least: int) -> int:
     rows = data.shape[0]
     assert rows >= at_least
     rows_compared = min(rows, ref.data.shape[0])
-    assert np.max(np.abs(data[:rows_compared] - ref.data[:rows_compared])) <= TOLERANCE
+    # A run cut short keeps its last samples received from one node only (summary.json's
+    # partial_rows): the columns of the other are NaN, every value present is simulate's.
+    got, want = data[:rows_compared], ref.data[:rows_compared]
+    present = ~np.isnan(got)
+    assert np.max(np.abs(got[present] - want[present])) <= TOLERANCE
+    partial = json.loads((out_dir / "summary.json").read_text()).get("partial_rows")
+    whole = rows if partial is None else partial["from"]
+    assert present[:whole].all() and (partial is None or whole + partial["count"] == rows)
+    assert not present[whole:].all(axis=1).any(), "a partial row lacks some columns"
     return rows
 
 
@@ -198,11 +206,12 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     assert summary["outcome"] == "died" and summary["finished"] is False
     assert summary["fault"].startswith(f"{role} node died at sample {k_died}")
     assert summary["node_exit_codes"][role] == -signal.SIGKILL
-    # Every row recorded before the death is kept, and it is simulate's row. With the
-    # release ahead the plant is up to LOCKSTEP_WINDOW samples ahead of the controller,
-    # and the truth of a sample waits for its command: the rows end that far back at most.
+    # Every sample recorded before the death is kept, and it is simulate's. With the
+    # release ahead the plant is up to LOCKSTEP_WINDOW samples ahead of the controller:
+    # those last samples are kept too, without the controller's columns (issue 22 item 11;
+    # before, the rows ended up to LOCKSTEP_WINDOW + 1 samples back).
     rows = assert_prefix_of_simulate(out, 0.1, at_least=90)
-    assert k_died - LOCKSTEP_WINDOW - 1 <= rows <= k_died + 1
+    assert k_died - 1 <= rows <= k_died + 1, (rows, k_died, summary.get("partial_rows"))
 
 
 def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
@@ -244,7 +253,8 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         assert spin_until(ros_executor, lambda: state.get_subscription_count() >= 2
                           and torque.get_subscription_count() >= 1, 10.0)
         # Stamped with the run's id (read off a status), so they are judged as the run's
-        # own; one unstamped torque is another run's (foreign).
+        # own; one torque of another run id is kept out of the plant's queue by the
+        # run-id filter and counted by the recorder's watch (foreign_seen).
         assert spin_until(ros_executor, lambda: "run_id" in probe.status.get("plant", {}),
                           10.0), probe.status
         own = run_tag(probe.status["plant"]["run_id"])
@@ -255,14 +265,15 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         for _ in range(3):
             state.publish(bad_state)
         torque.publish(bad_torque)
-        torque.publish(Float64MultiArray(data=array.array("d", [probe.k, probe.k * 0.001,
-                                                                1e300])))
+        other = Float64MultiArray(data=array.array("d", [probe.k, probe.k * 0.001, 1e300]))
+        other.layout.dim = [MultiArrayDimension(label="k,t,u" + run_tag("0" * 16), size=3,
+                                                stride=3)]
+        torque.publish(other)
         # Until every bad message is counted and the plant has named the probe's publisher:
         # its node's name can reach the graph after its endpoint (the plant then waits for
         # it, up to NODE_NAME_WAIT).
         assert spin_until(ros_executor, lambda: probe.counters("controller").get("length") == 3
                           and probe.counters("plant").get("non_finite") == 1
-                          and probe.counters("plant").get("foreign") == 1
                           and probe.status.get("plant", {}).get("foreign_publishers"), 10.0), \
             probe.status
         k_signal = probe.k
@@ -276,8 +287,10 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
     assert summary["outcome"] == "interrupted" and summary["finished"] is False
     assert summary["rejected"]["controller"]["length"] == 3
     assert summary["rejected"]["plant"]["non_finite"] == 1
-    assert summary["rejected"]["plant"]["foreign"] == 1
-    assert "dosc-ros run: warning: refused messages of another run (plant 1" in run.err, run.err
+    assert summary["rejected"]["plant"]["foreign"] == 0, "the filter kept it out"
+    assert summary["foreign_seen"]["filtered"] is True, summary["foreign_seen"]
+    assert summary["foreign_seen"]["by_topic"]["actuator/torque"] == 1, summary["foreign_seen"]
+    assert "1 message(s) of another run on the loop topics" in run.err, run.err
     assert any(line.startswith("actuator/torque: /dosc/fault_watch (gid ")
                for line in summary["foreign_publishers"]["plant"]), summary["foreign_publishers"]
     # A clean stop is clean: every node ends with 0 and no traceback in its log.

@@ -58,10 +58,19 @@ def test_a_silent_controller_is_named_and_the_data_so_far_kept(ros_context, ros_
     assert outcome.state == "stalled"
     assert outcome.fault.startswith("controller node silent"), outcome.fault
     assert outcome.plant_status["repeats"] >= 1, "the plant re-sent state 100 before giving up"
-    reference = simulate(params).trajectory.data[:100]
-    got = outcome.result.trajectory.data
-    assert got.shape == reference.shape
-    assert np.max(np.abs(got - reference)) <= TOLERANCE
+    reference = simulate(params).trajectory
+    got = outcome.result.trajectory
+    assert np.max(np.abs(got.data[:100] - reference.data[:100])) <= TOLERANCE
+    # The plant ran up to a release-ahead window past the controller's last sample: those
+    # samples are kept (the plant's columns simulate's), the controller's columns empty.
+    partial = outcome.result.extras["partial_rows"]
+    assert partial["from"] == 100 and got.data.shape[0] == 100 + partial["count"], partial
+    assert partial["without_controller_record"] == partial["count"] >= 1, partial
+    tail = got.data[100:]
+    plant_columns = [got.columns.index(name) for name in ("t", "x1", "x2", "x3", "u")]
+    assert np.array_equal(tail[:, plant_columns],
+                          reference.data[100:len(got.data), plant_columns])
+    assert np.isnan(tail[:, got.columns.index("v")]).all()
 
 
 @pytest.mark.parametrize("tau", [0.1, 0.0])

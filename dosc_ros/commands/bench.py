@@ -16,6 +16,7 @@ SUITES = {
     "study": "dosc_ros.benchmarks.study_bench",
     "machine": "dosc_ros.benchmarks.machine",
     "mujoco": "dosc_ros.benchmarks.mujoco_bench",
+    "flood": "dosc_ros.benchmarks.flood_bench",
 }
 
 

@@ -561,6 +561,10 @@ def _foreign_line(summary: dict) -> str | None:
     if any(counts.values()):
         parts.append("refused messages of another run (" + ", ".join(
             f"{role} {n}" for role, n in counts.items() if n) + ")")
+    seen = (summary.get("foreign_seen") or {}).get("total")
+    if seen:
+        parts.append(f"{seen} message(s) of another run on the loop topics, kept out of the "
+                     "nodes' queues by the run-id filter")
     if named:
         parts.append(f"publishers not of this run: {'; '.join(named[:3])}"
                      + (f" and {len(named) - 3} more" if len(named) > 3 else ""))
@@ -607,6 +611,10 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
         fields["rejected_unreported"] = [r for r in fields["rejected_unreported"]
                                          if r != "plant"]
     fields["rejected"]["recorder"] = outcome.recorder_counters
+    # Another run's loop messages DDS kept out of the nodes' queues (ros/run_filter.py).
+    fields["foreign_seen"] = outcome.result.extras.get("foreign_seen")
+    # A lock-step run cut short: its last samples received from one node only (NaN columns).
+    fields["partial_rows"] = outcome.result.extras.get("partial_rows")
     fields["foreign_publishers"]["recorder"] = outcome.recorder_foreign_publishers
     controller = (outcome.recorder_status or {}).get("controller") or {}
     fields["live_changes"] = controller.get("live_changes", [])

@@ -49,6 +49,7 @@ from .messages import (TOPICS, ForeignMessage, MessageError, applied_fields, fro
 from .qos import record_qos, start_qos, status_qos
 from .records import (APPLIED_RECORD, INTERNALS_RECORD, SEEN_STATE_RECORD, STATE_RECORD,
                       TORQUE_RECORD, RecordReader)
+from .run_filter import ForeignWatch
 
 ROLES = ("plant", "actuator", "controller")
 #: What the recorder refuses, by reason.
@@ -148,6 +149,8 @@ class Recorder(Node):
             self.subs[f"{role}_status"] = self.create_subscription(
                 String, TOPICS[f"{role}_status"],
                 lambda msg, role=role: self.on_status(role, msg), status_qos())
+        # Another run's loop messages, kept out of the nodes' queues by DDS, counted here.
+        self.foreign_watch = ForeignWatch(self, run_id) if run_id and not external else None
         # A run's plant takes only a start naming its run (plant/start_run); a plant
         # without a run id the plain Empty.
         self.start_pub = (self.create_publisher(String, TOPICS["start_run"], start_qos())

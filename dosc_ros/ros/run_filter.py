@@ -20,7 +20,7 @@ import re
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .messages import RUN_TAG, TOPICS
+from .messages import RUN_TAG, TOPICS, MessageError, decode_labelled_array, run_tag
 
 #: The field the filters look at: the first layout dimension's label, which ends in the tag.
 LABEL_FIELD = "layout.dim[0].label"
@@ -88,9 +88,10 @@ class ForeignWatch:
         if options is None:
             self.filtered = False
             return
+        self.tag = run_tag(run_id)
         for topic in topics:
             sub = node.create_subscription(
-                Float64MultiArray, topic, lambda _raw, topic=topic: self._count(topic),
+                Float64MultiArray, topic, lambda raw, topic=topic: self._count(topic, raw),
                 watch_qos(), raw=True, content_filter_options=options)
             self.subs.append(sub)
         self.filtered = all(sub.is_cft_enabled for sub in self.subs)
@@ -99,8 +100,15 @@ class ForeignWatch:
                 node.destroy_subscription(sub)
             self.subs = []
 
-    def _count(self, topic: str) -> None:
-        self.counts[topic] += 1
+    def _count(self, topic: str, raw: bytes) -> None:
+        # DDS does not filter between endpoints of one participant (a suite in one
+        # process): the run's own messages reach this reader there, and are not counted.
+        try:
+            label = decode_labelled_array(raw, topic)[1]
+        except MessageError:
+            label = None
+        if label is None or not label.endswith(self.tag):
+            self.counts[topic] += 1
 
     def summary(self) -> dict:
         """``{"filtered": bool, "total": int, "by_topic": {topic: count}}``."""

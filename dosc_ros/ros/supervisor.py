@@ -78,6 +78,11 @@ def suite_on_graph(node, namespace: str) -> list[str]:
     return found
 
 
+#: Lock-step outcomes whose trajectory keeps every sample received, whole or not (a run
+#: cut short by a dead, silent or stopped node); a finished or diverged one keeps whole rows.
+PARTIAL_STATES = ("died", "stalled", "interrupted")
+
+
 @dataclass
 class Outcome:
     """How a supervised run ended."""
@@ -484,6 +489,38 @@ class Supervisor:
             if rec.filled_rows(rows) == before:
                 return
 
+    def _received_rows(self) -> tuple:
+        """Lock-step, a run cut short: ``(rows, partial)``, every sample the recorder received.
+
+        With the release ahead the plant's record runs up to ``LOCKSTEP_WINDOW`` samples
+        ahead of the controller's (and a killed plant may leave the controller's newest
+        row without its own): those last rows are kept, the columns no record brought NaN.
+        ``partial`` (None when every row is whole) says from which row and what is missing.
+        """
+        rec = self.recorder
+        if rec.internals is None:
+            return 0, None   # no controller row at all: the trajectory has no columns of it
+        rows = min(max(rec.last_k["truth"], rec.last_k["internals"]) + 1, rec.steps)
+        whole = rows
+        while whole > 0 and not rec.complete_rows(whole):
+            whole -= 1
+        if whole == rows:
+            return rows, None
+        def lacking(table):   # rows whole..rows-1 that table has no row of
+            if table is None:
+                return rows - whole
+            return rows - whole - (table.present(rows) - table.present(whole))
+
+        lacking = {"plant": lacking(rec.applied), "controller": lacking(rec.internals)}
+        return rows, {"from": whole, "count": rows - whole,
+                      "without_plant_record": lacking["plant"],
+                      "without_controller_record": lacking["controller"],
+                      "note": (f"samples {whole}..{rows - 1} were received from one node "
+                               "only: the columns of the other are empty (NaN) in "
+                               "trajectory.csv (without the plant's record: x, u and the "
+                               "truth; without the controller's: y_d, e, v, mu, z, D_hat, "
+                               "||W|| and the truth)")}
+
     def _outcome(self, state: str, fault: str | None, wall: float) -> Outcome:
         rec = self.recorder
         dt = self.params["dt"]
@@ -505,7 +542,10 @@ class Supervisor:
         realtime = self.params["mode"] == "realtime"
         self._drain(rows, idle=1.0 if realtime else 3.0)
         wanted = rows
-        if not realtime:
+        partial = None
+        if not realtime and state in PARTIAL_STATES:
+            rows, partial = self._received_rows()
+        elif not realtime:
             while rows > 0 and not rec.complete_rows(rows):
                 rows -= 1     # keep every complete row of a run that stopped on a fault
             if rows < wanted and state in ("finished", "diverged"):
@@ -521,6 +561,9 @@ class Supervisor:
         traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
         result = RunResult(traj, state == "finished", diverged_at, diagnosis, rows, wall)
         fault = fault if state != "finished" else None
-        result.extras = {"controller_gaps": gaps, "first_gap": rec.first_gap}
+        result.extras = {"controller_gaps": gaps, "first_gap": rec.first_gap,
+                         "partial_rows": partial}
+        watch = getattr(rec, "foreign_watch", None)
+        result.extras["foreign_seen"] = watch.summary() if watch is not None else None
         return Outcome(result, state, fault, plant, dict(rec.status), dict(rec.counters),
                        list(rec.foreign_publishers))

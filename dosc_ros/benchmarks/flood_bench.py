@@ -1,0 +1,185 @@
+"""A lock-step run under a flood of another run's messages on its loop topics.
+
+``bench flood`` starts ``dosc-ros run`` (Example 1, lock-step, tau = --tau) and, once its
+plant runs, a separate process that publishes messages labelled with another run id on
+the three loop topics (``plant/state``, ``controller/command``, ``actuator/torque``, in
+turn) at --rate messages a second in all, until the run ends (at most --flood-seconds).
+Then ``dosc-ros simulate`` of the same configuration, and it prints: the run's outcome,
+whether its ``trajectory.csv`` is byte for byte ``simulate``'s, ``summary.json``'s
+``foreign_seen`` (the flood messages the recorder's watch saw), the messages the flood
+sent and the rate it achieved, the plant's retries, the wall time of the run and the load
+average. DDS stays on localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
+environment says otherwise. A figure never fails the benchmark; the exit status is 0.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .machine import load_average
+
+DEFAULT_RATE = 4000.0
+DEFAULT_DURATION = 30.0
+DEFAULT_TAU = 0.1
+#: The run id the flood's messages carry (another run's: not the one ``run`` draws).
+FLOOD_RUN_ID = "f100d0f100d0f100"
+#: Seconds between the flood's bursts (rate * this messages each).
+BURST_PERIOD = 0.01
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--duration", type=float, default=DEFAULT_DURATION,
+                        help=f"simulated seconds of the run (default {DEFAULT_DURATION:g})")
+    parser.add_argument("--rate", type=float, default=DEFAULT_RATE,
+                        help=f"flood messages a second, all three topics together "
+                             f"(default {DEFAULT_RATE:g})")
+    parser.add_argument("--tau", type=float, default=DEFAULT_TAU,
+                        help=f"constant delay (default {DEFAULT_TAU:g} s)")
+    parser.add_argument("--flood-seconds", type=float, default=600.0,
+                        help="the flood stops after this many seconds at most (default 600)")
+    parser.add_argument("--namespace", default="/dosc", help="the run's (default /dosc)")
+    parser.add_argument("--keep", metavar="DIR", default=None,
+                        help="keep the run's and simulate's outputs in DIR (default: a "
+                             "temporary folder, removed at the end)")
+
+
+def main(args) -> int:
+    if args.rate <= 0 or args.duration <= 0 or args.flood_seconds <= 0:
+        print("bench flood: --rate, --duration and --flood-seconds must be > 0",
+              file=sys.stderr)
+        return 2
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **os.environ, "MPLBACKEND": "Agg"}
+    with tempfile.TemporaryDirectory(prefix="dosc_flood_") as tmp:
+        base = Path(args.keep) if args.keep else Path(tmp)
+        base.mkdir(parents=True, exist_ok=True)
+        report = flood_run(args, base, env)
+    print_report(report)
+    return 0
+
+
+def flood_run(args, base: Path, env: dict) -> dict:
+    """Run, flood and simulate; return the figures (:func:`print_report`)."""
+    common = ["--example", "1", "--tau", f"{args.tau:g}", "--duration", f"{args.duration:g}",
+              "--no-figures"]
+    cli = [sys.executable, "-m", "dosc_ros.cli"]
+    load_before = load_average()
+    run_out, sim_out = base / "run", base / "simulate"
+    run = subprocess.Popen([*cli, "run", *common, "--no-bag", "--namespace", args.namespace,
+                            "--out", str(run_out), "--overwrite"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    started = time.monotonic()
+    flood = subprocess.Popen([sys.executable, "-m", "dosc_ros.benchmarks.flood_bench",
+                              f"{args.rate:g}", f"{args.flood_seconds:g}", args.namespace],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        _, run_err = run.communicate()
+        run_wall = time.monotonic() - started
+    finally:
+        flood.terminate()   # it stops on SIGTERM and prints its figures
+        flood_text, flood_err = flood.communicate(timeout=30)
+    load_after = load_average()
+    figures = json.loads(flood_text.strip().splitlines()[-1]) if flood_text.strip() else {}
+    subprocess.run([*cli, "simulate", *common, "--out", str(sim_out), "--overwrite"], env=env,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    summary_path = run_out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    traj, ref = run_out / "trajectory.csv", sim_out / "trajectory.csv"
+    equal = traj.exists() and ref.exists() and filecmp.cmp(traj, ref, shallow=False)
+    return {"args": args, "exit": run.returncode, "summary": summary, "equal": equal,
+            "flood": figures, "flood_err": flood_err[-400:], "run_err": run_err[-800:],
+            "run_wall_s": run_wall, "load": (load_before, load_after)}
+
+
+def print_report(report: dict) -> None:
+    args, summary, flood = report["args"], report["summary"], report["flood"]
+    print(f"bench flood: dosc-ros run --example 1 --tau {args.tau:g} --duration "
+          f"{args.duration:g} (lock-step) under {args.rate:g} foreign msg/s on the loop topics")
+    print(f"  outcome: {summary.get('outcome')} (exit {report['exit']}), finished "
+          f"{summary.get('finished')}; fault: {summary.get('fault')}")
+    print(f"  trajectory.csv byte for byte simulate's: {'yes' if report['equal'] else 'NO'}")
+    seen = summary.get("foreign_seen") or {}
+    print(f"  foreign_seen (summary.json): total {seen.get('total')}, by topic "
+          f"{seen.get('by_topic')}, filtered {seen.get('filtered')}")
+    sent, seconds = flood.get("sent"), flood.get("seconds")
+    rate = f"{sent / seconds:.0f} msg/s over {seconds:.1f} s" if sent and seconds else "n/a"
+    print(f"  flood: sent {sent} ({rate}; by topic {flood.get('by_topic')})")
+    rejected = {role: {k: v for k, v in (counts or {}).items() if v}
+                for role, counts in (summary.get("rejected") or {}).items()}
+    print(f"  plant retries: {summary.get('repeats')}; rejected by the nodes: {rejected}")
+    load = report["load"]
+    print(f"  wall: {report['run_wall_s']:.1f} s for the run; load average "
+          f"{_fmt(load[0])} before, {_fmt(load[1])} after")
+    if not report["equal"] or report["exit"] != 0:
+        print(f"  run's stderr (end): {report['run_err'].strip()[-600:]}")
+        if report["flood_err"].strip():
+            print(f"  flood's stderr (end): {report['flood_err'].strip()}")
+
+
+def _fmt(value) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
+# -- the flood process ---------------------------------------------------------------
+def flood(rate: float, seconds: float, namespace: str) -> dict:
+    """Wait for the run's plant to run, then publish another run's loop messages at ``rate``
+    (all topics together) until SIGTERM, the plant's final status or ``seconds``."""
+    import array
+    import signal
+
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray, String
+
+    from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, ArrayEncoder,
+                                state_fields)
+    from ..ros.qos import status_qos
+
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    rclpy.init(args=[])
+    node = rclpy.create_node("flood", namespace=namespace)
+    plant = {}
+    node.create_subscription(String, TOPICS["plant_status"],
+                             lambda msg: plant.update(json.loads(msg.data)), status_qos())
+    deadline = time.monotonic() + seconds
+    # Its publishers come once the plant runs: before, run would take them for another
+    # suite's and refuse to start.
+    while not stop and time.monotonic() < deadline and plant.get("state") != "running":
+        rclpy.spin_once(node, timeout_sec=0.05)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    topics = [(TOPICS["state"], state_fields(3)), (TOPICS["command"], COMMAND_FIELDS),
+              (TOPICS["torque"], TORQUE_FIELDS)]
+    links = [(topic, node.create_publisher(Float64MultiArray, topic, qos),
+              ArrayEncoder(fields, FLOOD_RUN_ID), len(fields)) for topic, fields in topics]
+    counts = {topic: 0 for topic, _ in topics}
+
+    start = time.monotonic()
+    sent = 0
+    while not stop and time.monotonic() < deadline \
+            and plant.get("state") in ("running", None):
+        due = int((time.monotonic() - start) * rate)
+        while sent < due:
+            topic, pub, encoder, size = links[sent % 3]
+            k = float(sent // 3)
+            values = array.array("d", [k, k * 0.001] + [0.0] * (size - 2))
+            pub.publish(encoder.encode(values))
+            counts[topic] += 1
+            sent += 1
+        rclpy.spin_once(node, timeout_sec=BURST_PERIOD)
+    elapsed = time.monotonic() - start
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return {"sent": sent, "seconds": elapsed, "by_topic": counts}
+
+
+if __name__ == "__main__":
+    print(json.dumps(flood(float(sys.argv[1]), float(sys.argv[2]), sys.argv[3])), flush=True)
