@@ -140,6 +140,7 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
     from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, ArrayEncoder,
                                 state_fields)
     from ..ros.qos import status_qos
+    from ..ros.run_filter import LOOP_TOPICS
 
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
@@ -156,8 +157,9 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
-    topics = [(TOPICS["state"], state_fields(3)), (TOPICS["command"], COMMAND_FIELDS),
-              (TOPICS["torque"], TORQUE_FIELDS)]
+    fields = {TOPICS["state"]: state_fields(3), TOPICS["command"]: COMMAND_FIELDS,
+              TOPICS["torque"]: TORQUE_FIELDS}
+    topics = [(topic, fields[topic]) for topic in LOOP_TOPICS]
     links = [(topic, node.create_publisher(Float64MultiArray, topic, qos),
               ArrayEncoder(fields, FLOOD_RUN_ID), len(fields)) for topic, fields in topics]
     counts = {topic: 0 for topic, _ in topics}
