@@ -155,9 +155,15 @@ def test_forged_next_messages_of_another_run_are_counted_foreign_and_never_appli
     assert_equals_simulate(outcome, run_params)
     assert forger.sent["torque"] >= 50 and forger.sent["plant_status"] == 1, forger.sent
     got = counts(outcome)
-    assert got["plant"]["foreign"] == forger.sent["torque"]
-    assert got["actuator"]["foreign"] == forger.sent["command"]
-    assert got["controller"]["foreign"] == forger.sent["state"]
+    # The loop readers are content-filtered on the run id: the forged messages never reach
+    # the nodes; the recorder's watch sees them (summary.json's foreign_seen).
+    assert got["plant"]["foreign"] == got["actuator"]["foreign"] \
+        == got["controller"]["foreign"] == 0, got
+    seen = outcome.result.extras["foreign_seen"]
+    assert seen["filtered"] is True
+    assert seen["by_topic"] == {"plant/state": forger.sent["state"],
+                                "controller/command": forger.sent["command"],
+                                "actuator/torque": forger.sent["torque"]}, (seen, forger.sent)
     assert forger.sent["applied"] == forger.sent["internals"] == 0
     assert got["recorder"]["foreign"] == 1   # the forged plant status
     for role, what in (("plant", "actuator/torque"), ("actuator", "controller/command"),
@@ -331,9 +337,17 @@ def test_arbitrary_messages_at_every_topic_are_counted_and_change_nothing(
     assert injected_mid_run(injector, messages)
     got = counts(outcome)
     want = {role: {} for role in got}
-    for reason, key, _, _ in messages:
+    # Another run's array on a loop topic never reaches its receiver (the readers are
+    # content-filtered on the run id): the recorder's watch sees it if it has a layout
+    # label (one without any layout dimension matches no filter: DDS drops it).
+    want_seen = {TOPICS[key]: 0 for key in ARRAY_TOPICS}
+    for reason, key, _, label in messages:
+        if reason == "foreign" and key in ARRAY_TOPICS:
+            want_seen[TOPICS[key]] += label is not None
+            continue
         receiver = want[RECEIVER[key]]
         receiver[reason] = receiver.get(reason, 0) + 1
+    assert outcome.result.extras["foreign_seen"]["by_topic"] == want_seen, messages
     # A loaded machine may make the plant re-send a state (answered as a duplicate): the
     # genuine loop's only refusals. Everything else refused is an injected message, under
     # the reason it was made to break.

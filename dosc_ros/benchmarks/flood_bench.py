@@ -30,6 +30,8 @@ DEFAULT_DURATION = 30.0
 DEFAULT_TAU = 0.1
 #: The run id the flood's messages carry (another run's: not the one ``run`` draws).
 FLOOD_RUN_ID = "f100d0f100d0f100"
+#: Distinct messages (sample indices 0..) the flood sends on each topic, in turn.
+FLOOD_VARIANTS = 1000
 #: Seconds between the flood's bursts (rate * this messages each).
 BURST_PERIOD = 0.01
 
@@ -160,8 +162,14 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
     fields = {TOPICS["state"]: state_fields(3), TOPICS["command"]: COMMAND_FIELDS,
               TOPICS["torque"]: TORQUE_FIELDS}
     topics = [(topic, fields[topic]) for topic in LOOP_TOPICS]
-    links = [(topic, node.create_publisher(Float64MultiArray, topic, qos),
-              ArrayEncoder(fields, FLOOD_RUN_ID), len(fields)) for topic, fields in topics]
+    # Serialized ahead (FLOOD_VARIANTS samples a topic, sent in turn): a publish of bytes
+    # is all the flood costs per message.
+    links = []
+    for topic, names in topics:
+        encoder = ArrayEncoder(names, FLOOD_RUN_ID)
+        ready = [encoder.encode(array.array("d", [k, k * 0.001] + [0.0] * (len(names) - 2)))
+                 for k in range(FLOOD_VARIANTS)]
+        links.append((topic, node.create_publisher(Float64MultiArray, topic, qos), ready))
     counts = {topic: 0 for topic, _ in topics}
 
     start = time.monotonic()
@@ -170,10 +178,8 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
             and plant.get("state") in ("running", None):
         due = int((time.monotonic() - start) * rate)
         while sent < due:
-            topic, pub, encoder, size = links[sent % 3]
-            k = float(sent // 3)
-            values = array.array("d", [k, k * 0.001] + [0.0] * (size - 2))
-            pub.publish(encoder.encode(values))
+            topic, pub, ready = links[sent % 3]
+            pub.publish(ready[(sent // 3) % FLOOD_VARIANTS])
             counts[topic] += 1
             sent += 1
         rclpy.spin_once(node, timeout_sec=BURST_PERIOD)

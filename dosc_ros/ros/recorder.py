@@ -149,13 +149,20 @@ class Recorder(Node):
             self.subs[f"{role}_status"] = self.create_subscription(
                 String, TOPICS[f"{role}_status"],
                 lambda msg, role=role: self.on_status(role, msg), status_qos())
-        # Another run's loop messages, kept out of the nodes' queues by DDS, counted here.
-        self.foreign_watch = ForeignWatch(self, run_id) if run_id and not external else None
+        self.foreign_watch = None    # start_foreign_watch()
         # A run's plant takes only a start naming its run (plant/start_run); a plant
         # without a run id the plain Empty.
         self.start_pub = (self.create_publisher(String, TOPICS["start_run"], start_qos())
                           if run_id else
                           self.create_publisher(Empty, TOPICS["start"], start_qos()))
+
+    def start_foreign_watch(self) -> None:
+        """Count another run's loop messages, which DDS keeps out of the nodes' queues
+        (:class:`~dosc_ros.ros.run_filter.ForeignWatch`). Made as the loop starts, not
+        before: a reader of the loop topics would count as a matched peer of the nodes'
+        writers while their own readers may not be matched yet."""
+        if self.foreign_watch is None and self.run_id and not self.external:
+            self.foreign_watch = ForeignWatch(self, self.run_id)
 
     def send_start(self) -> None:
         """Start this run's plant (it ignores a start once it runs)."""

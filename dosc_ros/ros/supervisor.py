@@ -297,6 +297,7 @@ class Supervisor:
 
     def start(self) -> None:
         self.recorder.note_own_publishers()
+        self.recorder.start_foreign_watch()
         self.recorder.send_start()
 
     def silent_node(self, plant_alive: bool = True) -> str:
