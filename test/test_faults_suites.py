@@ -90,7 +90,12 @@ def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
     _, data = read_csv(tmp_path / "first" / "trajectory.csv")
     params = load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 30})
     want = simulate({**params, "duration": data.shape[0] * 0.001}).trajectory.data
-    assert np.array_equal(data, want[:data.shape[0]])
+    # Stopped mid-run, it keeps its last samples received from one node only (empty
+    # columns of the other: partial_rows); every value present is simulate's.
+    whole = (summary["partial_rows"] or {}).get("from", data.shape[0])
+    present = ~np.isnan(data)
+    assert present[:whole].all()
+    assert np.array_equal(data[present], want[:data.shape[0]][present])
     print(f"second suite refused after {refused_after:.2f} s: {second.err.strip()}")
 
 

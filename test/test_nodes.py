@@ -118,7 +118,8 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
     """Lock-step with tau = 0.1 s (100 samples): command j fixes every torque up to sample
     j + 100, so the actuator releases ahead up to ``LOCKSTEP_WINDOW`` samples past the
     newest command: 0..W on command 0, then one a command; past the last sample a command
-    releases nothing. Every u is the one ``Actuator.apply`` gives command by command
+    releases nothing; a repeat of the last command releases again every torque since it.
+    Every u is the one ``Actuator.apply`` gives command by command
     (``simulate``'s)."""
     from dosc_ros.nodes.actuator_node import ActuatorNode
     from dosc_ros.ros.messages import LOCKSTEP_WINDOW as W
@@ -139,16 +140,19 @@ def test_actuator_applies_deadzone_and_delay_by_time_stamp(ros_context, ros_exec
         if j == 10:
             probe.send(command, [3, 0.003, 9.0])             # stale: refused
             probe.send(command, [11, 0.0115, 9.0])           # wrong time stamp: refused
-            probe.send(command, [10, 0.010, 9.0])            # a repeat: torque 10 again
-            assert probe.wait("torque", W + 12)
+            # A repeat: torques 10..10 + W again, every one released since command 10
+            # (the plant takes the one it lost, if it lost one, and counts the others).
+            probe.send(command, [10, 0.010, 9.0])
+            assert probe.wait("torque", W + 11 + W + 1)
         assert spin_until(ros_executor, lambda: len(probe.got["torque"]) == min(
-            W + j + 1, 150) + (j >= 10))
+            W + j + 1, 150) + (W + 1) * (j >= 10))
     assert spin_until(ros_executor, lambda: actuator.state == "finished")
     reference = Actuator(make_deadzone_from_params(params), make_delay_from_params(params))
     u = [reference.apply(k * 0.001, v) for k, v in enumerate(commands)]
     got = [list(m.data) for m in probe.got["torque"]]
-    repeat = got.pop(W + 11)
-    assert repeat == [10, 0.010, u[10]]
+    repeat = got[W + 11:W + 11 + W + 1]
+    del got[W + 11:W + 11 + W + 1]
+    assert repeat == [[k, k * 0.001, u[k]] for k in range(10, 10 + W + 1)]
     assert got == [[k, k * 0.001, u[k]] for k in range(150)]
     assert u[50] == 0.0, "nothing released before t = tau"
     assert u[149] > 0.0

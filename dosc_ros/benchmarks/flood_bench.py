@@ -137,6 +137,7 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
 
     import rclpy
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray, String
 
     from ..ros.messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, ArrayEncoder,
@@ -145,8 +146,9 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
     from ..ros.run_filter import LOOP_TOPICS
 
     stop = []
+    # rclpy's own SIGTERM handler would shut the context down under the loop: note it only.
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    rclpy.init(args=[])
     node = rclpy.create_node("flood", namespace=namespace)
     plant = {}
     node.create_subscription(String, TOPICS["plant_status"],

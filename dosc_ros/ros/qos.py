@@ -1,9 +1,16 @@
 """The suite's QoS profiles, chosen per topic role (see ``docs/ros.md``).
 
 - **loop** (state, command, torque in lock-step): RELIABLE, VOLATILE, KEEP_LAST
-  ``LOOP_DEPTH``. Lock-step has one message in flight per link, so a modest
-  depth never drops a sample, and reliability means no sample is lost on the
-  wire; VOLATILE because a late joiner must not replay old samples into a run.
+  ``LOOP_DEPTH``. Lock-step has at most a release-ahead window (``LOCKSTEP_WINDOW``,
+  32) of the run's messages in flight per link, so the depth holds them with room to
+  spare, and reliability means no sample is lost on the wire; VOLATILE because a late
+  joiner must not replay old samples into a run. Other messages could still take places
+  in a queue (a KEEP_LAST reader drops its oldest sample when full): with a run id each
+  loop reader is content-filtered on it (``ros/run_filter.py``), so another run's
+  messages from another DDS participant never enter it, however many; and a sample
+  lost anyway (a flood from within the node's own participant, an rmw without content
+  filters) is made good by the plant's retry after ``retry_period``
+  (``RESEND_WINDOW`` in ``ros/messages.py``), each node taking each sample once.
 - **realtime loop** (state, torque in real time): BEST_EFFORT, KEEP_LAST 1 for
   the state (the controller acts on the newest state; a stale one is
   worthless); the command keeps RELIABLE depth 10 since the actuator releases
