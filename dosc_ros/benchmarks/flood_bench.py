@@ -3,7 +3,8 @@
 ``bench flood`` starts ``dosc-ros run`` (Example 1, lock-step, tau = --tau) and, once its
 plant runs, a separate process that publishes messages labelled with another run id on
 the three loop topics (``plant/state``, ``controller/command``, ``actuator/torque``, in
-turn) at --rate messages a second in all, until the run ends (at most --flood-seconds).
+turn) at --rate messages a second in all (shared by --processes flood processes), until
+the run ends (at most --flood-seconds).
 Then ``dosc-ros simulate`` of the same configuration, and it prints: the run's outcome,
 whether its ``trajectory.csv`` is byte for byte ``simulate``'s, ``summary.json``'s
 ``foreign_seen`` (the flood messages the recorder's watch saw), the messages the flood
@@ -46,6 +47,9 @@ def add_arguments(parser) -> None:
                         help=f"constant delay (default {DEFAULT_TAU:g} s)")
     parser.add_argument("--flood-seconds", type=float, default=600.0,
                         help="the flood stops after this many seconds at most (default 600)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="flood processes sharing --rate (default 1; on a loaded machine "
+                             "one Python process may not reach the rate: see 'flood: sent')")
     parser.add_argument("--namespace", default="/dosc", help="the run's (default /dosc)")
     parser.add_argument("--keep", metavar="DIR", default=None,
                         help="keep the run's and simulate's outputs in DIR (default: a "
@@ -53,8 +57,8 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    if args.rate <= 0 or args.duration <= 0 or args.flood_seconds <= 0:
-        print("bench flood: --rate, --duration and --flood-seconds must be > 0",
+    if args.rate <= 0 or args.duration <= 0 or args.flood_seconds <= 0 or args.processes < 1:
+        print("bench flood: --rate, --duration, --flood-seconds and --processes must be > 0",
               file=sys.stderr)
         return 2
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **os.environ, "MPLBACKEND": "Agg"}
@@ -77,17 +81,24 @@ def flood_run(args, base: Path, env: dict) -> dict:
                             "--out", str(run_out), "--overwrite"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     started = time.monotonic()
-    flood = subprocess.Popen([sys.executable, "-m", "dosc_ros.benchmarks.flood_bench",
-                              f"{args.rate:g}", f"{args.flood_seconds:g}", args.namespace],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    processes = getattr(args, "processes", 1)
+    floods = [subprocess.Popen([sys.executable, "-m", "dosc_ros.benchmarks.flood_bench",
+                                f"{args.rate / processes:g}", f"{args.flood_seconds:g}",
+                                args.namespace],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=env) for _ in range(processes)]
+    outputs = []
     try:
         _, run_err = run.communicate()
         run_wall = time.monotonic() - started
     finally:
-        flood.terminate()   # it stops on SIGTERM and prints its figures
-        flood_text, flood_err = flood.communicate(timeout=30)
+        for flood in floods:
+            flood.terminate()   # it stops on SIGTERM and prints its figures
+        outputs = [flood.communicate(timeout=30) for flood in floods]
     load_after = load_average()
-    figures = json.loads(flood_text.strip().splitlines()[-1]) if flood_text.strip() else {}
+    figures = _sum_figures([json.loads(text.strip().splitlines()[-1])
+                            for text, _ in outputs if text.strip()])
+    flood_err = "".join(err for _, err in outputs)
     subprocess.run([*cli, "simulate", *common, "--out", str(sim_out), "--overwrite"], env=env,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     summary_path = run_out / "summary.json"
@@ -97,6 +108,18 @@ def flood_run(args, base: Path, env: dict) -> dict:
     return {"args": args, "exit": run.returncode, "summary": summary, "equal": equal,
             "flood": figures, "flood_err": flood_err[-400:], "run_err": run_err[-800:],
             "run_wall_s": run_wall, "load": (load_before, load_after)}
+
+
+def _sum_figures(parts: list) -> dict:
+    """The flood processes' figures together (sent and by topic summed, the longest time)."""
+    if not parts:
+        return {}
+    by_topic = {}
+    for part in parts:
+        for topic, count in part["by_topic"].items():
+            by_topic[topic] = by_topic.get(topic, 0) + count
+    return {"sent": sum(part["sent"] for part in parts), "by_topic": by_topic,
+            "seconds": max(part["seconds"] for part in parts), "processes": len(parts)}
 
 
 def print_report(report: dict) -> None:
@@ -111,7 +134,8 @@ def print_report(report: dict) -> None:
           f"{seen.get('by_topic')}, filtered {seen.get('filtered')}")
     sent, seconds = flood.get("sent"), flood.get("seconds")
     rate = f"{sent / seconds:.0f} msg/s over {seconds:.1f} s" if sent and seconds else "n/a"
-    print(f"  flood: sent {sent} ({rate}; by topic {flood.get('by_topic')})")
+    print(f"  flood: sent {sent} ({rate}; {flood.get('processes')} process(es); by topic "
+          f"{flood.get('by_topic')})")
     rejected = {role: {k: v for k, v in (counts or {}).items() if v}
                 for role, counts in (summary.get("rejected") or {}).items()}
     print(f"  plant retries: {summary.get('repeats')}; rejected by the nodes: {rejected}")
@@ -149,7 +173,7 @@ def flood(rate: float, seconds: float, namespace: str) -> dict:
     # rclpy's own SIGTERM handler would shut the context down under the loop: note it only.
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    node = rclpy.create_node("flood", namespace=namespace)
+    node = rclpy.create_node(f"flood_{os.getpid()}", namespace=namespace)
     plant = {}
     node.create_subscription(String, TOPICS["plant_status"],
                              lambda msg: plant.update(json.loads(msg.data)), status_qos())
