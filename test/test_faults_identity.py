@@ -159,6 +159,8 @@ def test_forged_next_messages_of_another_run_are_counted_foreign_and_never_appli
     # the nodes; the recorder's watch sees them (summary.json's foreign_seen).
     assert got["plant"]["foreign"] == got["actuator"]["foreign"] \
         == got["controller"]["foreign"] == 0, got
+    assert [outcome.nodes[role].filtered_links for role in ("plant", "actuator", "controller")] \
+        == [{"actuator/torque": True}, {"controller/command": True}, {"plant/state": True}]
     seen = outcome.result.extras["foreign_seen"]
     assert seen["filtered"] is True
     assert seen["by_topic"] == {"plant/state": forger.sent["state"],
