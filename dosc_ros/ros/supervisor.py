@@ -507,15 +507,13 @@ class Supervisor:
             whole -= 1
         if whole == rows:
             return rows, None
-        def lacking(table):   # rows whole..rows-1 that table has no row of
-            if table is None:
-                return rows - whole
+
+        def missing_in(table) -> int:   # of rows whole..rows-1, those table has no row of
             return rows - whole - (table.present(rows) - table.present(whole))
 
-        lacking = {"plant": lacking(rec.applied), "controller": lacking(rec.internals)}
         return rows, {"from": whole, "count": rows - whole,
-                      "without_plant_record": lacking["plant"],
-                      "without_controller_record": lacking["controller"],
+                      "without_plant_record": missing_in(rec.applied),
+                      "without_controller_record": missing_in(rec.internals),
                       "note": (f"samples {whole}..{rows - 1} were received from one node "
                                "only: the columns of the other are empty (NaN) in "
                                "trajectory.csv (without the plant's record: x, u and the "
