@@ -70,8 +70,13 @@ def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, 
     assert summary["outcome"] == "interrupted"
     assert data.shape == (summary["steps"], len(header)) and summary["steps"] > 0
     params = load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 30.0})
-    reference = simulate(params).trajectory.data
-    assert np.array_equal(data, reference[:len(data)])
+    reference = simulate(params).trajectory.data[:len(data)]
+    # Every sample received is kept: the last ones, received from one node only, have the
+    # other's columns empty (summary.json partial_rows); every value present is simulate's.
+    whole = (summary["partial_rows"] or {}).get("from", len(data))
+    present = ~np.isnan(data)
+    assert present[:whole].all()
+    assert np.array_equal(data[present], reference[present])
     for role, counts in summary["rejected"].items():
         assert isinstance(counts, dict), (role, counts)
 

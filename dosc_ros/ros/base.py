@@ -346,6 +346,10 @@ class SuiteNode(Node):
         this node's own loop links not matched yet (empty once the loop can run).
         """
         self.state = state
+        if state in FINAL_STATES:
+            # Another run's messages no longer reach the node (the run-id filter), so its
+            # publishers are named from the graph only: look once more at the end.
+            self.check_publishers()
         self._status_fields = fields
         self._published_counters = dict(self.counters)
         unmatched = self.unmatched_links()

@@ -164,6 +164,12 @@ class Recorder(Node):
         if self.foreign_watch is None and self.run_id and not self.external:
             self.foreign_watch = ForeignWatch(self, self.run_id)
 
+    def stop_foreign_watch(self) -> None:
+        """Destroy the watch's readers once the loop is over (its counts stay): the nodes'
+        writers then count only their peers again (a node's ``unmatched`` links)."""
+        if self.foreign_watch is not None:
+            self.foreign_watch.close(self)
+
     def send_start(self) -> None:
         """Start this run's plant (it ignores a start once it runs)."""
         self.start_pub.publish(String(data=self.run_id) if self.run_id else Empty())

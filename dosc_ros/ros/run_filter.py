@@ -110,6 +110,12 @@ class ForeignWatch:
         if label is None or not label.endswith(self.tag):
             self.counts[topic] += 1
 
+    def close(self, node) -> None:
+        """Destroy the readers on ``node`` (the counts stay)."""
+        for sub in self.subs:
+            node.destroy_subscription(sub)
+        self.subs = []
+
     def summary(self) -> dict:
         """``{"filtered": bool, "total": int, "by_topic": {topic: count}}``."""
         return {"filtered": self.filtered, "total": sum(self.counts.values()),

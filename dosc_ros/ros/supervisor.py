@@ -563,6 +563,8 @@ class Supervisor:
         result.extras = {"controller_gaps": gaps, "first_gap": rec.first_gap,
                          "partial_rows": partial}
         watch = getattr(rec, "foreign_watch", None)
+        if watch is not None:
+            rec.stop_foreign_watch()
         result.extras["foreign_seen"] = watch.summary() if watch is not None else None
         return Outcome(result, state, fault, plant, dict(rec.status), dict(rec.counters),
                        list(rec.foreign_publishers))
