@@ -57,10 +57,12 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    if args.rate <= 0 or args.duration <= 0 or args.flood_seconds <= 0 or args.processes < 1:
-        print("bench flood: --rate, --duration, --flood-seconds and --processes must be > 0",
-              file=sys.stderr)
-        return 2
+    for option in ("rate", "duration", "flood_seconds", "processes"):
+        value = getattr(args, option)
+        if not value > 0:
+            print(f"bench flood: --{option.replace('_', '-')} must be > 0, got {value:g}",
+                  file=sys.stderr)
+            return 2
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **os.environ, "MPLBACKEND": "Agg"}
     with tempfile.TemporaryDirectory(prefix="dosc_flood_") as tmp:
         base = Path(args.keep) if args.keep else Path(tmp)
