@@ -19,6 +19,7 @@ SUITES = {
     "mujoco": "dosc_ros.benchmarks.mujoco_bench",
     "startup": "dosc_ros.benchmarks.startup_bench",
     "records": "dosc_ros.benchmarks.records_bench",
+    "flood": "dosc_ros.benchmarks.flood_bench",
 }
 
 

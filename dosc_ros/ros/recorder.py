@@ -50,6 +50,7 @@ from .messages import (TOPICS, ForeignMessage, MessageError, applied_fields, fro
 from .qos import record_qos, start_qos, status_qos
 from .records import (APPLIED_RECORD, INTERNALS_RECORD, SEEN_STATE_RECORD, STATE_RECORD,
                       TORQUE_RECORD, RecordReader)
+from .run_filter import ForeignWatch
 
 ROLES = ("plant", "actuator", "controller")
 #: What the recorder refuses, by reason.
@@ -153,11 +154,26 @@ class Recorder(Node):
             self.subs[f"{role}_status"] = self.create_subscription(
                 String, TOPICS[f"{role}_status"],
                 lambda msg, role=role: self.on_status(role, msg), status_qos())
+        self.foreign_watch = None    # start_foreign_watch()
         # A run's plant takes only a start naming its run (plant/start_run); a plant
         # without a run id the plain Empty.
         self.start_pub = (self.create_publisher(String, TOPICS["start_run"], start_qos())
                           if run_id else
                           self.create_publisher(Empty, TOPICS["start"], start_qos()))
+
+    def start_foreign_watch(self) -> None:
+        """Count another run's loop messages, which DDS keeps out of the nodes' queues
+        (:class:`~dosc_ros.ros.run_filter.ForeignWatch`). Made as the loop starts, not
+        before: a reader of the loop topics would count as a matched peer of the nodes'
+        writers while their own readers may not be matched yet."""
+        if self.foreign_watch is None and self.run_id and not self.external:
+            self.foreign_watch = ForeignWatch(self, self.run_id)
+
+    def stop_foreign_watch(self) -> None:
+        """Destroy the watch's readers once the loop is over (its counts stay): the nodes'
+        writers then count only their peers again (a node's ``unmatched`` links)."""
+        if self.foreign_watch is not None:
+            self.foreign_watch.close(self)
 
     def send_start(self) -> None:
         """Start this run's plant (it ignores a start once it runs)."""
