@@ -314,9 +314,9 @@ class ControllerNode(SuiteNode):
         cmd[1] = t
         cmd[2] = out.v
         raw = self._command_encoder.encode(cmd)
-        self.command_pub.publish(raw)
+        self._send_command(raw, cmd)
         if self.mode != "realtime":   # kept to answer the plant's re-sent states
-            self._sent_commands[k] = raw
+            self._sent_commands[k] = (raw, doubles((k, t, out.v)))
             self._sent_commands.pop(k - RESEND_WINDOW, None)
         if self.mode == "realtime" or self._measured:
             self._deferred_advance = True
@@ -329,15 +329,20 @@ class ControllerNode(SuiteNode):
     def _answer_older(self, k: int) -> None:
         """Lock-step: an older state again (the plant's retry): its command from the cache
         (the actuator takes it if it lost it, else counts it)."""
-        raw = self._sent_commands.get(k)
-        if raw is not None:
-            self.command_pub.publish(raw)
+        sent = self._sent_commands.get(k)
+        if sent is not None:
+            self._send_command(*sent)
 
     def _publish_command(self) -> None:
         """Publish the command message as it stands (also a repeat's answer, from the cache)."""
-        self.command_pub.publish(self._command_encoder.encode(self._command_msg.data))
+        self._send_command(self._command_encoder.encode(self._command_msg.data),
+                           self._command_msg.data)
+
+    def _send_command(self, raw: bytes, row) -> None:
+        """Publish a serialized command and record the row as sent (the run's bag)."""
+        self.command_pub.publish(raw)
         if self.command_record is not None:
-            self.command_record.write(self._command_msg.data)
+            self.command_record.write(row)
 
     def _publish_signals(self, k: int, t: float, out) -> None:
         # Nobody reads the estimates during most runs (run's recorder reads a file):
