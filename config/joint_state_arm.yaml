@@ -1,4 +1,4 @@
-# Your own ROS 2 plant node (docs/own-plant-ros-node.md): examples/joint_state_plant.py, a
+# Your own ROS 2 plant node (docs/own-plant.md): examples/joint_state_plant.py, a
 # one-link arm with a first-order motor, as sensor_msgs/JointState in, forward commands out.
 # `dosc-ros run --config config/joint_state_arm.yaml --nodes actuator,controller`.
 /**:

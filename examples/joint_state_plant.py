@@ -3,7 +3,7 @@
 A one-link arm driven by a first-order motor: q' = w, w' = (tau - B w - MGL sin q) / J,
 tau' = (u - tau) / T. It publishes sensor_msgs/JointState on joint_states (joint 'arm':
 position q, velocity w, effort tau) and applies the torque command u of
-effort_controller/commands (std_msgs/Float64MultiArray, data = [u]); docs/own-plant-ros-node.md.
+effort_controller/commands (std_msgs/Float64MultiArray, data = [u]); docs/own-plant.md.
 Real time (default): a step of dt on its own clock, holding the newest command.
 -p lockstep:=true: state k is stamped k * dt (simulated time from 0); it steps once on the
 command labelled k=<k> and says its newest state again every 0.5 s until that command comes.

@@ -1,6 +1,6 @@
 """``dosc-ros run --nodes actuator,controller`` against the user's own plant node.
 
-The commands are taken from ``docs/own-plant-ros-node.md`` as written (``python`` and
+The commands are taken from ``docs/own-plant.md``, section 2, as written (``python`` and
 ``dosc-ros`` become this interpreter; ``--out`` a temporary folder; a shorter
 ``--duration``): ``examples/joint_state_plant.py`` in JointState / forward-command
 convention, in lock-step (compared with the same loop computed here without ROS), in real
@@ -29,13 +29,21 @@ pytest.importorskip("sensor_msgs.msg")
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "own-plant-ros-node.md"
+DOC = REPO / "docs" / "own-plant.md"
 DURATION = "2"
 
 
+def section_two() -> str:
+    """Section 2 of the page (your own ROS 2 plant node)."""
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index("## 2. Your own ROS 2 plant node")
+    end = text.find("\n## ", start + 1)
+    return text[start:] if end < 0 else text[start:end]
+
+
 def doc_commands() -> list[tuple[list[str], list[str]]]:
-    """``(plant, run)`` argument lists of each bash block of the page, in order."""
-    blocks = re.findall(r"```bash\n(.*?)```", DOC.read_text(encoding="utf-8"), re.S)
+    """``(plant, run)`` argument lists of each bash block of section 2, in order."""
+    blocks = re.findall(r"```bash\n(.*?)```", section_two(), re.S)
     pairs = []
     for block in blocks:
         lines = [line for line in block.splitlines() if line.strip()]

@@ -10,13 +10,13 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dosc_ros.core.config import read_params_file  # noqa: E402
+from dosc_ros.core.config import load_suite_params, read_params_file  # noqa: E402
 from dosc_ros.core.parameters import ConfigError  # noqa: E402
 from dosc_ros.core.plants import SinusoidDisturbance, StrictFeedbackPlant  # noqa: E402
 from dosc_ros.mujoco_plant import (MujocoJoint, MujocoPlant, describe, load_model,  # noqa: E402
                                    one_link_arm)
 from dosc_ros.mujoco_plant.adapter import ONE_LINK_ARM  # noqa: E402
-from dosc_ros.mujoco_plant.offline import load_params, make_loop  # noqa: E402
+from dosc_ros.core.simulator import Loop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -184,8 +184,10 @@ def test_the_factory_and_the_adapter_keep_the_plant_interface():
 
 
 def test_the_paper_method_runs_offline_on_the_arm_and_records_no_truth():
-    params = dict(load_params(ROOT / "config" / "mujoco_arm.yaml"), duration=1.0)
-    result = make_loop(params).run()
+    params = load_suite_params(ROOT / "config" / "mujoco_arm.yaml", {"duration": 1.0})
+    loop = Loop(params)
+    assert isinstance(loop.plant, MujocoPlant) and loop.plant.sim.dt == params["dt"]
+    result = loop.run()
     assert result.finished and result.steps == 1000
     traj = result.trajectory
     assert np.all(np.isnan(traj.column("Dtrue2"))) and np.all(np.isfinite(traj.column("Dhat2")))
@@ -246,8 +248,40 @@ def test_a_slide_joint_and_a_chosen_joint_of_several(tmp_path):
 
 def test_from_params_takes_x0_and_the_disturbance_source():
     from dosc_ros.mujoco_plant import from_params
-    params = load_params(ROOT / "config" / "mujoco_arm.yaml")
+    params = load_suite_params(ROOT / "config" / "mujoco_arm.yaml")
     plant = from_params(dict(params, x0=[0.2, 0.0, 0.0]))
     assert plant.x0 == [0.2, 0.0, 0.0] and plant.sim.disturbance is not None
     quiet = from_params(dict(params, **{"disturbance.source": "plant"}))
     assert quiet.sim.disturbance is None
+
+
+def test_the_plant_reference_is_the_model_and_takes_the_runs_dt_and_substeps():
+    """``plant: dosc_ros.mujoco_plant:one_link_arm`` through the registry: the run's dt and
+    ``mujoco.substeps`` reach MuJoCo; a ``mujoco.model`` or ``mujoco.joint`` naming another
+    model or joint is refused in one line naming it."""
+    from dosc_ros.core.builders import make_plant_from_params
+    params = load_suite_params(ROOT / "config" / "mujoco_arm.yaml",
+                               {"dt": 0.002, "mujoco.substeps": 4})
+    plant = make_plant_from_params(params)
+    assert isinstance(plant, MujocoPlant) and plant.sim.dt == 0.002
+    assert plant.sim.model.opt.timestep == pytest.approx(0.0005)
+    with pytest.raises(ConfigError, match="mujoco.joint: 'elbow' is not the joint"):
+        make_plant_from_params(dict(params, **{"mujoco.joint": "elbow"}))
+    other = ROOT / "test" / "no_such_model.xml"
+    with pytest.raises(ConfigError, match="mujoco.model: no such file"):
+        make_plant_from_params(dict(params, **{"mujoco.model": str(other)}))
+
+
+def test_simulate_runs_the_mujoco_config_with_the_joint_state_interface(tmp_path, capsys):
+    """``plant_interface: joint_state`` with a MuJoCo plant: simulate runs it offline (the
+    controller takes the scaled JointState fields), truth absent with the model's reason."""
+    import json
+
+    from dosc_ros.cli import main
+    out = tmp_path / "sim"
+    assert main(["simulate", "--config", str(ROOT / "config" / "mujoco_arm.yaml"),
+                 "--duration", "0.5", "--out", str(out), "--no-bag", "--no-figures"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] and summary["steps"] == 500
+    assert summary["truth"]["available"] is False
+    assert "MuJoCo model" in summary["truth"]["reason"]

@@ -39,14 +39,13 @@ def _config_path(name: str) -> Path:
 def run_config(path, duration: float, tau: float | None = None) -> tuple[dict, object]:
     """One offline run of ``path`` over ``duration`` s (with a constant delay ``tau`` if
     given): (its summary fields, its result)."""
-    from ..core.parameters import validate
-    from ..core.simulator import summarise
-    from ..mujoco_plant.offline import load_params, make_loop
-    params = dict(load_params(path), duration=duration)
+    from ..core.config import load_suite_params
+    from ..core.simulator import Loop, summarise
+    overrides = {"duration": duration}
     if tau is not None:
-        validate({"tau.offset": tau})
-        params.update({"tau.offset": float(tau), "tau.amplitude": 0.0})
-    loop = make_loop(params)
+        overrides.update({"tau.offset": float(tau), "tau.amplitude": 0.0})
+    params = load_suite_params(path, overrides)
+    loop = Loop(params)
     result = loop.run()
     summary = summarise(result, params, mode="offline", config=str(path),
                         truth={"available": False, "reason": loop.plant.truth_reason})

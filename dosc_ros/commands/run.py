@@ -58,7 +58,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                         help="last: remappings given to every node started here, "
                              "--ros-args -r FROM:=TO ... (e.g. joint_states:=/joint_states "
-                             "for a plant in the root namespace; docs/own-plant-ros-node.md)")
+                             "for a plant in the root namespace; docs/own-plant.md)")
     parser.add_argument("--scheduling", default=None,
                         help="the nodes' scheduling: comma-separated fifo (SCHED_FIFO where "
                              "permitted), affinity (a core per node, with fifo), gc, or none "
@@ -153,15 +153,20 @@ def parse_remaps(words) -> tuple:
 
 
 def check_external_plant(params: dict, roles) -> None:
-    """``plant_interface: joint_state``: the plant is the user's own node, so this host
-    runs the actuator and the controller (their records make the trajectory)."""
+    """``plant_interface: joint_state``: the plant is a JointState node, so this host runs
+    the actuator and the controller (their records make the trajectory), and with all three
+    roles also the node of this package that serves the plant (a MuJoCo model's,
+    :func:`~.simulate.serving_node`); any other plant is the user's own node."""
+    from .simulate import serving_node
     if params.get("plant_interface") != "joint_state":
+        return
+    if tuple(roles) == ("plant", "actuator", "controller") and serving_node(params):
         return
     if tuple(roles) != ("actuator", "controller"):
         raise CommandLineError(
             "plant_interface: joint_state drives your own plant node (sensor_msgs/JointState "
             "in, forward commands out): start it yourself and run --nodes actuator,controller "
-            f"(got --nodes {','.join(roles)}; docs/own-plant-ros-node.md)")
+            f"(got --nodes {','.join(roles)}; docs/own-plant.md)")
 
 
 def internals_width(n: int) -> int:
@@ -232,7 +237,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import ForeignSuiteError, SuiteError, Supervisor, foreign_suite_advice
     from .progress import SimTimeProgress
-    from .simulate import report_line, write_outputs
+    from .simulate import report_line, serving_node, write_outputs
 
     def say(text, stream=sys.stderr):
         if not quiet:
@@ -270,6 +275,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     writes = False      # set once the run goes on to write its files (not an early return)
     node_parameters = {}
     external = params.get("plant_interface") == "joint_state"
+    # A JointState plant this package serves (a MuJoCo model): its node in the plant's
+    # place; it publishes no suite status, and its exit 0 after the last sample is its end.
+    serving = serving_node(params) if external and "plant" in roles else None
     # Every node here (or every node of ours, beside an external plant): their record files.
     local = composed or tuple(roles) == ROLES or external
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
@@ -278,7 +286,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
                                               if local else ("-p", "release_ahead:=false"))
                               + tuple(remaps),
-                              roles=("suite",) if composed else roles)
+                              roles=("suite",) if composed else roles,
+                              modules={"plant": serving} if serving else None)
     try:
         domain = env.get("ROS_DOMAIN_ID", "0")
 
@@ -626,10 +635,23 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
         fields["repeats"] = plant.get("repeats")
     if params.get("plant_interface") == "joint_state":
         fields["plant_interface"] = "joint_state"
-        fields["truth"] = {"available": False, "reason": EXTERNAL_TRUTH_REASON}
+        fields["truth"] = {"available": False, "reason": external_truth_reason(params)}
     return summarise(outcome.result, params, **fields)
 
 
 #: Why an external plant's run has no disturbance truth (summary.json).
 EXTERNAL_TRUTH_REASON = ("an external plant (plant_interface: joint_state) declares no "
                          "disturbance d(t): the D_hat are recorded, the truth is absent")
+
+
+def external_truth_reason(params: dict) -> str:
+    """Why a JointState plant's run has no truth: a served model's own reason (a MuJoCo
+    model's), else :data:`EXTERNAL_TRUTH_REASON`."""
+    from ..core.plant_registry import PlantReferenceError, nominal_plant
+    from .simulate import serving_node
+    if serving_node(params):
+        try:
+            return nominal_plant(params["plant"]).truth_reason
+        except PlantReferenceError:
+            pass
+    return EXTERNAL_TRUTH_REASON

@@ -35,6 +35,28 @@ def write_outputs(out_dir, trajectory, summary: dict, figures: bool = True,
     return write_run_outputs(out_dir, trajectory, summary, figures=figures, params=params)
 
 
+def serving_node(params: dict) -> str | None:
+    """The node of this package that serves ``params``' plant over JointState (a MuJoCo
+    model's: ``mujoco_plant_node``), or None (a plant the suite has no such node for)."""
+    from ..core.plant_registry import PlantReferenceError, nominal_plant
+    try:
+        return getattr(nominal_plant(params["plant"]), "joint_state_node", None)
+    except PlantReferenceError:
+        return None
+
+
+def check_simulated_plant(params: dict) -> None:
+    """``plant_interface: joint_state`` is simulated only for a plant model this package
+    serves over JointState (a MuJoCo model: the controller gets what the messages would
+    give it, scaled); for any other plant it is the user's own node, and refused."""
+    if params.get("plant_interface") == "joint_state" and serving_node(params) is None:
+        raise CommandLineError(
+            f"plant_interface: joint_state with plant {params['plant']!r} is your own plant "
+            "node, which simulate has no model of: run it with dosc-ros run --nodes "
+            "actuator,controller (docs/own-plant.md), or name a simulated plant that serves "
+            "JointState (a MuJoCo model, docs/mujoco.md)")
+
+
 def report_line(summary: dict) -> str:
     if summary["finished"]:
         return (f"finished: {summary['steps']} samples, rms error {summary['rms_error']:.4g}, "
@@ -50,10 +72,7 @@ def main(args) -> int:
     from ..core.simulator import sample_count, simulate, summarise
 
     params = params_from_args(args)
-    if params.get("plant_interface") == "joint_state":
-        raise CommandLineError("plant_interface: joint_state is your own plant node, which "
-                               "simulate has no model of: run it with dosc-ros run --nodes "
-                               "actuator,controller (docs/own-plant-ros-node.md)")
+    check_simulated_plant(params)
     steps = sample_count(params["duration"], params["dt"])
     width = len(trajectory_columns(params["n"]))
     check_memory(working_set_bytes(width, figures=not args.no_figures),

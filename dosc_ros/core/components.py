@@ -39,7 +39,9 @@ def make_plant_from_params(params: dict):
         plant = plant.with_disturbance(make_disturbance_from_params(params, plant.n))
     if params.get("plant_substeps", 1) != 1:
         plant = plant.with_substeps(params["plant_substeps"])
-    return plant
+    # A plant with parameters of its own (a MuJoCo model: dt, mujoco.substeps) takes them.
+    with_run_params = getattr(plant, "with_run_params", None)
+    return plant if with_run_params is None else with_run_params(params)
 
 
 def make_disturbance_from_params(params: dict, n: int) -> SinusoidDisturbance:

@@ -96,7 +96,7 @@ def plant_names() -> tuple:
     return tuple(known_names())
 
 
-# --- an external plant over ROS 2's standard interfaces (docs/own-plant-ros-node.md) ---
+# --- an external plant over ROS 2's standard interfaces (docs/own-plant.md) ---
 #: The ``sensor_msgs/JointState`` fields a state may come from (``extra1..extraM``: the
 #: entries of the further ``joint_states/extra`` topic, for a plant with more states).
 JOINT_STATE_FIELDS = ("position", "velocity", "effort")

@@ -7,19 +7,25 @@ itself: ``step`` must be given the state it returned last (a step at ``t = 0`` s
 afresh from ``x0``). Its disturbance is not known to anyone but the simulator, and it
 reports no observer ground truth (NaN; CONTRACT part B).
 
-Factories: :func:`from_params` (``mujoco.model``, ``mujoco.joint``, ``mujoco.substeps``,
-``dt``, ``x0``, ``disturbance.*``), :func:`mujoco_plant` (a plant factory of the
-``plant: module:attribute`` form for a MJCF of one's own) and :func:`one_link_arm` (that
-factory for the shipped ``config/models/one_link_arm.xml``).
+The plant is named the suite's way, ``plant: module:attribute`` (through
+:mod:`dosc_ros.core.plant_registry`): :func:`mujoco_plant` makes the factory of a MJCF of
+one's own, :func:`one_link_arm` is that factory for the shipped
+``config/models/one_link_arm.xml``. ``make_plant_from_params`` then gives the plant the
+run's ``dt`` and ``mujoco.substeps`` (:meth:`MujocoPlant.with_run_params`), so ``dosc-ros
+simulate``, the predictor's declared basis and ``mujoco_plant_node`` all build the same
+plant. :func:`from_params` is the node's entry: that plant, or (``plant`` not a MuJoCo
+one) the MJCF ``mujoco.model`` names.
 """
 
 from __future__ import annotations
 
 import math
 
-from ..core.components import make_disturbance_from_params
+from ..core.components import make_disturbance_from_params, make_plant_from_params
+from ..core.parameters import ConfigError
+from ..core.plant_registry import PlantReferenceError, nominal_plant
 from ..core.plants import StrictFeedbackPlant
-from .model import MujocoJoint, load_model
+from .model import MujocoJoint, load_model, resolve_model_path
 
 #: The arm the package ships (``mujoco.model`` relative to the package's folder).
 ONE_LINK_ARM = "config/models/one_link_arm.xml"
@@ -49,6 +55,11 @@ class MujocoPlant(StrictFeedbackPlant):
     x0 : sequence of float or None
         The initial state; None: the model's ``qpos0`` at rest.
     """
+
+    #: The node that serves this plant over ROS 2's standard interfaces (CONTRACT part A):
+    #: ``dosc-ros run`` starts it in place of the plant node with ``plant_interface:
+    #: joint_state``, and ``dosc-ros simulate`` may simulate the plant offline.
+    joint_state_node = "dosc_ros.nodes.mujoco_plant_node"
 
     def __init__(self, model_path: str, joint: str = "", dt: float | None = None,
                  substeps: int = 1, disturbance=None, x0=None):
@@ -84,6 +95,26 @@ class MujocoPlant(StrictFeedbackPlant):
 
     def with_x0(self, x0) -> "MujocoPlant":
         return self._copy(x0=x0)
+
+    def with_run_params(self, params: dict) -> "MujocoPlant":
+        """This plant with the run's ``dt`` and ``mujoco.substeps``.
+
+        ``mujoco.model`` and ``mujoco.joint``, where set, must name this plant's model and
+        joint (the ``plant`` reference names the model; two names that disagree are
+        refused with one line).
+        """
+        given = params.get("mujoco.model") or ""
+        if given and resolve_model_path(given) != resolve_model_path(self.model_path):
+            raise ConfigError("mujoco.model", f"{given!r} is not the model of plant "
+                                              f"{params.get('plant')!r} ({self.model_path!r}): "
+                                              "name one model (or leave mujoco.model empty)")
+        joint = params.get("mujoco.joint") or ""
+        if joint and joint != self.description.joint:
+            raise ConfigError("mujoco.joint", f"{joint!r} is not the joint of plant "
+                                              f"{params.get('plant')!r} "
+                                              f"({self.description.joint!r})")
+        return self._copy(dt=params.get("dt", self._dt),
+                          substeps=params.get("mujoco.substeps", self.mujoco_substeps))
 
     def rhs(self, t, x, u):
         raise ValueError("a MuJoCo plant has no closed-form rhs; it is stepped by MuJoCo")
@@ -126,14 +157,26 @@ class MujocoPlant(StrictFeedbackPlant):
         return [math.nan] * self.n
 
 
-def from_params(params: dict) -> MujocoPlant:
-    """The MuJoCo plant of a validated parameter dict.
+def is_mujoco_reference(reference) -> bool:
+    """Whether the ``plant`` reference names a MuJoCo plant (one this package's node serves)."""
+    try:
+        return isinstance(nominal_plant(reference), MujocoPlant)
+    except PlantReferenceError:
+        return False
 
-    ``mujoco.model`` (empty: the shipped one-link arm), ``mujoco.joint``,
+
+def from_params(params: dict) -> MujocoPlant:
+    """The MuJoCo plant of a validated parameter dict (what ``mujoco_plant_node`` serves).
+
+    ``plant`` a MuJoCo plant (:func:`mujoco_plant`, :func:`one_link_arm`): that plant, built
+    as the offline simulator builds it (``make_plant_from_params``). Otherwise the MJCF
+    ``mujoco.model`` names (empty: the shipped one-link arm), ``mujoco.joint``,
     ``mujoco.substeps``, ``dt``; ``x0`` when its length is the model's order; the
     ``disturbance.*`` sum of sinusoids with ``disturbance.source: parameters`` (none with
     ``plant``: a MuJoCo model has no disturbance of its own).
     """
+    if is_mujoco_reference(params.get("plant")):
+        return make_plant_from_params(params)
     path = params.get("mujoco.model") or ONE_LINK_ARM
     plant = MujocoPlant(path, params.get("mujoco.joint", ""), params["dt"],
                         params.get("mujoco.substeps", 1))

@@ -275,7 +275,7 @@ class ActuatorNode(SuiteNode):
                     f"lock-step needs a plant that steps on command: state k = {k} came "
                     f"before the command for sample {k - 1} (the newest sent was "
                     f"{self.forwarded_k}); run --mode realtime, or see "
-                    "docs/own-plant-ros-node.md")
+                    "docs/own-plant.md")
                 self.get_logger().error(self.refusal)
                 self.publish_status("refused", k=self.forwarded_k, diagnosis=self.refusal)
             return

@@ -267,7 +267,7 @@ class ControllerNode(SuiteNode):
         """Lock-step with a plant that does not step on command: say it once, answer no more."""
         self.refusal = (f"lock-step needs a plant that steps on command (stamp k * dt, one "
                         f"state per command): {why}; run --mode realtime, or see "
-                        "docs/own-plant-ros-node.md")
+                        "docs/own-plant.md")
         self.diagnosis = self.refusal
         self.get_logger().error(self.refusal)
         self.publish_status("refused", k=self.last_k, diagnosis=self.refusal)

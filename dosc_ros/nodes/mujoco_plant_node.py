@@ -1,6 +1,8 @@
 """The MuJoCo plant node: a MuJoCo model over ROS 2's standard interfaces (CONTRACT part A).
 
-It loads ``mujoco.model`` (:mod:`dosc_ros.mujoco_plant`), publishes ``joint_states``
+It serves the MuJoCo plant ``plant`` names (``dosc_ros.mujoco_plant:one_link_arm``, or
+one's own :func:`~dosc_ros.mujoco_plant.mujoco_plant`; else the MJCF ``mujoco.model``
+names), built as the offline simulator builds it, publishes ``joint_states``
 (``sensor_msgs/JointState``: the served joint's position, velocity and effort, the
 actuator's force on the joint; ``header.stamp`` the plant's time of the sample) and takes
 ``effort_controller/commands`` (``std_msgs/Float64MultiArray``, ``data = [u]``: the
@@ -111,7 +113,7 @@ class MujocoPlantNode(Node):
         else:
             self.step_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
             self.publish_state()
-        self.get_logger().info(f"MuJoCo model {p['mujoco.model'] or 'one_link_arm'}: joint "
+        self.get_logger().info(f"MuJoCo model {self.plant.model_path}: joint "
                                f"{self.joint!r}, n = {self.plant.n}, {self.mode}, "
                                f"{self.steps} samples of {self.dt:g} s")
 
@@ -204,7 +206,8 @@ def _time_msg(t: float):
 
 
 def main(argv=None) -> int:
-    """Start the node, spin until it is finished, Ctrl-C or SIGTERM; exit 0 (2: bad input)."""
+    """Start the node, spin until it is finished, Ctrl-C or SIGTERM; exit 0 (3: the model
+    diverged, 2: bad input)."""
     argv = argv if argv is not None else sys.argv
     stop = []
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum))
@@ -219,7 +222,7 @@ def main(argv=None) -> int:
             return 2
         while rclpy.ok() and not stop and not node.finished:
             rclpy.spin_once(node, timeout_sec=0.1)
-        return 0
+        return 3 if node.diverged is not None else 0   # 3: dosc-ros's exit for a divergence
     finally:
         if node is not None:
             node.destroy_node()

@@ -7,7 +7,7 @@ as a forward command, ``std_msgs/Float64MultiArray`` ``data = [u]`` on
 ``<controller>/commands``). The controller maps the message onto x (:class:`JointStateMap`)
 and takes the sample index from its stamp (:class:`StampSampler`); the actuator labels each
 forward command with the sample it is for (``k=<k>``), which a ros2_control plant ignores
-and a lock-step plant may use. ``docs/own-plant-ros-node.md`` is the user's side of it.
+and a lock-step plant may use. ``docs/own-plant.md`` is the user's side of it.
 """
 
 from __future__ import annotations

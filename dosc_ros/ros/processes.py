@@ -42,9 +42,11 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child before e
         pass
 
 
-def node_command(role: str, params_file, namespace: str, extra_ros_args=()) -> list[str]:
-    """The command line of one node process."""
-    args = [sys.executable, "-m", f"dosc_ros.nodes.{role}_node", "--ros-args",
+def node_command(role: str, params_file, namespace: str, extra_ros_args=(),
+                 module: str | None = None) -> list[str]:
+    """The command line of one node process (``module``: another node in the role's place,
+    e.g. ``dosc_ros.nodes.mujoco_plant_node`` for the plant)."""
+    args = [sys.executable, "-m", module or f"dosc_ros.nodes.{role}_node", "--ros-args",
             "--params-file", os.fspath(params_file), "-r", f"__ns:={namespace}"]
     if namespace.rstrip("/") != "/dosc":
         # Keep each suite's simulated clock to itself when several share a domain.
@@ -70,8 +72,11 @@ class NodeProcesses:
     """The three node processes of one run (a context manager that always stops them)."""
 
     def __init__(self, params_file, namespace: str, log_dir, env=None, extra_ros_args=(),
-                 roles=ROLES):
+                 roles=ROLES, modules=None):
         self.params_file = Path(params_file)
+        #: role -> the node module started in its place; such a node ends by itself after
+        #: its run (exit 0 is its end, not a death).
+        self.modules = dict(modules or {})
         self.namespace = namespace
         self.log_dir = Path(log_dir)
         self.env = env
@@ -86,7 +91,8 @@ class NodeProcesses:
             log = open_new_file(self.log_dir / f"{role}.log", binary=True)
             self._logs.append(log)
             self.procs[role] = subprocess.Popen(
-                node_command(role, self.params_file, self.namespace, self.extra_ros_args),
+                node_command(role, self.params_file, self.namespace, self.extra_ros_args,
+                             self.modules.get(role)),
                 stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=self.env, start_new_session=True, preexec_fn=_die_with_parent)
 
@@ -105,6 +111,8 @@ class NodeProcesses:
         """``(role, message)`` of the first child that has exited, else None."""
         for role, proc in self.procs.items():
             code = proc.poll()
+            if code == 0 and role in self.modules:
+                continue       # a node that ends by itself after its run has ended
             if code is not None:
                 how = (f"killed by signal {-code}" if code < 0 else f"exit status {code}")
                 return role, f"{how} (log: {self.log_dir / (role + '.log')})"

@@ -1,0 +1,98 @@
+"""docs/own-plant.md, section 3, run as written: a MuJoCo model through ``simulate`` and
+through ``run`` (``mujoco_plant_node`` in the plant node's place, JointState interface).
+
+``dosc-ros`` becomes this interpreter, ``--out`` a temporary folder, ``--duration`` shorter.
+Lock-step ``run`` must equal ``simulate`` bit for bit (the same adapter, the same scales:
+the controller is fed the same floats); a real-time run must finish.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("sensor_msgs.msg")
+pytest.importorskip("mujoco")
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "own-plant.md"
+
+
+def section_three() -> str:
+    text = DOC.read_text(encoding="utf-8")
+    start = text.index("## 3. A MuJoCo model")
+    end = text.find("\n## ", start + 1)
+    return text[start:] if end < 0 else text[start:end]
+
+
+def doc_commands() -> dict[str, list[str]]:
+    """``{"simulate": argv, "run": argv}`` of section 3's ``sh`` block."""
+    block = re.search(r"```sh\n(.*?)```", section_three(), re.S).group(1)
+    found = {}
+    for line in (line for line in block.splitlines() if line.strip()):
+        words = shlex.split(line)
+        assert words[0] == "dosc-ros" and words[1] in ("simulate", "run"), line
+        found[words[1]] = [sys.executable, "-m", "dosc_ros.cli", *words[1:]]
+    assert set(found) == {"simulate", "run"}
+    return found
+
+
+def as_test(argv: list[str], out: Path, *extra: str) -> list[str]:
+    argv = list(argv)
+    argv[argv.index("--out") + 1] = str(out)
+    return argv + ["--duration", "2", "--no-figures", "--no-bag", *extra]
+
+
+def run(argv: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=300,
+                          env=os.environ.copy())
+
+
+def test_lockstep_run_equals_simulate_bit_for_bit(tmp_path, ros_domain):
+    commands = doc_commands()
+    sim = run(as_test(commands["simulate"], tmp_path / "sim"))
+    assert sim.returncode == 0, sim.stderr[-2000:]
+    done = run(as_test(commands["run"], tmp_path / "run"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    offline = (tmp_path / "sim" / "trajectory.csv").read_bytes()
+    over_ros = (tmp_path / "run" / "trajectory.csv").read_bytes()
+    assert over_ros.count(b"\n") == 2001
+    assert over_ros == offline          # every column, every digit
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["outcome"] == "finished" and summary["mode"] == "lockstep"
+    assert summary["plant_interface"] == "joint_state"
+    assert summary["truth"]["available"] is False and "MuJoCo" in summary["truth"]["reason"]
+    assert summary["node_exit_codes"]["plant"] == 0     # it ended by itself, after its run
+    log = (tmp_path / "run" / "logs" / "plant.log").read_text(errors="replace")
+    assert "MuJoCo model" in log and "finished: 2000 samples" in log
+
+
+def test_realtime_run_finishes(tmp_path, ros_domain):
+    done = run(as_test(doc_commands()["run"], tmp_path / "rt", "--mode", "realtime"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "rt" / "summary.json").read_text())
+    assert summary["outcome"] == "finished" and summary["mode"] == "realtime"
+    assert summary["steps"] == 2000 and summary["truth"]["available"] is False
+
+
+def test_other_nodes_choices_and_a_plant_without_a_node_are_refused(tmp_path, ros_domain):
+    """With a MuJoCo plant, ``--nodes plant,...`` other than all three is refused; a
+    joint_state params file whose plant has no node of ours keeps h2's refusal."""
+    config = REPO / "config" / "mujoco_arm.yaml"
+    done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(config),
+                "--nodes", "plant,controller", "--out", str(tmp_path / "x")])
+    assert done.returncode == 2 and "--nodes actuator,controller" in done.stderr
+    arm = REPO / "config" / "joint_state_arm.yaml"
+    done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(arm),
+                "--out", str(tmp_path / "y")])
+    assert done.returncode == 2 and "start it yourself" in done.stderr
