@@ -96,3 +96,20 @@ def test_other_nodes_choices_and_a_plant_without_a_node_are_refused(tmp_path, ro
     done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(arm),
                 "--out", str(tmp_path / "y")])
     assert done.returncode == 2 and "start it yourself" in done.stderr
+
+
+def test_a_divergence_stops_both_at_the_same_sample(tmp_path, ros_domain):
+    """At tau = 0.06 s the paper's method diverges on the arm (|x3| past divergence_bound):
+    the MuJoCo node stops there (exit 3), run says diverged (exit 3) with the same rows as
+    simulate, bit for bit."""
+    commands = doc_commands()
+    sim = run(as_test(commands["simulate"], tmp_path / "sim", "--tau", "0.06"))
+    assert sim.returncode == 3, sim.stderr[-2000:]
+    done = run(as_test(commands["run"], tmp_path / "run", "--tau", "0.06"))
+    assert done.returncode == 3, done.stderr[-2000:]
+    assert "diverged: the plant node stopped on a divergence" in done.stderr
+    offline = (tmp_path / "sim" / "trajectory.csv").read_bytes()
+    assert (tmp_path / "run" / "trajectory.csv").read_bytes() == offline
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    want = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert summary["outcome"] == "diverged" and summary["diverged_at"] == want["diverged_at"]

@@ -247,7 +247,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     # The run's identity: every loop and record message carries it, each node takes its own.
     # A host without the plant and without --run-id takes the one the plant's host
     # announces in its plant's status (the documented two-host commands give none).
-    adopt = run_id is None and "plant" not in roles and not composed
+    # An external plant (plant_interface: joint_state) announces none: this host makes one.
+    adopt = run_id is None and "plant" not in roles and not composed \
+        and params.get("plant_interface") != "joint_state"
     run_id = run_id or ("" if adopt else secrets.token_hex(8))
     # The plant and the controller stream their records here; the recorder reads them
     # (no DDS message per sample to this process; see dosc_ros/ros/records.py). In the

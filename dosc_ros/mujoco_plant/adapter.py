@@ -20,6 +20,7 @@ one) the MJCF ``mujoco.model`` names.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from ..core.components import make_disturbance_from_params, make_plant_from_params
 from ..core.parameters import ConfigError
@@ -79,8 +80,8 @@ class MujocoPlant(StrictFeedbackPlant):
 
     @property
     def truth_reason(self) -> str:
-        return (f"MuJoCo model {self.model_path!r}: its f and d are not known in closed form, "
-                "so the observers have no ground truth")
+        # Short: the figures put it in an axes' title.
+        return f"MuJoCo model {Path(self.model_path).name}: f and d not known in closed form"
 
     def _copy(self, **changes) -> "MujocoPlant":
         options = {"joint": self.joint_name, "dt": self._dt, "substeps": self.mujoco_substeps,

@@ -43,7 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.parameters import ConfigError
-from ..core.simulator import sample_count, sample_time
+from ..core.simulator import divergence_check, sample_count, sample_time
 from ..mujoco_plant.adapter import from_params
 from ..ros.parameters import declare_node_parameters
 
@@ -88,6 +88,7 @@ class MujocoPlantNode(Node):
         self.joint = self.plant.description.joint
         self.mode = p["mode"]
         self.dt = p["dt"]
+        self.bound = p["divergence_bound"]
         self.steps = sample_count(p["duration"], self.dt)
         self.k = 0
         self.u_held = 0.0
@@ -171,6 +172,8 @@ class MujocoPlantNode(Node):
         try:
             self.sim.step(sample_time(self.k, self.dt), u)
             reason = None if self.sim.is_finite() else "its state is not finite"
+            if reason is None:    # the offline simulator's bound, on the same state
+                reason = divergence_check(self.sim.state(), self.bound)
         except ArithmeticError as exc:
             reason = str(exc)
         self.k += 1

@@ -33,6 +33,9 @@ START_RESEND = 1.0
 #: to say ``finished`` too (they finish within a release-ahead window of it).
 FINISH_WAIT = 2.0
 #: The plant's states once its loop has started.
+#: The exit status of a plant node of ours that stopped on a divergence (mujoco_plant_node).
+PLANT_DIVERGED_EXIT = 3
+
 STARTED_STATES = ("running", "finished", "diverged", "stalled")
 
 
@@ -130,6 +133,7 @@ class Supervisor:
         self.alive = alive or (lambda: None)
         self.silence = params["silence_timeout"]
         self.local_roles = ()   # the nodes whose processes this host started (run sets it)
+        self._plant_diverged = False   # a plant node of ours exited on a divergence
 
     def _resolve(self, relative: str) -> str:
         return f"{self.recorder.get_namespace().rstrip('/')}/{relative}"
@@ -348,6 +352,14 @@ class Supervisor:
                     state = controller["state"]
                     break
                 dead = self.alive()
+                if dead is not None and dead[0] == "plant" and \
+                        dead[1].startswith(f"exit status {PLANT_DIVERGED_EXIT}"):
+                    # A plant node of ours (mujoco_plant_node) that stopped on a divergence.
+                    rec.poll()
+                    state, fault = "diverged", f"the plant node stopped on a divergence: " \
+                                               f"{dead[1]}"
+                    self._plant_diverged = True
+                    break
                 if dead is not None:
                     rec.poll()
                     k = rec.newest_state
@@ -496,6 +508,10 @@ class Supervisor:
             # The simulator's step count at a divergence (statuses are schema-checked).
             rows = plant.get("k", rec.last_k["truth"] + 1)
             diverged_at, diagnosis = plant.get("diverged_at"), plant.get("diagnosis")
+        elif state == "diverged" and self._plant_diverged:
+            # Its last step's state was past the bound: the samples it was given are the run's.
+            rows = rec.last_k["truth"] + 1
+            diverged_at = rows * dt
         elif state == "diverged":
             rows = controller.get("k", rec.last_k["truth"] + 1)
             diverged_at, diagnosis = controller.get("diverged_at"), controller.get("diagnosis")
