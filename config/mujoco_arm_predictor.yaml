@@ -79,7 +79,7 @@
       ar_backtest_origins: 20
       ar_lag_correction: true
       ar_blend_time: 1.0
-      applied_input: measured
+      applied_input: committed     # JointState carries no applied torque
       identification: true         # 6 s open-loop multisine (the damped arm is stable)
       identification_time: 6.0
       identification_amplitude: 2.0

@@ -172,7 +172,7 @@ def test_the_factory_and_the_adapter_keep_the_plant_interface():
     plant = one_link_arm()
     assert isinstance(plant, StrictFeedbackPlant)
     assert plant.n == 3 and plant.x0 == [0.0, 0.0, 0.0]
-    assert plant.disturbance_known is False and "no ground truth" in plant.truth_reason
+    assert plant.disturbance_known is False and "not known in closed form" in plant.truth_reason
     assert all(math.isnan(v) for v in plant.observer_truth(0.0, plant.x0, 0.0, 0.0, None))
     x1 = plant.step(0.0, plant.x0, 1.0, 0.001)
     with pytest.raises(ValueError, match="did not return"):
@@ -285,3 +285,12 @@ def test_simulate_runs_the_mujoco_config_with_the_joint_state_interface(tmp_path
     assert summary["finished"] and summary["steps"] == 500
     assert summary["truth"]["available"] is False
     assert "MuJoCo model" in summary["truth"]["reason"]
+
+
+def test_the_predictor_over_joint_state_takes_the_committed_torque():
+    """JointState carries no applied torque: ``predictor.applied_input: measured`` with
+    ``plant_interface: joint_state`` is refused in one line, offline as by the node."""
+    path = ROOT / "config" / "mujoco_arm_predictor.yaml"
+    assert load_suite_params(path)["predictor.applied_input"] == "committed"
+    with pytest.raises(ConfigError, match="predictor.applied_input: measured takes"):
+        load_suite_params(path, {"predictor.applied_input": "measured"})

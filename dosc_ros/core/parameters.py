@@ -144,6 +144,11 @@ def _rule_plant_interface(p):
         for j, scale in enumerate(scales):
             if scale == 0:
                 return "joint_state.scales", f"entry {j} must be nonzero, got {scale!r}"
+    # No applied torque comes back over JointState: offline as over ROS (simulate = run).
+    if p.get("method") == "predictor" and p.get("predictor.applied_input") == "measured":
+        return "predictor.applied_input", ("measured takes the torque the suite's plant "
+                                           "reports on plant/state; with plant_interface: "
+                                           "joint_state set it to committed")
     return None
 
 
