@@ -86,12 +86,15 @@ def test_realtime_run_finishes(tmp_path, ros_domain):
 
 
 def test_other_nodes_choices_and_a_plant_without_a_node_are_refused(tmp_path, ros_domain):
-    """With a MuJoCo plant, ``--nodes plant,...`` other than all three is refused; a
+    """With a MuJoCo plant, ``--nodes`` other than all three and ``--composed`` are refused; a
     joint_state params file whose plant has no node of ours keeps h2's refusal."""
     config = REPO / "config" / "mujoco_arm.yaml"
     done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(config),
                 "--nodes", "plant,controller", "--out", str(tmp_path / "x")])
     assert done.returncode == 2 and "--nodes actuator,controller" in done.stderr
+    done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(config),
+                "--composed", "--out", str(tmp_path / "z")])
+    assert done.returncode == 2 and "--composed runs the suite's own plant node" in done.stderr
     arm = REPO / "config" / "joint_state_arm.yaml"
     done = run([sys.executable, "-m", "dosc_ros.cli", "run", "--config", str(arm),
                 "--out", str(tmp_path / "y")])

@@ -115,6 +115,9 @@ def main(args) -> int:
         params = validate({**params, "run_id": args.run_id})   # refused naming run_id
     if args.composed and len(roles) != 3:
         raise CommandLineError("--composed runs the three nodes in one process: no --nodes")
+    if args.composed and params.get("plant_interface") == "joint_state":
+        raise CommandLineError("--composed runs the suite's own plant node: with "
+                               "plant_interface: joint_state the plant is a node of its own")
     steps = sample_count(params["duration"], params["dt"])
     check_memory(working_set_bytes(internals_width(params["n"]), figures=not args.no_figures),
                  f"duration {params['duration']:g} s at dt {params['dt']:g} s")
