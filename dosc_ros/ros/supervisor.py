@@ -13,7 +13,9 @@ matched (the controller says what it still waits for: ``waiting for
 sensor_msgs/JointState on /dosc/joint_states (joint 'arm')``), then for its first state;
 it ends when the controller has answered the last sample, or when the controller or the
 actuator refuses the plant (``refused``: lock-step with a plant that does not step on
-command).
+command). A plant node this host started for it (``mujoco_plant_node``) ends by itself
+after the run (exit 0, not a death) or on a divergence (exit :data:`PLANT_DIVERGED_EXIT`:
+the run is diverged, its rows those the plant was given).
 """
 
 from __future__ import annotations
