@@ -66,6 +66,10 @@ def add_arguments(parser) -> None:
                              f"{DEFAULT_SCHEDULING['realtime']} in real time; see docs/ros.md)")
 
 
+#: Seconds a plant node that ends by itself (mujoco_plant_node) is given to exit after the
+#: run's last sample, before it is stopped.
+PLANT_EXIT_SECONDS = 20.0
+
 #: Seconds `run` watches the graph for another suite before it starts its nodes.
 PREFLIGHT_SECONDS = 1.0
 
@@ -371,6 +375,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             try:
                 outcome = supervisor.run(send_start=plant_here and not external,
                                          start_timeout=max(10.0, discovery_timeout))
+                if serving and outcome.state == "finished":
+                    # It steps the last command and exits by itself: let it (bounded).
+                    processes.wait_for("plant", PLANT_EXIT_SECONDS)
             finally:
                 if progress is not None:
                     progress.close()

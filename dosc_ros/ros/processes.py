@@ -118,6 +118,13 @@ class NodeProcesses:
                 return role, f"{how} (log: {self.log_dir / (role + '.log')})"
         return None
 
+    def wait_for(self, role: str, timeout: float) -> int | None:
+        """Wait up to ``timeout`` s for the child of ``role`` to exit; its exit code or None."""
+        try:
+            return self.procs[role].wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
     def stop(self, grace: float = 5.0) -> dict[str, int | None]:
         """End every child: SIGINT, then SIGTERM, then SIGKILL; return their exit codes.
 
