@@ -19,7 +19,8 @@ one is for the current sample. After the command of sample N - 1 (``N = round(du
 dt)``) it steps to state N, which it keeps (a state with k >= N is not the run's), and is
 finished.
 
-Real time (``mode: realtime``): it publishes state 0, then a wall-clock timer at ``dt`` steps
+Real time (``mode: realtime``): it publishes state 0, then, once a reader of
+``joint_states`` and a writer of the commands are matched, a wall-clock timer at ``dt`` steps
 the model with the newest command (zero-order hold; 0 before the first) and publishes a
 JointState per step (stamp: the node's clock, ``/clock`` with ``use_sim_time``); it is
 finished after N steps.
@@ -96,6 +97,7 @@ class MujocoPlantNode(Node):
         self.diverged = None
         self.refused = {"length": 0, "not_finite": 0, "other_sample": 0}
         self.commands = 0
+        self.stepping = False   # real time: set once its peers are matched (on_tick)
         self.repeats = 0
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
@@ -197,6 +199,13 @@ class MujocoPlantNode(Node):
     def on_tick(self) -> None:
         if self.finished:
             return
+        if not self.stepping:
+            # Its clock starts once a reader of its state and a writer of its commands are
+            # matched: steps taken before the suite is there would be a run nobody drives.
+            if self.state_pub.get_subscription_count() < 1 or \
+                    self.command_sub.get_publisher_count() < 1:
+                return
+            self.stepping = True
         self.advance(self.u_held)
         if not self.finished:
             self.publish_state()
