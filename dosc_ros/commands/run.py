@@ -57,13 +57,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                         help="last: remappings given to every node started here, "
                              "--ros-args -r FROM:=TO ... (e.g. joint_states:=/joint_states "
-                             "for a plant in the root namespace; docs/own-plant-ros-node.md)")
+                             "for a plant in the root namespace; docs/own-plant.md)")
     parser.add_argument("--scheduling", default=None,
                         help="the nodes' scheduling: comma-separated fifo (SCHED_FIFO where "
                              "permitted), affinity (a core per node, with fifo), gc, or none "
                              f"(default {DEFAULT_SCHEDULING['lockstep']} in lock-step, "
                              f"{DEFAULT_SCHEDULING['realtime']} in real time; see docs/ros.md)")
 
+
+#: Seconds a plant node that ends by itself (mujoco_plant_node) is given to exit after the
+#: run's last sample, before it is stopped.
+PLANT_EXIT_SECONDS = 20.0
 
 #: Seconds `run` watches the graph for another suite before it starts its nodes.
 PREFLIGHT_SECONDS = 1.0
@@ -114,6 +118,9 @@ def main(args) -> int:
         params = validate({**params, "run_id": args.run_id})   # refused naming run_id
     if args.composed and len(roles) != 3:
         raise CommandLineError("--composed runs the three nodes in one process: no --nodes")
+    if args.composed and params.get("plant_interface") == "joint_state":
+        raise CommandLineError("--composed runs the suite's own plant node: with "
+                               "plant_interface: joint_state the plant is a node of its own")
     steps = sample_count(params["duration"], params["dt"])
     check_memory(working_set_bytes(internals_width(params["n"]), figures=not args.no_figures),
                  f"duration {params['duration']:g} s at dt {params['dt']:g} s")
@@ -152,15 +159,20 @@ def parse_remaps(words) -> tuple:
 
 
 def check_external_plant(params: dict, roles) -> None:
-    """``plant_interface: joint_state``: the plant is the user's own node, so this host
-    runs the actuator and the controller (their records make the trajectory)."""
+    """``plant_interface: joint_state``: the plant is a JointState node, so this host runs
+    the actuator and the controller (their records make the trajectory), and with all three
+    roles also the node of this package that serves the plant (a MuJoCo model's,
+    :func:`~.simulate.serving_node`); any other plant is the user's own node."""
+    from .simulate import serving_node
     if params.get("plant_interface") != "joint_state":
+        return
+    if tuple(roles) == ("plant", "actuator", "controller") and serving_node(params):
         return
     if tuple(roles) != ("actuator", "controller"):
         raise CommandLineError(
             "plant_interface: joint_state drives your own plant node (sensor_msgs/JointState "
             "in, forward commands out): start it yourself and run --nodes actuator,controller "
-            f"(got --nodes {','.join(roles)}; docs/own-plant-ros-node.md)")
+            f"(got --nodes {','.join(roles)}; docs/own-plant.md)")
 
 
 def internals_width(n: int) -> int:
@@ -233,7 +245,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import ForeignSuiteError, SuiteError, Supervisor, foreign_suite_advice
     from .progress import SimTimeProgress
-    from .simulate import report_line, write_outputs
+    from .simulate import report_line, serving_node, write_outputs
 
     def say(text, stream=sys.stderr):
         if not quiet:
@@ -243,7 +255,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     # The run's identity: every loop and record message carries it, each node takes its own.
     # A host without the plant and without --run-id takes the one the plant's host
     # announces in its plant's status (the documented two-host commands give none).
-    adopt = run_id is None and "plant" not in roles and not composed
+    # An external plant (plant_interface: joint_state) announces none: this host makes one.
+    adopt = run_id is None and "plant" not in roles and not composed \
+        and params.get("plant_interface") != "joint_state"
     if not run_id and not adopt:
         import secrets
         run_id = secrets.token_hex(8)
@@ -275,6 +289,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
     writes = False      # set once the run goes on to write its files (not an early return)
     node_parameters = {}
     external = params.get("plant_interface") == "joint_state"
+    # A JointState plant this package serves (a MuJoCo model): its node in the plant's
+    # place; it publishes no suite status, and its exit 0 after the last sample is its end.
+    serving = serving_node(params) if external and "plant" in roles else None
     # Every node here (or every node of ours, beside an external plant): their record files.
     local = composed or tuple(roles) == ROLES or external
     processes = NodeProcesses(params_file, namespace, out_dir / "logs", env=env,
@@ -283,7 +300,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
                                               if local else ("-p", "release_ahead:=false"))
                               + tuple(remaps),
-                              roles=("suite",) if composed else roles)
+                              roles=("suite",) if composed else roles,
+                              modules={"plant": serving} if serving else None)
     try:
         domain = env.get("ROS_DOMAIN_ID", "0")
 
@@ -363,6 +381,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
             try:
                 outcome = supervisor.run(send_start=plant_here and not external,
                                          start_timeout=max(10.0, discovery_timeout))
+                if serving and outcome.state == "finished":
+                    # It steps the last command and exits by itself: let it (bounded).
+                    processes.wait_for("plant", PLANT_EXIT_SECONDS)
             finally:
                 if progress is not None:
                     progress.close()
@@ -662,10 +683,23 @@ def _summary(outcome, params, example, namespace, env, codes, run_id=None) -> di
         fields["repeats"] = plant.get("repeats")
     if params.get("plant_interface") == "joint_state":
         fields["plant_interface"] = "joint_state"
-        fields["truth"] = {"available": False, "reason": EXTERNAL_TRUTH_REASON}
+        fields["truth"] = {"available": False, "reason": external_truth_reason(params)}
     return summarise(outcome.result, params, **fields)
 
 
 #: Why an external plant's run has no disturbance truth (summary.json).
 EXTERNAL_TRUTH_REASON = ("an external plant (plant_interface: joint_state) declares no "
                          "disturbance d(t): the D_hat are recorded, the truth is absent")
+
+
+def external_truth_reason(params: dict) -> str:
+    """Why a JointState plant's run has no truth: a served model's own reason (a MuJoCo
+    model's), else :data:`EXTERNAL_TRUTH_REASON`."""
+    from ..core.plant_registry import PlantReferenceError, nominal_plant
+    from .simulate import serving_node
+    if serving_node(params):
+        try:
+            return nominal_plant(params["plant"]).truth_reason
+        except PlantReferenceError:
+            pass
+    return EXTERNAL_TRUTH_REASON

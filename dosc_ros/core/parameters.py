@@ -168,7 +168,7 @@ def plant_names() -> tuple:
     return tuple(known_names())
 
 
-# --- an external plant over ROS 2's standard interfaces (docs/own-plant-ros-node.md) ---
+# --- an external plant over ROS 2's standard interfaces (docs/own-plant.md) ---
 #: The ``sensor_msgs/JointState`` fields a state may come from (``extra1..extraM``: the
 #: entries of the further ``joint_states/extra`` topic, for a plant with more states).
 JOINT_STATE_FIELDS = ("position", "velocity", "effort")
@@ -216,6 +216,11 @@ def _rule_plant_interface(p):
         for j, scale in enumerate(scales):
             if scale == 0:
                 return "joint_state.scales", f"entry {j} must be nonzero, got {scale!r}"
+    # No applied torque comes back over JointState: offline as over ROS (simulate = run).
+    if p.get("method") == "predictor" and p.get("predictor.applied_input") == "measured":
+        return "predictor.applied_input", ("measured takes the torque the suite's plant "
+                                           "reports on plant/state; with plant_interface: "
+                                           "joint_state set it to committed")
     return None
 
 

@@ -1,6 +1,8 @@
 """The MuJoCo plant node: a MuJoCo model over ROS 2's standard interfaces (CONTRACT part A).
 
-It loads ``mujoco.model`` (:mod:`dosc_ros.mujoco_plant`), publishes ``joint_states``
+It serves the MuJoCo plant ``plant`` names (``dosc_ros.mujoco_plant:one_link_arm``, or
+one's own :func:`~dosc_ros.mujoco_plant.mujoco_plant`; else the MJCF ``mujoco.model``
+names), built as the offline simulator builds it, publishes ``joint_states``
 (``sensor_msgs/JointState``: the served joint's position, velocity and effort, the
 actuator's force on the joint; ``header.stamp`` the plant's time of the sample) and takes
 ``effort_controller/commands`` (``std_msgs/Float64MultiArray``, ``data = [u]``: the
@@ -17,7 +19,8 @@ one is for the current sample. After the command of sample N - 1 (``N = round(du
 dt)``) it steps to state N, which it keeps (a state with k >= N is not the run's), and is
 finished.
 
-Real time (``mode: realtime``): it publishes state 0, then a wall-clock timer at ``dt`` steps
+Real time (``mode: realtime``): it publishes state 0, then, once a reader of
+``joint_states`` and a writer of the commands are matched, a wall-clock timer at ``dt`` steps
 the model with the newest command (zero-order hold; 0 before the first) and publishes a
 JointState per step (stamp: the node's clock, ``/clock`` with ``use_sim_time``); it is
 finished after N steps.
@@ -41,7 +44,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.parameters import ConfigError
-from ..core.simulator import sample_count, sample_time
+from ..core.simulator import divergence_check, sample_count, sample_time
 from ..mujoco_plant.adapter import from_params
 from ..ros.parameters import declare_node_parameters
 
@@ -86,6 +89,7 @@ class MujocoPlantNode(Node):
         self.joint = self.plant.description.joint
         self.mode = p["mode"]
         self.dt = p["dt"]
+        self.bound = p["divergence_bound"]
         self.steps = sample_count(p["duration"], self.dt)
         self.k = 0
         self.u_held = 0.0
@@ -93,6 +97,7 @@ class MujocoPlantNode(Node):
         self.diverged = None
         self.refused = {"length": 0, "not_finite": 0, "other_sample": 0}
         self.commands = 0
+        self.stepping = False   # real time: set once its peers are matched (on_tick)
         self.repeats = 0
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
@@ -111,7 +116,7 @@ class MujocoPlantNode(Node):
         else:
             self.step_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
             self.publish_state()
-        self.get_logger().info(f"MuJoCo model {p['mujoco.model'] or 'one_link_arm'}: joint "
+        self.get_logger().info(f"MuJoCo model {self.plant.model_path}: joint "
                                f"{self.joint!r}, n = {self.plant.n}, {self.mode}, "
                                f"{self.steps} samples of {self.dt:g} s")
 
@@ -169,6 +174,8 @@ class MujocoPlantNode(Node):
         try:
             self.sim.step(sample_time(self.k, self.dt), u)
             reason = None if self.sim.is_finite() else "its state is not finite"
+            if reason is None:    # the offline simulator's bound, on the same state
+                reason = divergence_check(self.sim.state(), self.bound)
         except ArithmeticError as exc:
             reason = str(exc)
         self.k += 1
@@ -192,6 +199,13 @@ class MujocoPlantNode(Node):
     def on_tick(self) -> None:
         if self.finished:
             return
+        if not self.stepping:
+            # Its clock starts once a reader of its state and a writer of its commands are
+            # matched: steps taken before the suite is there would be a run nobody drives.
+            if self.state_pub.get_subscription_count() < 1 or \
+                    self.command_sub.get_publisher_count() < 1:
+                return
+            self.stepping = True
         self.advance(self.u_held)
         if not self.finished:
             self.publish_state()
@@ -204,7 +218,8 @@ def _time_msg(t: float):
 
 
 def main(argv=None) -> int:
-    """Start the node, spin until it is finished, Ctrl-C or SIGTERM; exit 0 (2: bad input)."""
+    """Start the node, spin until it is finished, Ctrl-C or SIGTERM; exit 0 (3: the model
+    diverged, 2: bad input)."""
     argv = argv if argv is not None else sys.argv
     stop = []
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum))
@@ -219,7 +234,7 @@ def main(argv=None) -> int:
             return 2
         while rclpy.ok() and not stop and not node.finished:
             rclpy.spin_once(node, timeout_sec=0.1)
-        return 0
+        return 3 if node.diverged is not None else 0   # 3: dosc-ros's exit for a divergence
     finally:
         if node is not None:
             node.destroy_node()

@@ -13,7 +13,9 @@ matched (the controller says what it still waits for: ``waiting for
 sensor_msgs/JointState on /dosc/joint_states (joint 'arm')``), then for its first state;
 it ends when the controller has answered the last sample, or when the controller or the
 actuator refuses the plant (``refused``: lock-step with a plant that does not step on
-command).
+command). A plant node this host started for it (``mujoco_plant_node``) ends by itself
+after the run (exit 0, not a death) or on a divergence (exit :data:`PLANT_DIVERGED_EXIT`:
+the run is diverged, its rows those the plant was given).
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ START_RESEND = 1.0
 #: to say ``finished`` too (they finish within a release-ahead window of it).
 FINISH_WAIT = 2.0
 #: The plant's states once its loop has started.
+#: The exit status of a plant node of ours that stopped on a divergence (mujoco_plant_node).
+PLANT_DIVERGED_EXIT = 3
+
 STARTED_STATES = ("running", "finished", "diverged", "stalled")
 
 
@@ -135,6 +140,7 @@ class Supervisor:
         self.alive = alive or (lambda: None)
         self.silence = params["silence_timeout"]
         self.local_roles = ()   # the nodes whose processes this host started (run sets it)
+        self._plant_diverged = False   # a plant node of ours exited on a divergence
 
     def _resolve(self, relative: str) -> str:
         return f"{self.recorder.get_namespace().rstrip('/')}/{relative}"
@@ -354,6 +360,14 @@ class Supervisor:
                     state = controller["state"]
                     break
                 dead = self.alive()
+                if dead is not None and dead[0] == "plant" and \
+                        dead[1].startswith(f"exit status {PLANT_DIVERGED_EXIT}"):
+                    # A plant node of ours (mujoco_plant_node) that stopped on a divergence.
+                    rec.poll()
+                    state, fault = "diverged", f"the plant node stopped on a divergence: " \
+                                               f"{dead[1]}"
+                    self._plant_diverged = True
+                    break
                 if dead is not None:
                     rec.poll()
                     k = rec.newest_state
@@ -532,6 +546,10 @@ class Supervisor:
             # The simulator's step count at a divergence (statuses are schema-checked).
             rows = plant.get("k", rec.last_k["truth"] + 1)
             diverged_at, diagnosis = plant.get("diverged_at"), plant.get("diagnosis")
+        elif state == "diverged" and self._plant_diverged:
+            # Its last step's state was past the bound: the samples it was given are the run's.
+            rows = rec.last_k["truth"] + 1
+            diverged_at = rows * dt
         elif state == "diverged":
             rows = controller.get("k", rec.last_k["truth"] + 1)
             diverged_at, diagnosis = controller.get("diverged_at"), controller.get("diagnosis")
