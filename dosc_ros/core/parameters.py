@@ -634,16 +634,25 @@ def _rule_work_bounds(p):
                 "RK4 steps of the plant every sample"),
                ("state_queue_depth", p.get("state_queue_depth"), MAX_STATE_QUEUE,
                 "plant states queued in memory"))
-    for name, value, limit, what in bounded:
-        if isinstance(value, int) and value > limit:
-            return name, f"{value} {what}, more than the limit of {limit:.0e}"
-    for name in ("reference.amplitudes", "disturbance.amplitudes"):
-        broken = too_many_terms(p, name)
-        if broken:
-            return broken
+    broken = over_limit(p, bounded, ("reference.amplitudes", "disturbance.amplitudes"))
+    if broken:
+        return broken
     if p.get("missed_tolerance", 0.0) > 1:
         return "missed_tolerance", (f"must be a share of the samples, <= 1, got "
                                     f"{p['missed_tolerance']!r}")
+    return None
+
+
+def over_limit(p: dict, bounded, terms=()) -> tuple | None:
+    """``(name, message)`` for the first count of ``bounded`` (``(name, value, limit,
+    what)``) above its limit, else the first of ``terms`` with too many terms, else None."""
+    for name, value, limit, what in bounded:
+        if isinstance(value, int) and value > limit:
+            return name, f"{value} {what}, more than the limit of {limit:.0e}"
+    for name in terms:
+        broken = too_many_terms(p, name)
+        if broken:
+            return broken
     return None
 
 

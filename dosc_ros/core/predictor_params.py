@@ -15,7 +15,7 @@ import math
 
 from .parameters import (MAX_AR_BACKTEST, MAX_AR_ORDER, MAX_AR_WINDOW_SAMPLES,
                          MAX_PREDICTION_STEPS, MethodParameters, ParamSpec, channel_error,
-                         plant_of, reads_group, too_many_terms)
+                         over_limit, plant_of, reads_group)
 
 _C = ("controller",)
 
@@ -274,13 +274,10 @@ def _rule_predictor_work_bounds(p):
                 "AR coefficients fitted (a p x p solve every fit)"),
                ("predictor.ar_backtest_origins", p.get("predictor.ar_backtest_origins"),
                 MAX_AR_BACKTEST, "back-test forecasts kept"))
-    for name, value, limit, what in bounded:
-        if isinstance(value, int) and value > limit:
-            return name, f"{value} {what}, more than the limit of {limit:.0e}"
-    for name in ("predictor.identification_frequencies", "predictor.harmonic_frequencies"):
-        broken = too_many_terms(p, name)
-        if broken:
-            return broken
+    broken = over_limit(p, bounded, ("predictor.identification_frequencies",
+                                     "predictor.harmonic_frequencies"))
+    if broken:
+        return broken
     window, period = p.get("predictor.ar_window"), p.get("predictor.ar_sample_period")
     if window is not None and period is not None and period > 0 \
             and window / period > MAX_AR_WINDOW_SAMPLES:
