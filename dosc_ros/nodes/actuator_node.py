@@ -276,6 +276,7 @@ class ActuatorNode(SuiteNode):
             return
         try:
             k = self.sampler.sample(stamp_ns(msg))
+            self.health.sample_seen(k)
         except MessageError:
             return   # the controller refuses it and says why
         if k > self.last_sample:

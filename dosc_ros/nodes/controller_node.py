@@ -254,6 +254,7 @@ class ControllerNode(SuiteNode):
         try:
             x = self.joint_map.read(msg, topic, self._extra)
             k = self.sampler.sample(stamp_ns(msg))
+            self.health.sample_seen(k)
         except MessageError as exc:
             if self.mode != "realtime" and "sample time" in str(exc):
                 self._refuse_lockstep(f"the state's {exc}")

@@ -249,7 +249,10 @@ class SuiteNode(Node):
             return None
         try:
             check_array(data, size, topic)
-            return sample_index(data[0], topic)
+            k = sample_index(data[0], topic)
+            if not self.health.run_started:
+                self.health.sample_seen(k)
+            return k
         except BadIndex as exc:
             self.reject("index", exc)
         except NonFiniteValue as exc:

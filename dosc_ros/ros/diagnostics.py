@@ -118,12 +118,18 @@ class NodeHealth:
     def publish(self) -> None:
         self.publisher.publish(diagnostic_array(self.node, self.body()))
 
+    def sample_seen(self, k: int) -> None:
+        """Log the run's start at the first sample of it the node takes (a short run may
+        end before the node publishes a status while running)."""
+        if not self.run_started:
+            self.run_started = True
+            self.node.get_logger().info(f"run started (sample {k} as first seen)")
+
     def observe(self, body: dict) -> None:
         """Log the run's start and end, once each, from a status the node publishes."""
         state, k = body.get("state"), body.get("k")
         if not self.run_started and state == "running" and isinstance(k, int) and k >= 0:
-            self.run_started = True
-            self.node.get_logger().info(f"run started (sample {k} as first seen)")
+            self.sample_seen(k)
         if self.ended_at is None and state in END_STATES:
             self.ended_at = time.monotonic()
             rejected = sum((body.get("counters") or {}).values())
