@@ -253,7 +253,10 @@ def test_a_signal_mid_run_ends_every_child_and_keeps_counts_and_data(
         probe.wait_sample(50, run)
         state = probe.node.create_publisher(Float64MultiArray, TOPICS["state"], loop_qos())
         torque = probe.node.create_publisher(Float64MultiArray, TOPICS["torque"], loop_qos())
-        assert spin_until(ros_executor, lambda: state.get_subscription_count() >= 2
+        # plant/state's readers: the probe's own, the controller's and the actuator's (with
+        # two, the controller's content-filtered reader may not be matched yet, and the bad
+        # states below would miss it).
+        assert spin_until(ros_executor, lambda: state.get_subscription_count() >= 3
                           and torque.get_subscription_count() >= 1, 10.0)
         # Stamped with the run's id (read off a status), so they are judged as the run's
         # own; one torque of another run id is kept out of the plant's queue by the
