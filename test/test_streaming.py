@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dosc_ros.commands.outputs import (LOCK_NAME, FolderLock, OutputError, claim_out_dir,
-                                       previous_run_files, release_out_dirs)
+from dosc_ros.commands.outputs import (LOCK_NAME, PROBE_NAME, FolderLock, OutputError,
+                                       claim_out_dir, previous_run_files, release_out_dirs)
 from dosc_ros.core.recording import (CHUNK_ROWS, RESIDENT_CHUNKS, BlockTrajectory, ChunkedRows,
                                      PairwiseSum, error_metrics, trajectory_metrics)
 from dosc_ros.plotting import Envelopes, envelope
@@ -293,7 +293,11 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
     folder = tmp_path / "out"
     first = held_open(folder)
     try:
-        before = sorted(p.name for p in folder.iterdir())
+        # The first command's own write probe comes and goes while it starts: not the
+        # second command's doing, so it is left out of both listings.
+        def listing():
+            return sorted(p.name for p in folder.iterdir() if p.name != PROBE_NAME)
+        before = listing()
         for args in (("simulate", "--example", 2, "--duration", 0.05, "--overwrite"),
                      ("run", "--example", 2, "--duration", 0.05, "--overwrite"),
                      ("sweep", "--example", 2, "--duration", 0.05, "--taus", 0.1, "--jobs", 1)):
@@ -303,7 +307,7 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
             assert len(lines) == 1 and str(folder) in lines[0], proc.stderr
             assert f"in use by another dosc-ros command (pid {first.pid}, dosc-ros " \
                    f"simulate)" in lines[0], lines
-            assert sorted(p.name for p in folder.iterdir()) == before
+            assert listing() == before
         assert first.poll() is None            # the first goes on
     finally:
         first.send_signal(signal.SIGINT)
