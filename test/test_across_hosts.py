@@ -155,7 +155,16 @@ def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
         params = load_suite_params(example_config_path(1), {"tau.offset": 0.1,
                                                             "duration": 30.0})
         reference = simulate(params).trajectory.data
-        assert np.array_equal(data, reference[:len(data)])   # every row up to the cut, exact
+        # Every row up to the cut, exact; the last rows may lack the columns of the node
+        # cut off (empty cells: never received, summary.json's partial_rows), never others.
+        expected = reference[:len(data)]
+        missing = np.isnan(data)
+        complete = ~missing.any(axis=1)
+        first_partial = len(data) if complete.all() else int(np.argmin(complete))
+        assert complete[:first_partial].all() and not complete[first_partial:].any()
+        assert np.array_equal(data[~missing], expected[~missing])
+        if first_partial < len(data):
+            assert summary["partial_rows"]["from"] == first_partial, summary["partial_rows"]
         print(f"link cut after {len(data)} samples; a: {stderr.strip().splitlines()[-1]}")
     finally:
         for proc in procs.values():
