@@ -118,17 +118,36 @@ def config_file_check(config) -> None:
     raise CommandLineError(f"--config: cannot read {config!r}: {what}")
 
 
-def add_scheduler_argument(parser) -> None:
-    """``--scheduler tcp://HOST:PORT`` (study, sweep and margin)."""
+def add_engine_arguments(parser, dry_run: str | None = None) -> None:
+    """``--jobs N`` and ``--scheduler tcp://HOST:PORT`` of the commands that run on Dask
+    (sweep, margin, study, tune), and ``--dry-run`` with its help where a command has one."""
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes of the embedded Dask cluster (default: the "
+                             "machine's cores; 1: in this process)")
     parser.add_argument("--scheduler", type=str, default=None, metavar="tcp://HOST:PORT",
                         help="send the runs to this running dask scheduler instead")
+    if dry_run:
+        parser.add_argument("--dry-run", action="store_true", help=dry_run)
 
 
-def check_scheduler(address: str | None) -> str | None:
-    """``--scheduler`` as given if it has the form ``PROTOCOL://...`` (or None), else one line."""
+def engine_settings(args) -> tuple[int, str | None]:
+    """``(jobs, scheduler)`` from ``--jobs`` (default the machine's cores) and
+    ``--scheduler``, each checked: a bad value is one line naming the flag."""
+    from ..analysis.engine import default_jobs
+
+    if args.jobs is not None and args.jobs < 1:
+        raise CommandLineError(f"--jobs: expected an integer >= 1, got {args.jobs}")
+    address = args.scheduler
     if address is not None and "://" not in address:
         raise CommandLineError(f"--scheduler: expected tcp://HOST:PORT, got {address!r}")
-    return address
+    return (default_jobs() if args.jobs is None else args.jobs), address
+
+
+def engine_place(engine, jobs: int, scheduler: str | None) -> str:
+    """Where a command's runs go, for its first line."""
+    if scheduler:
+        return f"the cluster at {scheduler} ({engine.workers()} workers)"
+    return "this process" if engine.in_process else f"{jobs} local Dask workers"
 
 
 @contextmanager

@@ -21,30 +21,25 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import EXIT_FAILED, EXIT_OK, CommandLineError
-from .common import add_scheduler_argument, check_scheduler, engine_errors, make_out_dir
+from ..errors import EXIT_FAILED, EXIT_OK
+from .common import (add_engine_arguments, engine_errors, engine_place, engine_settings,
+                     make_out_dir)
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("spec", help="the study file (YAML)")
     parser.add_argument("--out", type=str, default=None,
                         help="output folder (default results/study/<name>)")
-    parser.add_argument("--jobs", type=int, default=None,
-                        help="worker processes of the embedded Dask cluster (default: the "
-                             "machine's cores; 1: in this process)")
-    add_scheduler_argument(parser)
-    parser.add_argument("--dry-run", action="store_true",
-                        help="check the study file and print its runs' count, run nothing")
+    add_engine_arguments(parser, dry_run="check the study file and print its runs' count, "
+                                         "run nothing")
 
 
 def main(args) -> int:
-    from ..analysis.engine import Engine, TaskFailed, default_jobs
+    from ..analysis.engine import Engine, TaskFailed
     from ..analysis.study import load_study, run_study
     from ..analysis.study_report import summary_lines, write_report, results_frame
 
-    if args.jobs is not None and args.jobs < 1:
-        raise CommandLineError(f"--jobs: expected an integer >= 1, got {args.jobs}")
-    check_scheduler(args.scheduler)
+    jobs, scheduler = engine_settings(args)
     study = load_study(args.spec)
     runs = study.runs()
     for line in study.describe():
@@ -56,13 +51,10 @@ def main(args) -> int:
     if args.dry_run:
         return EXIT_OK
     out_dir = make_out_dir(args.out or f"results/study/{study.name}")
-    jobs = default_jobs() if args.jobs is None else args.jobs
     try:
-        with engine_errors(), Engine(jobs=jobs, scheduler=args.scheduler) as engine:
-            where = (f"the cluster at {args.scheduler} ({engine.workers()} workers)"
-                     if args.scheduler else
-                     "this process" if engine.in_process else f"{jobs} local Dask workers")
-            print(f"running on {where}; journal {out_dir}/runs.jsonl", flush=True)
+        with engine_errors(), Engine(jobs=jobs, scheduler=scheduler) as engine:
+            print(f"running on {engine_place(engine, jobs, scheduler)}; "
+                  f"journal {out_dir}/runs.jsonl", flush=True)
             rows, counts = run_study(study, out_dir, engine, label=f"study {study.name}")
     except TaskFailed as exc:
         print(f"dosc-ros study: error: {exc}; the runs done are kept in "

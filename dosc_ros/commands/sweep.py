@@ -20,7 +20,7 @@ import math
 import sys
 
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, CommandLineError
-from .common import (add_scheduler_argument, check_scheduler, config_file_check, engine_errors,
+from .common import (add_engine_arguments, config_file_check, engine_errors, engine_settings,
                      make_out_dir, positive_float)
 from .outputs import SignalGuard, output_errors
 
@@ -70,15 +70,6 @@ def parse_positive(text: str | None, flag: str) -> float | None:
         raise CommandLineError(f"{flag}: {exc}") from None
 
 
-def parse_jobs(value: int | None) -> int:
-    from ..analysis.runs import default_jobs
-    if value is None:
-        return default_jobs()
-    if value < 1:
-        raise CommandLineError(f"--jobs: expected an integer >= 1, got {value}")
-    return value
-
-
 def add_common_arguments(parser, out_root: str) -> None:
     """Arguments shared by sweep and margin."""
     parser.add_argument("--example", type=int, choices=(1, 2), default=None,
@@ -92,9 +83,7 @@ def add_common_arguments(parser, out_root: str) -> None:
                         help="sample period (s; default the config's, 0.001)")
     parser.add_argument("--threshold", type=str, default="0.05",
                         help="largest rms_error_last10s that counts as tracking (default 0.05)")
-    parser.add_argument("--jobs", type=int, default=None,
-                        help="parallel worker processes (default: the machine's cores)")
-    add_scheduler_argument(parser)
+    add_engine_arguments(parser)
     parser.add_argument("--config", type=str, default=None,
                         help="a ROS 2 params file replacing config/exampleN.yaml")
     parser.add_argument("--out", type=str, default=None,
@@ -118,10 +107,10 @@ def resolve_common(args) -> dict:
     base = load_suite_params(config, {"duration": duration} if duration else {})
     dt = parse_positive(args.dt, "--dt") or base["dt"]
     criterion = TrackingCriterion(parse_positive(args.threshold, "--threshold"))
-    scheduler = check_scheduler(args.scheduler)
+    jobs, scheduler = engine_settings(args)
     return {"config": config, "params": base, "scheduler": scheduler, "methods": methods,
             "duration": duration or base["duration"], "dt": dt,
-            "criterion": criterion, "jobs": parse_jobs(args.jobs),
+            "criterion": criterion, "jobs": jobs,
             "bound": base["divergence_bound"],
             "label": subject_label(args.example, base["plant"]),
             "out": args.out or f"{args.out_root}/" + (f"example{args.example}" if args.example

@@ -22,7 +22,8 @@ import sys
 import time
 
 from ..errors import EXIT_OK, CommandLineError
-from .common import add_scheduler_argument, check_scheduler, engine_errors, make_out_dir
+from .common import (add_engine_arguments, engine_errors, engine_place, engine_settings,
+                     make_out_dir)
 
 
 def add_arguments(parser) -> None:
@@ -34,25 +35,19 @@ def add_arguments(parser) -> None:
                         help="the budget of trials (default: the file's trials, else 60)")
     parser.add_argument("--tau", type=float, default=None,
                         help="a constant delay (s) replacing every scenario's")
-    parser.add_argument("--jobs", type=int, default=None,
-                        help="worker processes of the embedded Dask cluster (default: the "
-                             "machine's cores; 1: in this process)")
-    add_scheduler_argument(parser)
-    parser.add_argument("--dry-run", action="store_true",
-                        help="check the tuning file and print its design, run nothing")
+    add_engine_arguments(parser, dry_run="check the tuning file and print its design, "
+                                         "run nothing")
 
 
 def main(args) -> int:
-    from ..analysis.engine import Engine, default_jobs
+    from ..analysis.engine import Engine
     from ..analysis.tuning import load_tuning
     from ..analysis.tuning_report import write_tuning_outputs
     from ..analysis.tuning_search import open_study, run_search
 
-    if args.jobs is not None and args.jobs < 1:
-        raise CommandLineError(f"--jobs: expected an integer >= 1, got {args.jobs}")
+    jobs, scheduler = engine_settings(args)
     if args.trials is not None and args.trials < 1:
         raise CommandLineError(f"--trials: expected an integer >= 1, got {args.trials}")
-    check_scheduler(args.scheduler)
     spec = load_tuning(args.spec, trials=args.trials, tau=args.tau)
     for line in spec.describe():
         print(line)
@@ -60,7 +55,6 @@ def main(args) -> int:
         return EXIT_OK
     out_dir = make_out_dir(args.out or f"results/tune/{spec.name}")
     study = open_study(spec, out_dir)
-    jobs = default_jobs() if args.jobs is None else args.jobs
     start = time.perf_counter()
 
     def progress(done, total, best, number):
@@ -69,11 +63,9 @@ def main(args) -> int:
         print(f"trials {done}/{total}, best {best_text}{rate or ''}", flush=True)
 
     try:
-        with engine_errors(), Engine(jobs=jobs, scheduler=args.scheduler) as engine:
-            where = (f"the cluster at {args.scheduler} ({engine.workers()} workers)"
-                     if args.scheduler else
-                     "this process" if engine.in_process else f"{jobs} local Dask workers")
-            print(f"running on {where}; journal {out_dir}/journal.log", flush=True)
+        with engine_errors(), Engine(jobs=jobs, scheduler=scheduler) as engine:
+            print(f"running on {engine_place(engine, jobs, scheduler)}; "
+                  f"journal {out_dir}/journal.log", flush=True)
             counts = run_search(spec, study, engine, progress=progress)
     except KeyboardInterrupt:
         print(f"interrupted: the trials told are kept in {out_dir}/journal.log; the same "
