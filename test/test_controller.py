@@ -280,13 +280,39 @@ def test_non_finite_state_is_detected():
     assert not c.state_is_finite()
 
 
+def _full_weight_rk4(c, dt, steps):
+    """The sample's states and the whole weight matrices integrated by a textbook RK4.
+
+    ``W_i' = Lambda_i z_i Phi_i - leak_i W_i`` on the n x N matrix itself (not the controller's
+    span form ``a_i W_i(t_k) + b_i Phi_i``); the scalar states' rates are the controller's
+    ``_rates`` at ``a = 1, b = 0`` given ``W_i . Phi_i`` of the current W.
+    """
+    n, sample = c.n, c._sample
+    phi = c._views[c._current][2].copy()
+    leak = np.asarray(c._w_leak_list)[:, None]
+
+    def rates(y, w):
+        held = list(y[:4 * n]) + [0.0] * n + [1.0] * n
+        dy = c._rates(0.0, held, sample, (w * phi).sum(axis=1).tolist())
+        return np.asarray(dy[:4 * n]), np.asarray(dy[4 * n:5 * n])[:, None] * phi - leak * w
+    y, w, h = np.asarray(c._y[:4 * n]), c.W.copy(), dt / steps
+    for _ in range(steps):
+        k1 = rates(y, w)
+        k2 = rates(y + h / 2 * k1[0], w + h / 2 * k1[1])
+        k3 = rates(y + h / 2 * k2[0], w + h / 2 * k2[1])
+        k4 = rates(y + h * k3[0], w + h * k3[1])
+        y = y + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        w = w + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    return y, w
+
+
 @pytest.mark.parametrize("n", [2, 3, 5])
 @pytest.mark.parametrize("aux, obs", [(True, True), (False, True), (True, False),
                                       (False, False)])
-def test_generated_fast_forms_equal_the_loop_forms_exactly(n, aux, obs):
-    # The controller runs straight-line code generated for its n and gains; the loops over
-    # the steps (_signals, _rates) are the readable statement of the same expressions. On
-    # random states, inputs and gains (g of either sign) both must give identical floats.
+def test_advance_follows_a_reference_rk4_of_the_whole_weight_matrix(n, aux, obs):
+    # The controller integrates each sample with integrate.rk_step on scalars, the weights in
+    # the span of W(t_k) and Phi; a textbook RK4 on the whole matrices must agree (1e-12),
+    # on random states, inputs and gains (g of either sign), with a gap split in sub-steps.
     rng = np.random.default_rng(100 * n + 10 * aux + obs)
 
     def vec(size, low=0.1, high=5.0):
@@ -295,17 +321,18 @@ def test_generated_fast_forms_equal_the_loop_forms_exactly(n, aux, obs):
         PaperGains(k=vec(n), h=vec(n, 3.0, 6.0), g=vec(n - 1, -1.0, 2.0), Lambda=vec(n),
                    sigma=vec(n), p=vec(n), l=vec(n), eps=vec(n - 1, 0.01, 0.1), W0=0.05,
                    aux_enabled=aux, observer_enabled=obs),
-        DeadZone(1.5, 0.5, -0.5), ConstantDelay(0.003), SINE)
+        DeadZone(1.5, 0.5, -0.5), ConstantDelay(0.003), SINE, max_step=1e-3)
     for k in range(20):
         x = rng.uniform(-1, 1, n).tolist()
         out = c.command(k * 1e-3, x)
         c._y[:4 * n] = rng.uniform(-1, 1, 4 * n).tolist()   # any state, not only reachable
         c._y[n] = 0.0                                       # the unused omega_1 slot
-        x_k, x_next, yd, yd_dot, q, u_in = c._sample
-        args = (c._y, x_k, yd, yd_dot, c._c, q)
-        assert c._fast_signals(*args) == c._signals(*args)
-        (a2, a3, a4), _, _ = c._leak_stages(1e-3)
-        fast = c._rk4(c._y, x_k, x_next, yd, yd_dot, c._c, q, u_in, a2, a3, a4, 1e-3)
-        assert fast == c._sample_rk4_reference(1e-3)
+        if not aux:
+            c._y[:n] = [0.0] * n
+        dt = 3e-3 if k % 5 == 4 else 1e-3                   # a gap of three sub-steps
+        y_ref, w_ref = _full_weight_rk4(c, dt, round(dt / 1e-3))
+        c.advance(dt)
+        assert c._y[:4 * n] == pytest.approx(y_ref.tolist(), rel=1e-12, abs=1e-12)
+        assert np.allclose(c.W, w_ref, rtol=1e-12, atol=1e-12)
+        assert c._y[4 * n:] == [0.0] * n + [1.0] * n        # the span restarts each sample
         assert math.isfinite(out.v)
-        c.advance(1e-3)

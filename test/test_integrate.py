@@ -180,3 +180,58 @@ def test_equal_steps():
     assert equal_steps(0.03, 0.01) == 3      # 0.03 / 0.01 = 2.9999999999999996
     assert equal_steps(0.031, 0.01) == 4
     assert equal_steps(1e-4, 0.01) == 1
+
+
+# --- its users: the closed loops of Examples 1 and 2, and the benchmark of generated code --
+
+#: Examples 1 (at tau = 20 ms) and 2 (its own parameters) after 0.5 s and 1 s of simulate:
+#: x1, x2, x3 and v, recorded before the plant and the controller moved to integrate.py
+#: (their generated straight-line RK4 then), and unchanged since.
+CLOSED_LOOP_REFERENCE = {
+    1: {500: [0.7326311667315845, 1.3132810816533476, -2.3676420273765024, -3.2761868713019413],
+        999: [0.8568680518831013, 1.4860109609999475, -3.2724765100995046, -7.6145661320791875]},
+    2: {500: [0.04024714102929302, 0.0007756626469034384, 0.09503513313829016,
+              45.92533504696296],
+        999: [0.10991525157632796, -0.14145656288576974, 0.45941928054481496,
+              52.88976380001395]},
+}
+
+
+@pytest.mark.parametrize("example", [1, 2])
+def test_examples_follow_their_reference_trajectories(example):
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.core.simulator import simulate
+
+    changes = {"duration": 1.0}
+    if example == 1:
+        changes.update({"tau.offset": 0.02, "tau.amplitude": 0.0})
+    trajectory = simulate(load_suite_params(example_config_path(example), changes)).trajectory
+    for sample, expected in CLOSED_LOOP_REFERENCE[example].items():
+        got = [float(trajectory.column(name)[sample]) for name in ("x1", "x2", "x3", "v")]
+        assert got == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+def test_bench_integrator_runs_the_generated_baseline_to_the_same_numbers(capsys):
+    import argparse
+
+    from dosc_ros.benchmarks import integrator_bench
+
+    args = argparse.Namespace(duration=0.2, pairs=1, tau=0.02, quick=False)
+    assert integrator_bench.main(args) == 0
+    out = capsys.readouterr().out
+    assert "same numbers in all four: yes" in out
+    assert "load average" in out
+    for variant in integrator_bench.VARIANTS[1:]:
+        assert f"{variant}: " in out and "end to end (CPU)" in out
+
+
+def test_bench_integrator_refuses_bad_arguments():
+    import argparse
+
+    from dosc_ros.benchmarks import integrator_bench
+    from dosc_ros.errors import CommandLineError
+
+    with pytest.raises(CommandLineError, match="--pairs"):
+        integrator_bench.main(argparse.Namespace(duration=1.0, pairs=0, tau=0.02, quick=False))
+    with pytest.raises(ValueError, match="variant must be one of"):
+        integrator_bench.make_loop({}, "fast")

@@ -132,22 +132,44 @@ def test_make_plant_by_name():
         make_plant("nope")
 
 
+def _reference_rk4(plant, t, x, u, dt):
+    """The classical RK4 step of the plant's equations, written out as the textbook does."""
+    def rates(t, x):
+        f, d = plant.f(x), plant.d(t)
+        return [f[i] + (x[i + 1] if i < plant.n - 1 else plant.b * u) + d[i]
+                for i in range(plant.n)]
+    k1 = rates(t, x)
+    k2 = rates(t + dt / 2, [a + dt / 2 * k for a, k in zip(x, k1)])
+    k3 = rates(t + dt / 2, [a + dt / 2 * k for a, k in zip(x, k2)])
+    k4 = rates(t + dt, [a + dt * k for a, k in zip(x, k3)])
+    return [a + dt / 6 * (p + 2 * q + 2 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
+
+
 @pytest.mark.parametrize("n", [2, 3, 5])
-def test_straight_line_step_equals_the_loop_form_exactly(n):
-    # step() runs code generated for order n; _step_reference is the loop statement of the
-    # same RK4. Identical floats, for user callables and for the built-in examples.
+def test_step_follows_a_reference_rk4_trajectory(n):
+    # step() is integrate.rk_step on the plant's rhs; against the textbook RK4 along a
+    # 50-step trajectory, for user callables and for the built-in examples.
     f = [lambda x, i=i: math.sin(x[i]) * x[0] - 0.3 * x[i] ** 2 for i in range(n)]
     plant = StrictFeedbackPlant(f, lambda t: [math.cos(t * (i + 1)) for i in range(n)], 0.7,
                                 [0.1 * (i + 1) for i in range(n)])
-    x = list(plant.x0)
+    x = ref = list(plant.x0)
     for k in range(50):
         t, u = k * 0.01, math.sin(k)
-        fast = plant.step(t, x, u, 0.01)
-        assert fast == plant._step_reference(t, x, u, 0.01)
-        x = fast
+        x, ref = plant.step(t, x, u, 0.01), _reference_rk4(plant, t, ref, u, 0.01)
+        assert x == pytest.approx(ref, rel=1e-12, abs=1e-12)
     for plant in (example1_plant(), example2_plant()):
         x = [0.3, -0.7, 0.2]
-        assert plant.step(1.3, x, 2.0, 1e-3) == plant._step_reference(1.3, x, 2.0, 1e-3)
+        assert plant.step(1.3, x, 2.0, 1e-3) == pytest.approx(
+            _reference_rk4(plant, 1.3, x, 2.0, 1e-3), rel=1e-12, abs=1e-12)
+
+
+def test_substeps_are_equal_rk4_steps_over_the_sample():
+    plant = example1_plant().with_substeps(4)
+    x, h = [0.3, -0.7, 0.2], 1e-3 / 4
+    ref = list(x)
+    for j in range(4):
+        ref = _reference_rk4(plant, 1.3 + j * h, ref, 2.0, h)
+    assert plant.step(1.3, x, 2.0, 1e-3) == pytest.approx(ref, rel=1e-12, abs=1e-12)
 
 
 def test_a_model_out_of_its_domain_raises_a_domain_error_not_a_value_error():

@@ -20,6 +20,7 @@ SUITES = {
     "startup": "dosc_ros.benchmarks.startup_bench",
     "records": "dosc_ros.benchmarks.records_bench",
     "flood": "dosc_ros.benchmarks.flood_bench",
+    "integrator": "dosc_ros.benchmarks.integrator_bench",
 }
 
 

@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from operator import mul
-
 import numpy as np
 
 from .delay import DelayLine
+from .integrate import RK4, equal_steps, rk_step
 from .parameters import MAX_RBF_CENTRES, MethodParameters, ParamSpec
 from .rbf import RBFBasis
 
@@ -90,10 +89,8 @@ class ControlOutput:
 
 def sub_step_count(span: float, max_step: float | None) -> int:
     """Equal integration steps over ``span > 0``: the fewest with a step ``<= max_step``
-    (1 when ``max_step`` is None). Shared by the controllers' and the predictor's RK4."""
-    if max_step is None:
-        return 1
-    return max(1, int(math.ceil(span / max_step - 1e-9)))
+    (1 when ``max_step`` is None); :func:`~.integrate.equal_steps`, by its older name."""
+    return equal_steps(span, max_step)
 
 
 class PaperController:
@@ -162,15 +159,6 @@ class PaperController:
         # Per step i: (k_i, h_i, g_{i-1}, eps_i, p_i, l_i, weight gain, weight leak).
         self._step_gains = tuple(zip(self._k, self._h, self._g, self._eps, self._p, self._l,
                                      self._w_gain_list, self._w_leak_list))
-        self._leak_cache = {}
-        # Straight-line forms of _signals and of the RK4 over _rates for this n and these
-        # gains (rebuilt on set_gains): ~3x faster than the loops, the same numbers.
-        # (Their source is kept in _generated_source for reading or debugging.)
-        self._fast_signals, signals_source = _compile_sample_signals(
-            self.n, self._step_gains, self._aux, self._obs)
-        self._rk4, rk4_source = _compile_sample_rk4(self.n, self._step_gains, self._aux,
-                                                    self._obs)
-        self._generated_source = signals_source + "\n" + rk4_source
 
     def set_gains(self, gains: PaperGains) -> None:
         """Replace gains between samples (live tuning); states are kept.
@@ -196,11 +184,9 @@ class PaperController:
     # -- state ----------------------------------------------------------------
     # Over one sample x is held, so Phi_i is constant and W_i stays in
     # span{W_i(t_k), Phi_i}: W_i = a_i W_i(t_k) + b_i Phi_i, a_i(t_k) = 1, b_i(t_k) = 0.
-    # RK4 on (a_i, b_i) is RK4 on W_i at the cost of two scalars. a_i' = -leak_i a_i
-    # involves nothing else, so its RK4 stage values are the same every sample and are
-    # computed once per dt (_leak_stages). Every other state is a scalar: the sample is
-    # integrated on one flat list
-    #     y = [mu_1..mu_n, omega_1..omega_n, rho_1..rho_n, phi_1..phi_n, b_1..b_n]
+    # Integrating (a_i, b_i) is integrating W_i at the cost of two scalars. Every other
+    # state is a scalar: the sample is integrated (integrate.rk_step, RK4) on one flat list
+    #     y = [mu_1..mu_n, omega_1..omega_n, rho_1..rho_n, phi_1..phi_n, b_1..b_n, a_1..a_n]
     # (omega_1 is an unused slot kept at 0 so that every block has n entries).
 
     @property
@@ -223,7 +209,8 @@ class PaperController:
     def reset(self) -> None:
         """Return to the initial values (mu = phi = 0, gamma = 0, W = W0, omega per option)."""
         n = self.n
-        self._y = [0.0] * (5 * n)
+        self._y = [0.0] * (5 * n) + [1.0] * n
+        self._ab = np.zeros((2, n, 1))     # (a, b) of the last step, as columns
         # Two (W, Phi) stacks: a sample reads one and writes the next W into the other.
         self._stacks = np.empty((2, 2, n, self.N))
         self._products = np.empty((2, n, self.N))
@@ -238,34 +225,6 @@ class PaperController:
         self._initialised = False
         self._sample = None
         self.time = None
-
-    def _leak_stages(self, dt: float):
-        """RK4 of ``a_i' = -leak_i a_i`` from ``a_i = 1`` over ``dt``.
-
-        Returns ``(stage values at the 2nd, 3rd and 4th RK4 points, a_i(t_k + dt), ab)``,
-        ``ab`` a (2, n, 1) array whose row 0 holds ``a_i(t_k + dt)`` (row 1 is scratch for
-        ``b``). These are the expressions RK4 on the flat list would evaluate, so the numbers
-        are identical.
-        """
-        cached = self._leak_cache.get(dt)
-        if cached is None:
-            h2, h6 = dt / 2, dt / 6
-            s2, s3, s4, final = [], [], [], []
-            for leak in self._w_leak_list:
-                k1 = -leak * 1.0
-                s2.append(1.0 + h2 * k1)
-                k2 = -leak * s2[-1]
-                s3.append(1.0 + h2 * k2)
-                k3 = -leak * s3[-1]
-                s4.append(1.0 + dt * k3)
-                k4 = -leak * s4[-1]
-                final.append(1.0 + h6 * (k1 + 2 * (k2 + k3) + k4))
-            ab = np.zeros((2, self.n, 1))
-            ab[0, :, 0] = final
-            if len(self._leak_cache) >= 64:      # a caller whose dt keeps changing
-                self._leak_cache.clear()
-            cached = self._leak_cache[dt] = ((s2, s3, s4), final, ab)
-        return cached
 
     def _signals(self, y, x, yd, yd_dot, c, q):
         """``(z, mu, d_hat, alpha)`` at ``y``; ``alpha[-1]`` is ``m v`` (eq. 61 times m).
@@ -297,18 +256,19 @@ class PaperController:
             z_prev, mu_prev, alpha_prev = z, mu, alpha
         return zs, mus, d_hats, alphas
 
-    def _rates(self, y, ac):
-        """``dy/dt`` at ``y`` with the sample's inputs held; ``ac_i = a_i W_i(t_k) . Phi_i``.
+    def _rates(self, t, y, sample, c):
+        """``dy/dt`` at ``y`` with the sample's inputs held (``t`` unused: nothing moves
+        with time over a sample); ``c_i = W_i(t_k) . Phi_i``, so ``W_i . Phi_i`` is
+        ``a_i c_i + b_i |Phi_i|^2``.
 
-        One pass over the steps i = 1..n (alpha_{i-1} feeds omega_i'). This loop is the
-        readable statement of the state equations; :meth:`advance` runs the same
-        expressions as generated straight-line code (:func:`_compile_sample_rk4`).
+        One pass over the steps i = 1..n (alpha_{i-1} feeds omega_i'): the state equations
+        of ``docs/algorithm.md``, integrated by :func:`~.integrate.rk_step`.
         """
-        x, x_next, yd, yd_dot, q, u_in = self._sample
-        n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
+        x, x_next, yd, yd_dot, q, u_in = sample
+        n, n2, n3, n4, n5 = self.n, 2 * self.n, 3 * self.n, 4 * self.n, 5 * self.n
         aux, obs = self._aux, self._obs
         last = n - 1
-        dy = [0.0] * (5 * n)
+        dy = [0.0] * (6 * n)
         z_prev = mu_prev = alpha_prev = 0.0
         for i, (k, h, g, eps, p, l, gain, leak) in enumerate(self._step_gains):
             if aux:
@@ -326,6 +286,7 @@ class PaperController:
                 dy[n + i] = od
             gamma = z - y[n2 + i]
             b = y[n4 + i]
+            a = y[n5 + i]
             if aux:
                 # mu_n' carries the input mismatch D(v(t - tau)) - D(v(t)) (eq. 9).
                 dmu = mu_next - h * mu - g * mu_prev
@@ -337,8 +298,9 @@ class PaperController:
             else:
                 d_hat = 0.0
             dy[n4 + i] = gain * z - leak * b
+            dy[n5 + i] = -leak * a
             if i < last:
-                w_phi = ac[i] + b * q[i]
+                w_phi = a * c[i] + b * q[i]
                 alpha_prev = -z_prev - k * z - w_phi - d_hat - h * mu - g * mu_prev + od
                 z_prev, mu_prev = z, mu
         return dy
@@ -361,7 +323,7 @@ class PaperController:
         c, q = np.einsum("kij,ij->ki", stack, phi).tolist()
         if not self._initialised:
             self._initialise(x, yd, yd_dot, c, q)
-        z, mu, d_hat, alpha = self._fast_signals(self._y, x, yd, yd_dot, c, q)
+        z, mu, d_hat, alpha = self._signals(self._y, x, yd, yd_dot, c, q)
         v = alpha[-1] / self._m
         dv = self.deadzone(v)
         self.record.record(t, dv)
@@ -396,7 +358,7 @@ class PaperController:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
-        steps = sub_step_count(dt, self.max_step)
+        steps = equal_steps(dt, self.max_step)
         if steps == 1:
             self._advance_step(dt)
             return
@@ -406,20 +368,19 @@ class PaperController:
             self._advance_step(h)
             # The held Phi into the stack that now holds W (its Phi row is an old one).
             self._views[self._current][2][:] = self._views[1 - self._current][2]
-            a_end = self._leak_stages(h)[1]
             # The new weights times the held Phi: a W . Phi + b |Phi|^2.
-            self._c = [a * c + b * q for a, c, b, q in
-                       zip(a_end, self._c, self._last_b, sample[4])]
+            a_end, b_end = self._ab[:, :, 0].tolist()
+            self._c = [a * c + b * q for a, c, b, q in zip(a_end, self._c, b_end, sample[4])]
 
     def _advance_step(self, dt: float) -> None:
         """One RK4 step of :meth:`advance` over ``dt``."""
-        (a2, a3, a4), a_end, ab = self._leak_stages(dt)
         c = self._c
-        x, x_next, yd, yd_dot, q, u_in = self._sample
-        y = self._rk4(self._y, x, x_next, yd, yd_dot, c, q, u_in, a2, a3, a4, dt)
+        sample = self._sample
+        y = rk_step(self._rates, 0.0, self._y, dt, sample, c, tableau=RK4)
         n = self.n
-        b = y[4 * n:]
-        self._last_b = b
+        b, a_end = y[4 * n:5 * n], y[5 * n:]
+        ab = self._ab
+        ab[0, :, 0] = a_end
         ab[1, :, 0] = b
         current = self._current
         new_w = self._views[1 - current][1]
@@ -430,23 +391,12 @@ class PaperController:
         self.W = new_w
         # |a W + b Phi|^2 from scalars, so the norms cost no pass over W. Rounding can take
         # the sum a hair below 0 when W passes near 0: clamp, so sqrt never sees it.
-        q = self._sample[4]
+        q = sample[4]
         self._w_sq = [max(ai * ai * w + 2 * ai * bi * ci + bi * bi * qi, 0.0)
                       for ai, bi, w, ci, qi in zip(a_end, b, self._w_sq, c, q)]
-        y[4 * n:] = [0.0] * n
+        y[4 * n:] = [0.0] * n + [1.0] * n
         self._y = y
         self._sample = None
-
-    def _sample_rk4_reference(self, dt: float) -> list:
-        """The RK4 step of :meth:`advance` in loop form over :meth:`_rates` (the readable
-        statement of what the generated ``_rk4`` computes; tests check they agree)."""
-        (a2, a3, a4), _, _ = self._leak_stages(dt)
-        c, f, y, h2, h6 = self._c, self._rates, self._y, dt / 2, dt / 6
-        k1 = f(y, c)                           # a_i = 1 at the sample time
-        k2 = f([a + h2 * b for a, b in zip(y, k1)], list(map(mul, a2, c)))
-        k3 = f([a + h2 * b for a, b in zip(y, k2)], list(map(mul, a3, c)))
-        k4 = f([a + dt * b for a, b in zip(y, k3)], list(map(mul, a4, c)))
-        return [a + h6 * (p + 2 * (q + r) + w) for a, p, q, r, w in zip(y, k1, k2, k3, k4)]
 
     def update(self, t: float, x, dt: float) -> ControlOutput:
         """``command(t, x)`` then ``advance(dt)``; returns the command's output."""
@@ -461,125 +411,6 @@ class PaperController:
         that overflows (|W| near 1e308) also counts as not finite.
         """
         return all(map(math.isfinite, self._y)) and math.isfinite(self.W.sum())
-
-
-def _compile_sample_rk4(n: int, step_gains, aux: bool, obs: bool):
-    """Generate the RK4 step over one sample as straight-line Python for this n and gains.
-
-    The generated function evaluates exactly the expressions of
-    :meth:`PaperController._rates` (same operands, same order), unrolled over the steps
-    i = 1..n and the four RK4 stages, with every state a local variable and every gain a
-    literal: no loop, index arithmetic or stage lists remain, and the numbers are identical
-    to the loop form (tested). Signature::
-
-        rk4(y, x, x_next, yd, yd_dot, c, q, u_in, a2, a3, a4, dt) -> new y (list)
-
-    with ``y`` the flat state list and ``a2..a4`` the weight-span stage values.
-    """
-    def lit(value):
-        return repr(float(value))
-
-    def rates(s, out):
-        """Lines computing stage ``s``'s rates from the state names ``{block}{i}_{s}``."""
-        lines = []
-        for i, (k, h, g, eps, p, l, gain, leak) in enumerate(step_gains):
-            last = i == n - 1
-            mu = f"mu{i}_{s}" if aux else "0.0"
-            mu_next = f"mu{i + 1}_{s}" if aux and not last else "0.0"
-            mu_prev = f"mu{i - 1}_{s}" if aux and i > 0 else "0.0"
-            z_prev = f"z{i - 1}" if i > 0 else "0.0"
-            if i == 0:
-                lines.append(f"z0 = x0 - yd - {mu}")
-                lines.append("od0 = yd_dot")
-            else:
-                lines.append(f"od{i} = (alpha{i - 1} - om{i}_{s}) / {lit(eps)}")
-                lines.append(f"z{i} = x{i} - om{i}_{s} - {mu}")
-                lines.append(f"{out}om{i} = od{i}")
-            lines.append(f"gamma{i} = z{i} - rho{i}_{s}")
-            if aux:
-                dmu = f"{mu_next} - {lit(h)} * {mu} - {lit(g)} * {mu_prev}"
-                lines.append(f"{out}mu{i} = ({dmu}) + u_in" if last else f"{out}mu{i} = {dmu}")
-            if obs:
-                lines.append(f"d_hat{i} = {lit(l)} * (gamma{i} - phi{i}_{s})")
-                lines.append(f"{out}rho{i} = {lit(p)} * gamma{i} + xn{i} - od{i} - {mu_next}"
-                             f" + {lit(h)} * {mu} + {lit(g)} * {mu_prev}")
-                lines.append(f"{out}phi{i} = {lit(-p)} * gamma{i} + d_hat{i}")
-            d_hat = f"d_hat{i}" if obs else "0.0"
-            lines.append(f"{out}b{i} = {lit(gain)} * z{i} - {lit(leak)} * b{i}_{s}")
-            if not last:
-                ac = f"c{i}" if s == 1 else f"a{s}_{i} * c{i}"
-                lines.append(f"alpha{i} = -{z_prev} - {lit(k)} * z{i} - ({ac} + b{i}_{s} * q{i})"
-                             f" - {d_hat} - {lit(h)} * {mu} - {lit(g)} * {mu_prev} + od{i}")
-        return lines
-
-    # The integrated states: mu (if aux), omega_2..n, rho and phi (if obs), b.
-    moving = ([f"mu{i}" for i in range(n)] if aux else []) + [f"om{i}" for i in range(1, n)] \
-        + ([f"rho{i}" for i in range(n)] + [f"phi{i}" for i in range(n)] if obs else []) \
-        + [f"b{i}" for i in range(n)]
-    names = [f"{block}{i}" for block in ("mu", "om", "rho", "phi", "b") for i in range(n)]
-    body = [
-        "h2 = dt / 2",
-        f"{', '.join(f'{v}_1' for v in names)}, = y",
-        f"{', '.join(f'x{i}' for i in range(n))}, = x",
-        f"{', '.join(f'xn{i}' for i in range(n))}, = x_next",
-        f"{', '.join(f'c{i}' for i in range(n))}, = c",
-        f"{', '.join(f'q{i}' for i in range(n))}, = q",
-    ]
-    for s in (2, 3, 4):
-        body.append(f"{', '.join(f'a{s}_{i}' for i in range(n))}, = a{s}")
-    steps = {2: "h2", 3: "h2", 4: "dt"}
-    for s in (1, 2, 3, 4):
-        body += rates(s, f"k{s}_")
-        if s < 4:
-            h = steps[s + 1]
-            body += [f"{v}_{s + 1} = {v}_1 + {h} * k{s}_{v}" for v in moving]
-    # States that do not move are copied through unchanged at every stage.
-    for v in sorted(set(names) - set(moving)):
-        body.insert(6, "; ".join(f"{v}_{s} = {v}_1" for s in (2, 3, 4)))
-    body.append("h6 = dt / 6")
-    final = {v: f"{v}_1 + h6 * (k1_{v} + 2 * (k2_{v} + k3_{v}) + k4_{v})" for v in moving}
-    body.append("return [" + ", ".join(final.get(v, f"{v}_1") for v in names) + "]")
-    source = ("def rk4(y, x, x_next, yd, yd_dot, c, q, u_in, a2, a3, a4, dt):\n"
-              + "".join(f"    {line}\n" for line in body))
-    namespace: dict = {}
-    exec(compile(source, f"<controller rk4 n={n}>", "exec"), namespace)  # noqa: S102
-    return namespace["rk4"], source
-
-
-def _compile_sample_signals(n: int, step_gains, aux: bool, obs: bool):
-    """Generate :meth:`PaperController._signals` as straight-line Python (same expressions,
-    same order, so the same numbers; tested). Signature::
-
-        signals(y, x, yd, yd_dot, c, q) -> (z, mu, d_hat, alpha)
-    """
-    def lit(value):
-        return repr(float(value))
-
-    names = [f"{block}{i}" for block in ("mu", "om", "rho", "phi", "b") for i in range(n)]
-    body = [f"{', '.join(names)}, = y",
-            f"{', '.join(f'x{i}' for i in range(n))}, = x",
-            f"{', '.join(f'c{i}' for i in range(n))}, = c",
-            f"{', '.join(f'q{i}' for i in range(n))}, = q"]
-    if not aux:
-        body.append("; ".join(f"mu{i} = 0.0" for i in range(n)))
-    for i, (k, h, g, eps, p, l, gain, leak) in enumerate(step_gains):
-        mu_prev, z_prev = (f"mu{i - 1}", f"z{i - 1}") if i > 0 else ("0.0", "0.0")
-        if i == 0:
-            body += ["z0 = x0 - yd - mu0", "od0 = yd_dot"]
-        else:
-            body += [f"z{i} = x{i} - om{i} - mu{i}",
-                     f"od{i} = (alpha{i - 1} - om{i}) / {lit(eps)}"]
-        body.append(f"d_hat{i} = {lit(l)} * (z{i} - rho{i} - phi{i})" if obs else
-                    f"d_hat{i} = 0.0")
-        body.append(f"alpha{i} = -{z_prev} - {lit(k)} * z{i} - (c{i} + b{i} * q{i}) - d_hat{i}"
-                    f" - {lit(h)} * mu{i} - {lit(g)} * {mu_prev} + od{i}")
-    lists = [", ".join(f"{stem}{i}" for i in range(n)) for stem in ("z", "mu", "d_hat", "alpha")]
-    body.append("return " + ", ".join(f"[{items}]" for items in lists))
-    source = ("def signals(y, x, yd, yd_dot, c, q):\n"
-              + "".join(f"    {line}\n" for line in body))
-    namespace: dict = {}
-    exec(compile(source, f"<controller signals n={n}>", "exec"), namespace)  # noqa: S102
-    return namespace["signals"], source
 
 
 def paper_gains_from_params(params: dict, **options) -> PaperGains:

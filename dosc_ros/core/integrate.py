@@ -115,12 +115,14 @@ class ButcherTableau:
         object.__setattr__(self, "denominator", float(self.denominator))
         object.__setattr__(self, "order", int(self.order))
         object.__setattr__(self, "groups", None if self.groups is None else groups)
-        # What rk_step runs: per stage (c_i, nonzero (j, a_ij)); per group (b, stages),
-        # zero weights left out.
-        stages = tuple((ci, tuple((j, v) for j, v in enumerate(row) if v != 0.0))
-                       for ci, row in zip(c, a))
+        # What rk_step runs: per stage (c_i, its first nonzero a_ij as (j, a_ij) or None,
+        # the other nonzero ones); per group of nonzero weight (weight, its stages).
+        stages = []
+        for ci, row in zip(c, a):
+            nonzero = tuple((j, v) for j, v in enumerate(row) if v != 0.0)
+            stages.append((ci, nonzero[0] if nonzero else None, nonzero[1:]))
         runs = tuple((b[run[0]], run) for run in groups if b[run[0]] != 0.0)
-        object.__setattr__(self, "_plan", (stages, runs))
+        object.__setattr__(self, "_plan", (tuple(stages), runs))
 
     @property
     def stages(self) -> int:
@@ -200,8 +202,9 @@ def rk_step(f: Callable, t: float, x: Sequence[float], h: float, *args,
     ----------
     f : callable
         ``f(t, x, *args) -> sequence of float, shape (n,)``, the right-hand side. It is
-        called once per stage, with ``x`` a list of n floats; ``args`` are passed through
-        unchanged (held inputs: a torque, a forcing).
+        called once per stage (with the ``x`` given at the first, lists of n floats at
+        the others) and must not change ``x``; ``args`` are passed through unchanged (held
+        inputs: a torque, a forcing).
     t : float
         The time at the step's start.
     x : sequence of float, shape (n,)
@@ -226,37 +229,66 @@ def rk_step(f: Callable, t: float, x: Sequence[float], h: float, *args,
     if not 0.0 < h < math.inf:
         raise ValueError(f"rk_step: h must be finite and > 0, got {h!r}")
     stages, runs = tableau._plan
+    n = len(x)
     k = []
-    for ci, row in stages:
-        if row:
-            (j, aij), *rest = row
-            step = h * aij
-            xs = [a + step * r for a, r in zip(x, k[j])]
+    for ci, first, rest in stages:
+        if first is None:
+            xs = x
+        else:
+            step = h * first[1]
+            xs = [a + step * r for a, r in zip(x, k[first[0]])]
             for j, aij in rest:
                 step = h * aij
                 xs = [a + step * r for a, r in zip(xs, k[j])]
-        else:
-            xs = x if isinstance(x, list) else list(x)
         rates = f(t + ci * h if ci else t, xs, *args)
-        if len(rates) != len(xs):
-            raise ValueError(f"rk_step: f returned {len(rates)} rates for a state of "
-                             f"{len(xs)}")
+        if len(rates) != n:
+            raise ValueError(f"rk_step: f returned {len(rates)} rates for a state of {n}")
         k.append(rates)
+    return _combine(x, k, runs, h / tableau.denominator)
+
+
+def _combine(x, k, runs, scale) -> list:
+    """``x + scale sum_runs weight (sum of the run's k)``, the runs added left to right.
+
+    The same additions and products in the same order as written out, with the last run
+    folded into the final comprehension and a two-stage run added inside its weighting
+    (Python 3.11 pays a call per comprehension).
+    """
+    if not runs:                  # every weight zero: a degenerate tableau
+        return list(x)
     total = None
-    for weight, run in runs:
-        part = k[run[0]]
-        for i in run[1:]:
-            part = [p + r for p, r in zip(part, k[i])]
+    for weight, run in runs[:-1]:
+        if total is not None and len(run) == 2:
+            first, second = k[run[0]], k[run[1]]
+            if weight == 1.0:
+                total = [s + (p + q) for s, p, q in zip(total, first, second)]
+            else:
+                total = [s + weight * (p + q) for s, p, q in zip(total, first, second)]
+            continue
+        part = k[run[0]] if len(run) == 1 else _run_sum(k, run)
         if total is None:
             total = part if weight == 1.0 else [weight * p for p in part]
         elif weight == 1.0:
             total = [s + p for s, p in zip(total, part)]
         else:
             total = [s + weight * p for s, p in zip(total, part)]
-    if total is None:            # every weight zero: a degenerate tableau
-        return list(x)
-    scale = h / tableau.denominator
-    return [a + scale * s for a, s in zip(x, total)]
+    weight, run = runs[-1]
+    part = k[run[0]] if len(run) == 1 else _run_sum(k, run)
+    if total is None:
+        if weight == 1.0:
+            return [a + scale * p for a, p in zip(x, part)]
+        return [a + scale * (weight * p) for a, p in zip(x, part)]
+    if weight == 1.0:
+        return [a + scale * (s + p) for a, s, p in zip(x, total, part)]
+    return [a + scale * (s + weight * p) for a, s, p in zip(x, total, part)]
+
+
+def _run_sum(k, run) -> list:
+    """The rates of the stages of one run, added left to right."""
+    part = k[run[0]]
+    for i in run[1:]:
+        part = [p + r for p, r in zip(part, k[i])]
+    return part
 
 
 #: ROS2's gamma (Verwer, Spee, Blom and Hundsdorfer 1999): L-stable, order 2.

@@ -43,7 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .controller import OMEGA_INITS, SIGMA_PLACEMENTS, ControlOutput, sub_step_count
+from .controller import OMEGA_INITS, SIGMA_PLACEMENTS, ControlOutput
+from .integrate import RK4, equal_steps, rk_step
 from .parameters import MethodParameters, ParamSpec
 from .rbf import RBFBasis
 
@@ -325,6 +326,11 @@ class PadeController:
                            + od_last)
         return z, d_hat, gamma, alpha, omega_dot, od_last, mv
 
+    def _held_rates(self, t, y, *sample):
+        """:meth:`_rates` in :func:`~.integrate.rk_step`'s form (``t`` unused: the
+        sample's inputs are held)."""
+        return self._rates(y, *sample)
+
     def _rates(self, y, x, xp, yd, yd_dot, c, q, tau, mv):
         """``dy/dt`` at ``y`` with the sample's inputs (and ``m v``) held."""
         n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
@@ -400,7 +406,7 @@ class PadeController:
             raise ValueError(f"pade: dt must be > 0, got {dt!r}")
         sample = self._sample
         _, xp, _, _, _, _, tau, mv = sample
-        steps = sub_step_count(dt, self.max_step)
+        steps = equal_steps(dt, self.max_step)
         for _ in range(steps):
             self._sample = sample
             self._advance_step(dt / steps)
@@ -409,19 +415,7 @@ class PadeController:
 
     def _advance_step(self, dt: float) -> None:
         """One RK4 step of the steps' states over ``dt`` on the held sample."""
-        x, xp, yd, yd_dot, c, q, tau, mv = self._sample
-        y = self._y
-
-        def f(state):
-            return self._rates(state, x, xp, yd, yd_dot, c, q, tau, mv)
-
-        h2 = dt / 2
-        k1 = f(y)
-        k2 = f([a + h2 * b for a, b in zip(y, k1)])
-        k3 = f([a + h2 * b for a, b in zip(y, k2)])
-        k4 = f([a + dt * b for a, b in zip(y, k3)])
-        h6 = dt / 6
-        y = [a + h6 * (p + 2 * (r + s) + w) for a, p, r, s, w in zip(y, k1, k2, k3, k4)]
+        y = rk_step(self._held_rates, 0.0, self._y, dt, *self._sample, tableau=RK4)
         n = self.n
         a = np.asarray(y[3 * n:4 * n])[:, None]
         b = np.asarray(y[4 * n:])[:, None]

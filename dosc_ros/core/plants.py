@@ -14,6 +14,7 @@ from typing import Callable, Sequence
 
 
 from .basis import RegressorBasis
+from .integrate import RK4_TERMWISE, rk_step
 from .disturbance import SinusoidDisturbance  # noqa: F401 - re-exported (its home was here)
 from .model_errors import ModelDomainError  # noqa: F401 - re-exported
 from .open_loop import open_loop_escape_time  # noqa: F401 - re-exported (its home was here)
@@ -117,7 +118,6 @@ class StrictFeedbackPlant:
         self.disturbance_known = bool(disturbance_known)
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
-        self._rk4 = _compile_plant_rk4(n)
 
     def _copy(self, d=_KEEP, x0=None, substeps=None) -> "StrictFeedbackPlant":
         return StrictFeedbackPlant(self._f, self._d if d is _KEEP else d, self.b,
@@ -160,11 +160,11 @@ class StrictFeedbackPlant:
 
     def rhs(self, t: float, x, u: float) -> list[float]:
         """``dx/dt`` with the applied torque ``u`` held."""
-        return self._rates(x, self._f(x), self._d(t), self.b * u)
+        return self._input_rhs(t, x, self.b * u)
 
-    @staticmethod
-    def _rates(x, f, d, bu) -> list[float]:
-        """``dx/dt`` from ``f(x)``, ``d(t)`` and the input term ``b u``."""
+    def _input_rhs(self, t: float, x, bu: float) -> list[float]:
+        """``dx/dt`` with the input term ``b u`` held (what :meth:`step` integrates)."""
+        f, d = self._f(x), self._d(t)
         dx = [fi + x_next + di for fi, x_next, di in zip(f, x[1:], d)]   # i < n
         dx.append(f[-1] + bu + d[-1])
         return dx
@@ -172,34 +172,19 @@ class StrictFeedbackPlant:
     def step(self, t: float, x, u: float, dt: float) -> list[float]:
         """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held.
 
-        ``d`` is evaluated once per distinct time (t, t + dt/2, t + dt): the two
-        midpoint stages share ``d(t + dt/2)``. The step runs as straight-line code made
-        for this n (:func:`_compile_plant_rk4`); :meth:`_step_reference` is the same step
-        written as loops. With ``substeps = m > 1`` the interval is split into ``m``
-        equal RK4 steps of ``dt / m`` (step ``j`` starting at ``t + j dt / m``).
+        :func:`~.integrate.rk_step` with :data:`~.integrate.RK4_TERMWISE` (the classical
+        weights summed term by term, the order this plant has always used). With
+        ``substeps = m > 1`` the interval is split into ``m`` equal RK4 steps of ``dt / m``
+        (step ``j`` starting at ``t + j dt / m``).
         """
+        rhs, bu = self._input_rhs, self.b * u
         if self.substeps == 1:
-            return self._rk4(self._f, self._d, self.b * u, t, x, dt)
-        rk4, f, d, bu, m = self._rk4, self._f, self._d, self.b * u, self.substeps
+            return rk_step(rhs, t, x, dt, bu, tableau=RK4_TERMWISE)
+        m = self.substeps
         h = dt / m
         for j in range(m):
-            x = rk4(f, d, bu, t + j * h, x, h)
+            x = rk_step(rhs, t + j * h, x, h, bu, tableau=RK4_TERMWISE)
         return x
-
-    def _step_reference(self, t: float, x, u: float, dt: float) -> list[float]:
-        """:meth:`step` over :meth:`_rates` in loop form (tests check they agree exactly)."""
-        f, rates, bu = self._f, self._rates, self.b * u
-        h2 = dt / 2
-        d_mid = self._d(t + h2)
-        k1 = rates(x, f(x), self._d(t), bu)
-        x2 = [a + h2 * b for a, b in zip(x, k1)]
-        k2 = rates(x2, f(x2), d_mid, bu)
-        x3 = [a + h2 * b for a, b in zip(x, k2)]
-        k3 = rates(x3, f(x3), d_mid, bu)
-        x4 = [a + dt * b for a, b in zip(x, k3)]
-        k4 = rates(x4, f(x4), self._d(t + dt), bu)
-        h6 = dt / 6
-        return [a + h6 * (p + 2 * q + 2 * r + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
 
     def observer_truth(self, t: float, x, v: float, u: float, deadzone) -> list[float]:
         """What each observer's ``D_hat_i`` converges to at sample time ``t``.
@@ -242,46 +227,6 @@ def _as_vector_function(spec, n: int, name: str) -> Callable:
     if len(funcs) != n or not all(callable(g) for g in funcs):
         raise ValueError(f"plant {name} must be a callable or {n} callables")
     return lambda arg: [float(g(arg)) for g in funcs]
-
-
-_PLANT_RK4_CACHE: dict = {}
-
-
-def _compile_plant_rk4(n: int) -> Callable:
-    """RK4 of ``x' = f(x) + (x_2..x_n, b u) + d(t)`` as straight-line Python for order n.
-
-    The same expressions as :meth:`StrictFeedbackPlant._step_reference`, in the same
-    order, with the stages in local variables: Python 3.11 pays a function call for every
-    list comprehension, and the loop form makes eight per step. Signature::
-
-        rk4(f, d, bu, t, x, dt) -> new x (list)
-    """
-    if n in _PLANT_RK4_CACHE:
-        return _PLANT_RK4_CACHE[n]
-    idx = range(n)
-
-    def names(stem):
-        return ", ".join(f"{stem}{i}" for i in idx) + ","
-
-    def rates(k, state):
-        nxt = [f"{state}{i + 1}" for i in range(n - 1)] + ["bu"]
-        return [f"{names('f')} = f([{', '.join(f'{state}{i}' for i in idx)}])",
-                *(f"k{k}_{i} = f{i} + {nxt[i]} + d{i}" for i in idx)]
-    body = ["h2 = dt / 2", "d_mid = d(t + h2)", f"{names('x')} = x",
-            f"{names('d')} = d(t)", *rates(1, "x"), f"{names('d')} = d_mid"]
-    for k, h in ((2, "h2"), (3, "h2"), (4, "dt")):
-        body += [f"s{i} = x{i} + {h} * k{k - 1}_{i}" for i in idx]
-        if k == 4:
-            body.append(f"{names('d')} = d(t + dt)")
-        body += rates(k, "s")
-    body.append("h6 = dt / 6")
-    body.append("return [" + ", ".join(
-        f"x{i} + h6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})" for i in idx) + "]")
-    source = "def rk4(f, d, bu, t, x, dt):\n" + "".join(f"    {line}\n" for line in body)
-    namespace: dict = {}
-    exec(compile(source, f"<plant rk4 n={n}>", "exec"), namespace)  # noqa: S102
-    _PLANT_RK4_CACHE[n] = namespace["rk4"]
-    return namespace["rk4"]
 
 
 # --- Example 1: third-order numerical system -------------------------------
