@@ -222,7 +222,7 @@ def test_bench_integrator_runs_the_generated_baseline_to_the_same_numbers(capsys
     assert "same numbers in all four: yes" in out
     assert "load average" in out
     for variant in integrator_bench.VARIANTS[1:]:
-        assert f"{variant}: " in out and "end to end (CPU)" in out
+        assert f"{variant}: " in out and "end to end against the generic step" in out
 
 
 def test_bench_integrator_refuses_bad_arguments():
@@ -235,3 +235,33 @@ def test_bench_integrator_refuses_bad_arguments():
         integrator_bench.main(argparse.Namespace(duration=1.0, pairs=0, tau=0.02, quick=False))
     with pytest.raises(ValueError, match="variant must be one of"):
         integrator_bench.make_loop({}, "fast")
+
+
+def _chain(model, b):
+    """The predictor's chain x_i' = x_{i+1} + M_i(x), x_n' = M_n(x) + b u (+ forcing r)."""
+    def rhs(t, x, u, r):
+        m = model(x) if r is None else [a + c for a, c in zip(model(x), r)]
+        return [x[i + 1] + m[i] for i in range(len(x) - 1)] + [m[-1] + b * u]
+    return rhs
+
+
+def _model(x):
+    return [-x[0] - math.sin(x[0]), x[0] * x[1], 0.5 * x[2] * math.cos(x[0] * x[1])]
+
+
+def test_the_predictors_integrators_are_these_steps():
+    # predict_rk4 and predict_rosenbrock (core/predictor.py) give these steps' numbers to
+    # the last bit: they can call rk_step and rosenbrock_step without changing a prediction.
+    from dosc_ros.core.predictor import predict_rk4, predict_rosenbrock
+
+    x0, h, u = [0.3, -0.2, 0.1], 0.002, [1.5, -0.5, 2.0]
+    forcing = [[0.01, -0.02, 0.03]] * 3
+    x = list(x0)
+    for uj, rj in zip(u, forcing):
+        x = rk_step(_chain(_model, 0.8), 0.0, x, h, uj, rj)
+    assert predict_rk4(_model, 0.8, x0, h, u, forcing).tolist() == x
+    # One ROS2 step of h whose error estimate is within the predictor's tolerance: taken
+    # whole (no halving).
+    new, error = rosenbrock_step(_chain(_model, 0.8), 0.0, x0, h, 1.5, None)
+    assert max(error) < 1e-3
+    assert predict_rosenbrock(_model, 0.8, x0, h, [1.5]).tolist() == new

@@ -269,6 +269,14 @@ def time_variants(params: dict, pairs: int) -> tuple[dict, bool]:
     return times, same
 
 
+def speed_ups(times: dict) -> dict:
+    """``variant -> median over the rounds of generic CPU / variant CPU`` (paired by round)."""
+    generic = [c for _, c in times["generic"]]
+    return {v: statistics.median(g / c if c > 0 else float("inf")
+                                 for g, (_, c) in zip(generic, t))
+            for v, t in times.items()}
+
+
 def _load() -> str:
     try:
         return "load average %.2f on %d cores" % (os.getloadavg()[0], os.cpu_count() or 0)
@@ -293,14 +301,18 @@ def main(args) -> int:
     print(f"  after:  {_load()}")
     wall = {v: statistics.median(w for w, _ in t) for v, t in times.items()}
     cpu = {v: statistics.median(c for _, c in t) for v, t in times.items()}
-    print(f"  {'variant':<22}{'wall (median)':>15}{'CPU (median)':>15}{'speed-up (CPU)':>16}")
+    fastest = {v: min(c for _, c in t) for v, t in times.items()}
+    gains = speed_ups(times)
+    print(f"  {'variant':<22}{'wall (median)':>15}{'CPU (median)':>15}{'CPU (min)':>12}"
+          f"{'speed-up':>11}")
     for variant in VARIANTS:
-        gain = cpu["generic"] / cpu[variant] if cpu[variant] > 0 else float("inf")
-        print(f"  {variant:<22}{wall[variant]:>13.3f} s{cpu[variant]:>13.3f} s{gain:>15.2f}x")
+        print(f"  {variant:<22}{wall[variant]:>13.3f} s{cpu[variant]:>13.3f} s"
+              f"{fastest[variant]:>10.3f} s{gains[variant]:>10.2f}x")
+    print("  (speed-up: the median over the rounds of the generic run's CPU time over the "
+          "variant's in the same round)")
     for variant in VARIANTS[1:]:
-        gain = cpu["generic"] / cpu[variant] if cpu[variant] > 0 else float("inf")
-        verdict = "worth keeping" if gain >= WORTH_KEEPING else "not worth keeping"
-        print(f"  {variant}: {gain:.2f}x end to end (CPU) against the generic step: "
+        verdict = "worth keeping" if gains[variant] >= WORTH_KEEPING else "not worth keeping"
+        print(f"  {variant}: {gains[variant]:.2f}x end to end against the generic step: "
               f"{verdict} (rule: >= {WORTH_KEEPING:g}x)")
     print(f"  same numbers in all four: {'yes' if same else 'NO'}")
     return 0 if same else 1
