@@ -25,8 +25,6 @@ import statistics
 import time
 import types
 
-import numpy as np
-
 #: Speed-up end to end below which generated straight-line code is not kept.
 WORTH_KEEPING = 2.0
 #: Example 1 at its own tau = 1 s diverges at t = 1.85 s; at this delay it runs 20 s.
@@ -182,6 +180,9 @@ def _literal(value) -> str:
 
 def use_generated_controller(controller) -> None:
     """Run a :class:`~dosc_ros.core.controller.PaperController` on the generated forms."""
+    import numpy as np
+
+    controller._multiply, controller._add = np.multiply, np.add
     args = (controller.n, controller._step_gains, controller._aux, controller._obs)
     controller._signals = _generated_signals(*args)
     controller._advance_step = types.MethodType(_generated_advance_step, controller)
@@ -220,8 +221,8 @@ def _generated_advance_step(self, dt):
     ab[1, :, 0] = b
     current = self._current
     new_w = self._views[1 - current][1]
-    np.multiply(self._views[current][0], ab, self._products)
-    np.add(*self._product_rows, new_w)
+    self._multiply(self._views[current][0], ab, self._products)
+    self._add(*self._product_rows, new_w)
     self._current = 1 - current
     self.W = new_w
     self._w_sq = [max(ai * ai * w + 2 * ai * bi * ci + bi * bi * qi, 0.0)
@@ -253,6 +254,8 @@ def make_loop(params: dict, variant: str):
 def time_variants(params: dict, pairs: int) -> tuple[dict, bool]:
     """``variant -> [(wall_s, cpu_s), ...]`` over ``pairs`` rounds, each round running the
     variants in an order that alternates; and whether all gave identical records."""
+    import numpy as np
+
     times = {v: [] for v in VARIANTS}
     records = {}
     for round_ in range(pairs):

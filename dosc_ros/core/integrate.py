@@ -1,7 +1,9 @@
 """One integrator: an explicit Runge-Kutta step from a Butcher tableau, and ROS2 beside it.
 
-Every fixed-step integration in the core goes through here: the simulated plant over a
-sample, the controllers' internal states over a sample, the predictor's forecast.
+The fixed-step integrations of the core go through here: the simulated plant over a
+sample, the paper controller's and the Padé comparator's internal states over a sample;
+the predictor's forecast computes the same steps (``predict_rk4`` is :func:`rk_step`,
+the sub-step of ``predict_rosenbrock`` is :func:`rosenbrock_step`, to the last bit).
 
 * :func:`rk_step` takes one explicit Runge-Kutta step of ``x' = f(t, x, *args)``
   defined by a :class:`ButcherTableau` (:data:`RK4`, the classical method, by default).
@@ -12,10 +14,11 @@ sample, the controllers' internal states over a sample, the predictor's forecast
 States are flat sequences of floats (Python lists: the systems here have a handful of
 states, for which list arithmetic is several times faster than small numpy arrays).
 
-The arithmetic is written out in a fixed order, so that a step gives the same numbers
-as the hand-written RK4 each caller had before (they were all one of two summation
-orders of the weights, see :attr:`ButcherTableau.groups`): ``h a_ij``, ``h / den`` and
-``t + c_i h`` are products and quotients by powers of two for RK4, hence exact.
+The arithmetic is done in a fixed order, so that a step gives the same numbers as the
+hand-written RK4 each caller had before: ``h a_ij`` and ``t + c_i h`` with ``a_ij, c_i``
+in {1/2, 1} equal their ``h / 2`` and ``t + h / 2`` exactly, the weights are applied as
+``x + (h / 6) (k1 + 2 ...)`` as they wrote it, and the two summation orders they used are
+the tableaux :data:`RK4` and :data:`RK4_TERMWISE` (:attr:`ButcherTableau.groups`).
 """
 
 from __future__ import annotations
