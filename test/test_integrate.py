@@ -265,3 +265,21 @@ def test_the_predictors_integrators_are_these_steps():
     new, error = rosenbrock_step(_chain(_model, 0.8), 0.0, x0, h, 1.5, None)
     assert max(error) < 1e-3
     assert predict_rosenbrock(_model, 0.8, x0, h, [1.5]).tolist() == new
+
+
+def test_the_predictors_affine_reference_loop_is_the_termwise_rk4():
+    from dosc_ros.core.predictor import predict_affine_loop
+
+    rng = np.random.default_rng(7)
+    a, c = rng.normal(size=(3, 3)), rng.normal(size=3)
+    x0, h, u = rng.normal(size=3), 0.004, rng.normal(size=5)
+    forcing = rng.normal(size=(5, 3))
+
+    def affine(t, x, g):
+        return (a @ np.asarray(x) + g).tolist()
+    x = x0.tolist()
+    for uj, rj in zip(u, forcing):
+        g = c + rj
+        g[-1] += 0.9 * uj
+        x = rk_step(affine, 0.0, x, h, g, tableau=RK4_TERMWISE)
+    assert predict_affine_loop(a, c, 0.9, x0, h, u, forcing).tolist() == x
