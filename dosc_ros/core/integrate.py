@@ -118,12 +118,13 @@ class ButcherTableau:
         object.__setattr__(self, "denominator", float(self.denominator))
         object.__setattr__(self, "order", int(self.order))
         object.__setattr__(self, "groups", None if self.groups is None else groups)
-        # What rk_step runs: per stage (c_i, its first nonzero a_ij as (j, a_ij) or None,
-        # the other nonzero ones); per group of nonzero weight (weight, its stages).
+        # What rk_step runs: per stage (c_i, its first nonzero a_ij as j, a_ij (j = -1:
+        # none), the other nonzero ones); per group of nonzero weight (weight, its stages).
         stages = []
         for ci, row in zip(c, a):
             nonzero = tuple((j, v) for j, v in enumerate(row) if v != 0.0)
-            stages.append((ci, nonzero[0] if nonzero else None, nonzero[1:]))
+            first = nonzero[0] if nonzero else (-1, 0.0)
+            stages.append((ci, first[0], first[1], nonzero[1:]))
         runs = tuple((b[run[0]], run) for run in groups if b[run[0]] != 0.0)
         object.__setattr__(self, "_plan", (tuple(stages), runs))
 
@@ -234,12 +235,12 @@ def rk_step(f: Callable, t: float, x: Sequence[float], h: float, *args,
     stages, runs = tableau._plan
     n = len(x)
     k = []
-    for ci, first, rest in stages:
-        if first is None:
+    for ci, j, aij, rest in stages:
+        if j < 0:
             xs = x
         else:
-            step = h * first[1]
-            xs = [a + step * r for a, r in zip(x, k[first[0]])]
+            step = h * aij
+            xs = [a + step * r for a, r in zip(x, k[j])]
             for j, aij in rest:
                 step = h * aij
                 xs = [a + step * r for a, r in zip(xs, k[j])]

@@ -118,6 +118,7 @@ class StrictFeedbackPlant:
         self.disturbance_known = bool(disturbance_known)
         self._f = _as_vector_function(f, n, "f")
         self._d = _as_vector_function(d, n, "d") if d is not None else (lambda t: [0.0] * n)
+        self._input_rhs = _held_input_rhs(self._f, self._d)
 
     def _copy(self, d=_KEEP, x0=None, substeps=None) -> "StrictFeedbackPlant":
         return StrictFeedbackPlant(self._f, self._d if d is _KEEP else d, self.b,
@@ -162,13 +163,6 @@ class StrictFeedbackPlant:
         """``dx/dt`` with the applied torque ``u`` held."""
         return self._input_rhs(t, x, self.b * u)
 
-    def _input_rhs(self, t: float, x, bu: float) -> list[float]:
-        """``dx/dt`` with the input term ``b u`` held (what :meth:`step` integrates)."""
-        f, d = self._f(x), self._d(t)
-        dx = [fi + x_next + di for fi, x_next, di in zip(f, x[1:], d)]   # i < n
-        dx.append(f[-1] + bu + d[-1])
-        return dx
-
     def step(self, t: float, x, u: float, dt: float) -> list[float]:
         """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held.
 
@@ -201,6 +195,17 @@ class StrictFeedbackPlant:
         truth = [f[i] + d[i] for i in range(self.n)]
         truth[-1] += (self.b - 1.0) * u + deadzone(v) - deadzone.m * v
         return truth
+
+
+def _held_input_rhs(f: Callable, d: Callable) -> Callable:
+    """``rhs(t, x, bu)``: ``dx/dt`` with the input term ``b u`` held (what ``step``
+    integrates); ``f`` and ``d`` bound in the closure, as it runs four times a step."""
+    def rhs(t, x, bu):
+        fx, dist = f(x), d(t)
+        dx = [fi + x_next + di for fi, x_next, di in zip(fx, x[1:], dist)]   # i < n
+        dx.append(fx[-1] + bu + dist[-1])
+        return dx
+    return rhs
 
 
 def _returns_float_list(func: Callable) -> Callable:
