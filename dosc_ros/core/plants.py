@@ -14,8 +14,8 @@ from typing import Callable, Sequence
 
 
 from .basis import RegressorBasis
-from .integrate import RK4_TERMWISE, rk_step
 from .disturbance import SinusoidDisturbance  # noqa: F401 - re-exported (its home was here)
+from .integrate import RK4_TERMWISE, rk_step
 from .model_errors import ModelDomainError  # noqa: F401 - re-exported
 from .open_loop import open_loop_escape_time  # noqa: F401 - re-exported (its home was here)
 
@@ -167,7 +167,8 @@ class StrictFeedbackPlant:
         """Advance ``x`` over ``[t, t + dt]`` by one RK4 step with ``u`` held.
 
         :func:`~.integrate.rk_step` with :data:`~.integrate.RK4_TERMWISE` (the classical
-        weights summed term by term, the order this plant has always used). With
+        weights summed term by term, the order this plant has always used); ``f`` and ``d``
+        are evaluated at each of the four stages (``d`` twice at ``t + dt/2``). With
         ``substeps = m > 1`` the interval is split into ``m`` equal RK4 steps of ``dt / m``
         (step ``j`` starting at ``t + j dt / m``).
         """
