@@ -10,7 +10,7 @@ from dosc_ros.cli import main as cli_main
 from dosc_ros.core.basis import RegressorBasis
 from dosc_ros.core.parameters import ConfigError, defaults, validate
 from dosc_ros.core.plants import EXAMPLE1_BASIS, ROBOT_BASIS, make_plant
-from dosc_ros.core.predictor import PredictorSettings
+from dosc_ros.core.predictor_settings import PredictorSettings
 from dosc_ros.core.rls import DeclaredBasisRLS
 
 #: Example 1 with coefficients away from the paper's (a1..a7), so that recovering them is
@@ -160,11 +160,11 @@ def test_the_declared_model_is_what_the_prediction_integrates():
     loop = Loop(params)
     assert loop.run().finished
     controller = loop.controller
-    assert isinstance(controller.rls, DeclaredBasisRLS)
-    assert np.abs(controller.rls.theta).max() > 0
-    model = controller.rls.model()
+    assert isinstance(controller.model.rls, DeclaredBasisRLS)
+    assert np.abs(controller.model.rls.theta).max() > 0
+    model = controller.model.rls.model()
     x = [0.4, 0.1, -0.2]
-    assert model(x) == pytest.approx(controller.rls.evaluate(x).tolist(), abs=1e-12)
+    assert model(x) == pytest.approx(controller.model.rls.evaluate(x).tolist(), abs=1e-12)
     assert math.isfinite(sum(model(x)))
 
 
@@ -236,7 +236,8 @@ def test_the_declared_regressors_step_through_the_filter_by_the_model_filter_rul
 
     def recording(t, x):
         out = command(t, x)
-        seen.append((controller.rls.regressors(np.array(x)), controller.phi_filtered.copy(),
+        model = controller.model
+        seen.append((model.rls.regressors(np.array(x)), model.phi_filtered.copy(),
                      controller.observer.gain))
         return out
     controller.command = recording

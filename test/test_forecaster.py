@@ -11,8 +11,9 @@ from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.forecaster import ARForecaster
 from dosc_ros.core.parameters import ConfigError, defaults, validate
 from dosc_ros.core.plants import SinusoidDisturbance, make_plant
-from dosc_ros.core.predictor import (PredictorSettings, linear_model_matrices,
-                                     predict_affine_fast, predict_affine_loop, predict_rk4)
+from dosc_ros.core.prediction import (linear_model_matrices, predict_affine_fast,
+                                      predict_affine_loop, predict_rk4)
+from dosc_ros.core.predictor_settings import PredictorSettings
 
 
 def three_channels(t):
@@ -323,7 +324,7 @@ def test_the_forecaster_starts_with_the_closed_loop():
         t = k * 0.001
         controller.command(t, [0.01 * math.sin(t), 0.01 * math.cos(t), 0.0])
         controller.advance(0.001)
-        counts[k] = controller.forecaster.count
+        counts[k] = controller.residual.forecaster.count
     assert counts[999] == 0
     assert counts[1000] == 1          # the closed loop's first sample
     assert counts[1299] == 3

@@ -8,7 +8,7 @@ import pytest
 from dosc_ros.core.harmonic import HarmonicForecaster, frequencies_by_channel
 from dosc_ros.core.parameters import ConfigError, defaults, validate
 from dosc_ros.core.plants import make_plant
-from dosc_ros.core.predictor import PredictorSettings
+from dosc_ros.core.predictor_settings import PredictorSettings
 
 EXAMPLE1_FREQUENCIES = ((1.0,), (0.5,), (0.2, 0.1))
 

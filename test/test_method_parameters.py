@@ -15,7 +15,7 @@ from dosc_ros.core.config import example_config_path, load_suite_params, node_pa
 from dosc_ros.core.methods import METHODS
 from dosc_ros.core.parameters import (SCHEMA, ConfigError, all_specs, defaults, group_of,
                                       node_parameters, parameter_groups, validate)
-from dosc_ros.core.predictor import PredictorSettings, predictor_settings_from_params
+from dosc_ros.core.predictor_settings import PredictorSettings, predictor_settings_from_params
 
 OTHER_METHODS = ("predictor.", "pade.", "pid.")
 

@@ -304,7 +304,7 @@ def test_a_domain_error_in_the_predicted_model_is_a_divergence_with_the_data_kep
 
     loop = Loop(_params(1, method="predictor-true-f", tau__offset=0.3, tau__amplitude=0.0,
                         duration=0.05))
-    true_f = loop.controller.true_f
+    true_f = loop.controller.model.true_f
 
     def breaks_in_the_prediction(x):
         # The sample's state comes as an array, the prediction's RK4 stages as lists.
@@ -313,7 +313,7 @@ def test_a_domain_error_in_the_predicted_model_is_a_divergence_with_the_data_kep
         calls.append(1)
         return true_f(x)
     calls = []
-    loop.controller.true_f = breaks_in_the_prediction
+    loop.controller.model.true_f = breaks_in_the_prediction
     result = loop.run()
     assert not result.finished and result.steps < 50
     assert "controller computation overflowed" in result.diagnosis

@@ -141,7 +141,7 @@ def test_the_forecast_branch_runs_in_simulate_and_uses_the_configured_disturbanc
     loop = Loop(params)
     result = loop.run()
     assert result.finished
-    assert loop.controller.forecaster.any_active
+    assert loop.controller.residual.forecaster.any_active
     assert loop.plant.d(1.0) == pytest.approx([0.3 * np.sin(1.05), 0.2 * np.sin(2.3),
                                                0.3 * np.sin(4.3)], abs=1e-15)
     # Not the hold's numbers: the forecast changed the commands once it switched on.

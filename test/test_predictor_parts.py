@@ -9,8 +9,8 @@ from scipy.linalg import expm
 from dosc_ros.core.arrival import CommittedInput, arrival_rate, arrival_time
 from dosc_ros.core.deadzone import DeadZone
 from dosc_ros.core.delay import ConstantDelay, DelayLine, SinusoidalDelay
-from dosc_ros.core.predictor import (linear_model_matrices, predict_affine_fast,
-                                     predict_affine_loop, predict_rk4, prediction_steps)
+from dosc_ros.core.prediction import (linear_model_matrices, predict_affine_fast,
+                                      predict_affine_loop, predict_rk4, prediction_steps)
 from dosc_ros.core.rls import StateLinearRLS
 
 # --- arrival time ------------------------------------------------------------------

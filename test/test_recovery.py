@@ -16,7 +16,9 @@ from dosc_ros.core.builders import make_controller_from_params, make_plant_from_
 from dosc_ros.core.config import example_config_path, load_suite_params
 from dosc_ros.core.parameters import ConfigError
 from dosc_ros.core.plants import StrictFeedbackPlant, example1_plant
-from dosc_ros.core.predictor import PredictorSettings, predict_rk4, predict_rosenbrock
+from dosc_ros.core.prediction import predict_rk4, predict_rosenbrock
+from dosc_ros.core.predictor_settings import PredictorSettings
+from dosc_ros.core.residual_models import HarmonicResidual, TrueDResidual
 
 
 def test_one_substep_is_the_plain_step_and_m_substeps_are_m_plain_steps_exactly():
@@ -140,7 +142,7 @@ def test_recovery_mode_is_off_by_default_and_inside_its_region():
 
 def _recovery_of(controller, P):
     """The recovery command on the predicted state P with the true f and no residual."""
-    f = controller.true_f
+    f = controller.model.true_f
     m_p = np.asarray(f(P))
     return controller._recovery_command(np.asarray(P), m_p, 1.5,
                                         lambda zeta: np.asarray(f(zeta), dtype=float))
@@ -173,7 +175,7 @@ def test_recovery_torque_below_the_bound_is_the_hold_at_the_target():
     controller = _oracle({"predictor.recovery_torque_bound": 1e6,
                           "predictor.recovery_region": 0.1})
     P = [0.9, 1.2, 0.4]
-    f = controller.true_f
+    f = controller.model.true_f
     k = controller.settings.k
     yd, rate = controller.reference(1.5), controller.reference.derivative(1.5)
     a1 = -k[0] * (P[0] - yd) - f(P)[0] + rate
@@ -319,7 +321,7 @@ def test_the_shipped_estimated_d_recovery_config_differs_from_the_true_d_one_as_
                                                                                    "estimate")
     assert (estimated["predictor.observer_startup_gain"],
             estimated["predictor.observer_startup_time"]) == (500.0, 0.05)
-    assert make_controller_from_params(estimated).true_d is None
+    assert not isinstance(make_controller_from_params(estimated).residual, TrueDResidual)
 
 
 @pytest.mark.slow
@@ -370,9 +372,9 @@ def test_the_shipped_harmonic_recovery_config_differs_from_the_true_d_one_as_sta
                        "predictor.model_filter": "trapezoid"}
     assert harmonic["tau.offset"] == 1.5
     controller = make_controller_from_params(harmonic)
-    assert controller.true_d is None
-    assert isinstance(controller.forecaster, HarmonicForecaster)
-    assert controller.forecaster.frequencies == [[1.0], [0.5], [0.2, 0.1]]
+    assert isinstance(controller.residual, HarmonicResidual)      # not the plant's true d
+    assert isinstance(controller.residual.forecaster, HarmonicForecaster)
+    assert controller.residual.forecaster.frequencies == [[1.0], [0.5], [0.2, 0.1]]
 
 
 def _first_commands(config_name, overrides, samples):
