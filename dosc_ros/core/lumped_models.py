@@ -18,7 +18,7 @@ a model of the state (one class here per kind) plus a residual over the horizon
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from .prediction import (linear_model_matrices, predict_affine_fast, predict_aff
 from .rls import DeclaredBasisRLS, StateLinearRLS
 
 
+@runtime_checkable
 class StateModel(Protocol):
     """What the control law asks of a model ``M(x)`` of the lumped terms.
 

@@ -17,11 +17,12 @@ The predictor models the lumped terms as ``M(x) + r(t)`` (:mod:`.lumped_models` 
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 
+@runtime_checkable
 class ResidualModel(Protocol):
     """What the control law asks of the residual's model over the horizon."""
 
