@@ -1,12 +1,14 @@
 """The predictor's parameters (methods predictor and predictor-true-f): specs and rules.
 
 Every ``predictor.*`` parameter is declared here, once, with its type, range and
-description, beside the rules that tie it to the others; :mod:`.predictor` reads them into
-its :class:`~dosc_ros.core.predictor.PredictorSettings` (a field of the same name each),
-the method registry hands :data:`PREDICTOR_GROUP` to the validator, a predictor
-controller node declares them, and ``docs/configuration.md``'s predictor table is made
-from them (:mod:`.parameter_docs`). A new option is a spec here, a settings field and its
-use in :mod:`.predictor`, and a test.
+description, beside the rules that tie it to the others; :mod:`.predictor_settings` reads
+them into its :class:`~dosc_ros.core.predictor_settings.PredictorSettings` (a field of the
+same name each), the method registry hands :data:`PREDICTOR_GROUP` to the validator, a
+predictor controller node declares them, and ``docs/configuration.md``'s predictor table
+is made from them (:mod:`.parameter_docs`). A new option is a spec here, a settings
+field (and its check) in :mod:`.predictor_settings`, its use in the part it belongs to
+(the state or residual model, the prediction, the control law), and a test
+(``docs/predictor.md``).
 """
 
 from __future__ import annotations

@@ -98,10 +98,11 @@ class PredictorSettings:
     prediction_integrator : str
         ``rk4`` (the step loop, or its closed form for the affine model) or ``rosenbrock``:
         the two-stage L-stable linearly implicit method ROS2 with a finite-difference
-        Jacobian (:func:`predict_rosenbrock`), for a nonlinear model (the oracle's true f,
-        ``basis: declared``) predicted where it is stiff.
+        Jacobian (:func:`~dosc_ros.core.prediction.predict_rosenbrock`), for a nonlinear
+        model (the oracle's true f, ``basis: declared``) predicted where it is stiff.
     recovery_torque_bound : float
-        ``U > 0``: the recovery mode (:meth:`PredictorController._recovery_command`) replaces
+        ``U > 0``: the recovery mode
+        (:meth:`~dosc_ros.core.predictor.PredictorController._recovery_command`) replaces
         the DSC while the predicted state is outside the region, with its torque bounded by
         ``U``; 0: off.
     recovery_region : float
