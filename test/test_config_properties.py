@@ -71,7 +71,8 @@ def broken_parameter(draw):
                              st.lists(st.text(max_size=2), max_size=2))]
         known = spec.choices
         if known is None and name in ("plant", "method"):
-            from dosc_ros.core.parameters import method_names, plant_names
+            from dosc_ros.core.common_params import plant_names
+            from dosc_ros.core.param_registry import method_names
             known = plant_names() if name == "plant" else method_names()
         if known is not None:
             options.append(st.text(max_size=12).filter(lambda v: v not in known))

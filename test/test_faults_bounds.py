@@ -12,7 +12,8 @@ import pytest
 import yaml
 
 from dosc_ros.core.config import example_config_path, load_suite_params
-from dosc_ros.core.parameters import (MAX_PREDICTION_STEPS, ConfigError, validate)
+from dosc_ros.core.parameters import ConfigError, validate
+from dosc_ros.core.work_limits import MAX_PREDICTION_STEPS
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -35,11 +35,22 @@ def test_the_schema_sits_below_the_registry_and_the_builders():
     def relative(name):
         tree = ast.parse((CORE / f"{name}.py").read_text(encoding="utf-8"))
         return {module.lstrip(".") for _, module in imports(tree) if module.startswith(".")}
-    assert not relative("parameters") & {"methods", "builders", "components", "simulator",
-                                         "controller", "predictor", "pade", "config",
-                                         "pid", "predictor_params", "parameter_docs"}
+    methods = {"methods", "builders", "components", "simulator", "controller", "predictor",
+               "pade", "config", "pid", "predictor_params", "parameter_docs"}
+    # The schema's parts, each below the next: what a parameter is, the registered groups,
+    # the work limits, the common schema, the namespace over them.
+    assert not relative("param_spec")
+    assert not relative("param_registry")
+    assert not relative("work_limits")
+    assert not relative("common_params") & (methods | {"parameters"})
+    assert not relative("parameters") & methods
     assert not relative("components") & {"methods", "builders", "simulator"}
-    # Each method's parameter group sits in its module, below the registry that collects it.
-    for component in ("controller", "predictor", "pade", "pid", "predictor_params"):
+    # Each method's parameter group sits in its module, below the registry that collects it;
+    # so do the predictor's parts.
+    for component in ("controller", "predictor", "pade", "pid", "predictor_params",
+                      "predictor_settings", "prediction", "lumped_models", "residual_models"):
         assert not relative(component) & {"methods", "builders", "simulator", "config"}
+    # The predictor's parts sit below the controller that combines them.
+    for part in ("predictor_settings", "prediction", "lumped_models", "residual_models"):
+        assert "predictor" not in relative(part)
     assert not relative("methods") & {"builders", "simulator", "config", "parameter_docs"}

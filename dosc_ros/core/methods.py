@@ -24,7 +24,8 @@ from .components import (make_deadzone_from_params, make_delay_from_params,
 from .controller import (PAPER_GROUP, RBF_GROUP, PaperController,
                          paper_gains_from_params)
 from .pade import PADE_GROUP, PadeController, pade_gains_from_params
-from .parameters import register_method_parameters, use_method_registry
+from .param_registry import use_method_registry
+from .parameters import register_method_parameters
 from .pid import PID_GROUP, PidController, pid_gains_from_params
 from .predictor import build_predictor
 from .predictor_params import PREDICTOR_GROUP

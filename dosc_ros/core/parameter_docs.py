@@ -14,7 +14,9 @@ import sys
 from pathlib import Path
 
 from .methods import METHODS
-from .parameters import SCHEMA, ParamSpec, parameter_groups
+from .common_params import SCHEMA
+from .param_registry import parameter_groups
+from .param_spec import ParamSpec
 
 BEGIN = ("<!-- parameter tables: generated from the specs by "
          "`python -m dosc_ros.core.parameter_docs docs/configuration.md`; do not edit -->")

@@ -47,7 +47,7 @@ import math
 from dataclasses import dataclass, replace
 
 from .controller import ControlOutput
-from .parameters import MethodParameters, ParamSpec
+from .param_spec import MethodParameters, ParamSpec
 
 #: Anti-windup strategies of ``control_toolbox::AntiWindupStrategy`` (lower case).
 ANTIWINDUP_STRATEGIES = ("none", "back_calculation", "conditional_integration")

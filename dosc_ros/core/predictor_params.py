@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import math
 
-from .parameters import (MAX_AR_BACKTEST, MAX_AR_ORDER, MAX_AR_WINDOW_SAMPLES,
-                         MAX_PREDICTION_STEPS, MethodParameters, ParamSpec, channel_error,
-                         over_limit, plant_of, reads_group)
+from .common_params import channel_error, plant_of
+from .param_registry import reads_group
+from .param_spec import MethodParameters, ParamSpec
+from .work_limits import (MAX_AR_BACKTEST, MAX_AR_ORDER, MAX_AR_WINDOW_SAMPLES,
+                          MAX_PREDICTION_STEPS, over_limit)
 
 _C = ("controller",)
 

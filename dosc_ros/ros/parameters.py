@@ -21,7 +21,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
-from ..core.parameters import SPEC_BY_NAME, ConfigError, ParamSpec, node_parameters, validate
+from ..core.param_spec import ParamSpec
+from ..core.parameters import SPEC_BY_NAME, ConfigError, node_parameters, validate
 
 _TYPES = {
     "double": ParameterType.PARAMETER_DOUBLE,
