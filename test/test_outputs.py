@@ -23,8 +23,8 @@ from dosc_ros.commands.outputs import (PROBE_NAME, OutputError, claim_out_dir,
                                        previous_run_files, release_out_dirs,
                                        write_run_outputs)
 from dosc_ros.core.config import example_config_path, load_suite_params
-from dosc_ros.core.recording import (ChunkedRows, finite_json, read_csv,
-                                     write_summary)
+from dosc_ros.core.chunked_rows import ChunkedRows
+from dosc_ros.core.recording import finite_json, read_csv, write_summary
 from dosc_ros.core.simulator import simulate
 from dosc_ros.plotting import RUN_FIGURES
 

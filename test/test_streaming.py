@@ -16,8 +16,9 @@ import pytest
 
 from dosc_ros.commands.outputs import (LOCK_NAME, PROBE_NAME, FolderLock, OutputError,
                                        claim_out_dir, previous_run_files, release_out_dirs)
-from dosc_ros.core.recording import (CHUNK_ROWS, RESIDENT_CHUNKS, BlockTrajectory, ChunkedRows,
-                                     PairwiseSum, error_metrics, trajectory_metrics)
+from dosc_ros.core.chunked_rows import CHUNK_ROWS, RESIDENT_CHUNKS, ChunkedRows
+from dosc_ros.core.error_metrics import PairwiseSum, error_metrics
+from dosc_ros.core.recording import BlockTrajectory, trajectory_metrics
 from dosc_ros.plotting import Envelopes, envelope
 
 from test_outputs import REPO, command, dosc_ros, error_lines

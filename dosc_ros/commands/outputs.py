@@ -341,7 +341,7 @@ def working_set_bytes(width: int, figures: bool = True) -> int:
     """Memory a ``simulate`` or ``run`` of any length holds beside the interpreter: the
     records' chunks in memory (spilled to disk beyond that), the rows kept for the
     figures and matplotlib. It does not grow with the run's duration."""
-    from ..core.recording import CHUNK_ROWS, RESIDENT_CHUNKS
+    from ..core.chunked_rows import CHUNK_ROWS, RESIDENT_CHUNKS
     chunks = 4 * RESIDENT_CHUNKS * CHUNK_ROWS * 8 * width   # up to four tables of that width
     return chunks + ((FIGURE_MEMORY + FIGURE_ROWS * 8 * width) if figures else 0)
 

@@ -1,7 +1,7 @@
 """The recorder: subscribes to the suite's topics and assembles ``trajectory.csv`` rows.
 
 Rows are stored by sample index in chunked records
-(:class:`dosc_ros.core.recording.ChunkedRows`: memory follows the samples
+(:class:`dosc_ros.core.chunked_rows.ChunkedRows`: memory follows the samples
 received, not the run's length; a callback does one row copy), so a late or
 repeated message lands in its own row and nothing is double counted. Row k of the trajectory joins
 ``plant/applied`` k (x_k and the torque u the plant applied over sample k) and
@@ -42,7 +42,8 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Empty, Float64MultiArray, String
 
-from ..core.recording import BlockTrajectory, ChunkedRows
+from ..core.chunked_rows import ChunkedRows
+from ..core.recording import BlockTrajectory
 from ..core.simulator import sample_time
 from .base import MAX_NAMED_PUBLISHERS, count_and_log, name_foreign_publishers
 from .messages import (TOPICS, ForeignMessage, MessageError, applied_fields, from_run,
@@ -86,7 +87,7 @@ class Recorder(Node):
         of subscribing to ``plant/disturbance_truth`` and ``controller/internals``.
     spill : str or Path, optional
         Keep the record's tables on disk in this folder, a few chunks of each in memory
-        (:class:`~dosc_ros.core.recording.ChunkedRows`): the recorder's memory then stays
+        (:class:`~dosc_ros.core.chunked_rows.ChunkedRows`): the recorder's memory then stays
         flat however long the run (``dosc-ros run``).
     external : bool
         An external plant (``plant_interface: joint_state``; needs ``record_dir``): the
