@@ -88,6 +88,14 @@ def test_the_predictor_settings_are_read_from_the_predictor_specs():
     assert (settings.ar_order, settings.b, settings.k) == (3, 2.0, (4.0, 5.0, 6.0))
 
 
+def test_the_predictor_settings_defaults_are_the_specs_defaults():
+    # A default changed in the spec (predictor_params.py) or in the settings' field
+    # (predictor_settings.py) alone would make a controller built from parameters and one
+    # built from PredictorSettings() differ.
+    from_specs = predictor_settings_from_params(validate({**defaults(), "method": "predictor"}))
+    assert from_specs == PredictorSettings()
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize("method", ["paper", "predictor", "pid"])
 def test_a_controller_node_lists_the_common_parameters_and_its_methods(ros_context, method):
