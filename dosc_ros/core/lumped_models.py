@@ -274,6 +274,7 @@ class TrueFModel:
     def __init__(self, true_f, n: int, mask=None, trapezoid: bool = False,
                  integrate=predict_rk4):
         self.true_f = true_f
+        self._model = true_f    # the sample's f (read at each sample: a test may swap it)
         self.n = n
         self.mask = np.tri(n, n + 1, k=1, dtype=bool) if mask is None else mask
         self.theta = np.zeros((n, n + 1))
