@@ -15,7 +15,7 @@ from dosc_ros.core.config import example_config_path, load_suite_params, node_pa
 from dosc_ros.core.methods import METHODS
 from dosc_ros.core.parameters import (SCHEMA, ConfigError, all_specs, defaults, group_of,
                                       node_parameters, parameter_groups, validate)
-from dosc_ros.core.predictor import PredictorSettings, predictor_settings_from_params
+from dosc_ros.core.predictor_settings import PredictorSettings, predictor_settings_from_params
 
 OTHER_METHODS = ("predictor.", "pade.", "pid.")
 
@@ -86,6 +86,14 @@ def test_the_predictor_settings_are_read_from_the_predictor_specs():
                        "predictor.k": [4.0, 5.0, 6.0]})
     settings = predictor_settings_from_params(params)
     assert (settings.ar_order, settings.b, settings.k) == (3, 2.0, (4.0, 5.0, 6.0))
+
+
+def test_the_predictor_settings_defaults_are_the_specs_defaults():
+    # A default changed in the spec (predictor_params.py) or in the settings' field
+    # (predictor_settings.py) alone would make a controller built from parameters and one
+    # built from PredictorSettings() differ.
+    from_specs = predictor_settings_from_params(validate({**defaults(), "method": "predictor"}))
+    assert from_specs == PredictorSettings()
 
 
 @pytest.mark.ros
