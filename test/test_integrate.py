@@ -252,7 +252,7 @@ def _model(x):
 def test_the_predictors_integrators_are_these_steps():
     # predict_rk4 and predict_rosenbrock (core/predictor.py) give these steps' numbers to
     # the last bit: they can call rk_step and rosenbrock_step without changing a prediction.
-    from dosc_ros.core.predictor import predict_rk4, predict_rosenbrock
+    from dosc_ros.core.prediction import predict_rk4, predict_rosenbrock
 
     x0, h, u = [0.3, -0.2, 0.1], 0.002, [1.5, -0.5, 2.0]
     forcing = [[0.01, -0.02, 0.03]] * 3
@@ -268,7 +268,7 @@ def test_the_predictors_integrators_are_these_steps():
 
 
 def test_the_predictors_affine_reference_loop_is_the_termwise_rk4():
-    from dosc_ros.core.predictor import predict_affine_loop
+    from dosc_ros.core.prediction import predict_affine_loop
 
     rng = np.random.default_rng(7)
     a, c = rng.normal(size=(3, 3)), rng.normal(size=3)

@@ -87,12 +87,6 @@ class ControlOutput:
     extras: dict = field(default_factory=dict)
 
 
-def sub_step_count(span: float, max_step: float | None) -> int:
-    """Equal integration steps over ``span > 0``: the fewest with a step ``<= max_step``
-    (1 when ``max_step`` is None); :func:`~.integrate.equal_steps`, by its older name."""
-    return equal_steps(span, max_step)
-
-
 class PaperController:
     """Sampled-data form of the paper's controller for any order ``n >= 2``.
 

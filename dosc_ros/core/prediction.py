@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .controller import sub_step_count
+from .integrate import RK4_TERMWISE, equal_steps, rk_step, rosenbrock_step
 
 def linear_model_matrices(theta: np.ndarray, delta: np.ndarray):
     """``dx/ds = A x + c + b u e_n`` of the strict-feedback chain with the model ``M``.
@@ -47,12 +47,13 @@ def predict_affine_loop(A, c, b: float, x0, h: float, u_steps, forcing_steps=Non
         if forcing_steps is not None:
             g = g + forcing_steps[j]
         g[-1] += b * u
-        k1 = A @ x + g
-        k2 = A @ (x + 0.5 * h * k1) + g
-        k3 = A @ (x + 0.5 * h * k2) + g
-        k4 = A @ (x + h * k3) + g
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = np.array(rk_step(_affine_rates, 0.0, x, h, A, g, tableau=RK4_TERMWISE))
     return x
+
+
+def _affine_rates(t, x, A, g) -> list:
+    """``A x + g`` (``x' = A x + g`` with ``g`` held over the step)."""
+    return (A @ np.asarray(x) + g).tolist()
 
 
 def _rk4_affine_maps(A, h: float, n: int) -> tuple:
@@ -135,9 +136,9 @@ def _predict_affine_fast_forced(A, c, b, x0, h, u_steps, forcing_steps) -> np.nd
 
 
 def _chain_rhs(model, b: float, n: int):
-    """The chain's right-hand side ``rhs(x, u, r)``: ``x_{i+1} + m_i(x) (+ r_i)`` for
+    """The chain's right-hand side ``rhs(t, x, u, r)``: ``x_{i+1} + m_i(x) (+ r_i)`` for
     i < n, ``m_n(x) (+ r_n) + b u`` last (``r``, a forcing per channel, may be None)."""
-    def rhs(state, u, r):
+    def rhs(t, state, u, r):
         m = model(state)
         if r is not None:
             m = [a + c for a, c in zip(m, r)]
@@ -158,19 +159,11 @@ def predict_rk4(model, b: float, x0, h: float, u_steps, forcing_steps=None) -> n
     forcing = [None] if forcing_steps is None else np.asarray(forcing_steps).tolist()
 
     rhs = _chain_rhs(model, b, n)
-    h2, h6 = h / 2.0, h / 6.0
     for j, u in enumerate(u_steps):
         r = forcing[j] if forcing_steps is not None else None
-        k1 = rhs(x, u, r)
-        k2 = rhs([a + h2 * d for a, d in zip(x, k1)], u, r)
-        k3 = rhs([a + h2 * d for a, d in zip(x, k2)], u, r)
-        k4 = rhs([a + h * d for a, d in zip(x, k3)], u, r)
-        x = [a + h6 * (p + 2.0 * (q + r) + s) for a, p, q, r, s in zip(x, k1, k2, k3, k4)]
+        x = rk_step(rhs, 0.0, x, h, u, r)
     return np.array(x)
 
-
-#: ROS2's gamma (Verwer, Spee, Blom and Hundsdorfer 1999): L-stable, order 2.
-ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 #: :func:`predict_rosenbrock`'s tolerance on its local error estimate (absolute and relative
 #: to the state), and the most halvings of one prediction step.
@@ -204,32 +197,9 @@ def predict_rosenbrock(model, b: float, x0, h: float, u_steps, forcing_steps=Non
     x = [float(v) for v in x0]
     n = len(x)
     forcing = None if forcing_steps is None else np.asarray(forcing_steps, dtype=float).tolist()
-    sqrt_eps = math.sqrt(np.finfo(float).eps)
     smallest = h / 2 ** ROS2_MAX_HALVINGS
     isfinite = math.isfinite
-
     rhs = _chain_rhs(model, b, n)
-
-    def sub_step(state, u, r, g):
-        f0 = rhs(state, u, r)
-        # W = I - gamma g J, J by forward differences, column by column.
-        scale = -ROS2_GAMMA * g
-        w = [[0.0] * n for _ in range(n)]
-        for col in range(n):
-            delta = sqrt_eps * max(1.0, abs(state[col]))
-            shifted = list(state)
-            shifted[col] += delta
-            f1 = rhs(shifted, u, r)
-            for row in range(n):
-                w[row][col] = scale * (f1[row] - f0[row]) / delta
-            w[col][col] += 1.0
-        lu = _lu_factor(w)
-        k1 = _lu_solve(lu, f0)
-        f2 = rhs([a + g * c for a, c in zip(state, k1)], u, r)
-        k2 = _lu_solve(lu, [a - 2.0 * c for a, c in zip(f2, k1)])
-        half = 0.5 * g
-        new = [a + half * (3.0 * p + q) for a, p, q in zip(state, k1, k2)]
-        return new, [half * abs(p + q) for p, q in zip(k1, k2)]
 
     g = h
     for j, u in enumerate(u_steps):
@@ -238,7 +208,7 @@ def predict_rosenbrock(model, b: float, x0, h: float, u_steps, forcing_steps=Non
         while left > 0:
             g = min(g, left)
             try:
-                new, error = sub_step(x, u, r, g)
+                new, error = rosenbrock_step(rhs, 0.0, x, g, u, r)
                 ok = all(isfinite(v) for v in new) and all(
                     e <= ROS2_TOLERANCE * (1.0 + abs(v)) for e, v in zip(error, new))
             except (ArithmeticError, ValueError):
@@ -255,46 +225,7 @@ def predict_rosenbrock(model, b: float, x0, h: float, u_steps, forcing_steps=Non
     return np.array(x)
 
 
-def _lu_factor(w):
-    """LU factors of the small square matrix ``w`` (lists), partial pivoting, in place.
-
-    Returns ``(w, pivots)``; raises ArithmeticError on a zero pivot.
-    """
-    n = len(w)
-    pivots = list(range(n))
-    for c in range(n):
-        p = max(range(c, n), key=lambda i: abs(w[i][c]))
-        if not abs(w[p][c]) > 0.0:
-            raise ArithmeticError("singular matrix in the Rosenbrock step")
-        if p != c:
-            w[c], w[p] = w[p], w[c]
-            pivots[c], pivots[p] = pivots[p], pivots[c]
-        inv = 1.0 / w[c][c]
-        for i in range(c + 1, n):
-            factor = w[i][c] * inv
-            if factor:
-                w[i][c] = factor
-                row, top = w[i], w[c]
-                for k in range(c + 1, n):
-                    row[k] -= factor * top[k]
-            else:
-                w[i][c] = 0.0
-    return w, pivots
-
-
-def _lu_solve(lu, rhs):
-    """Solve ``w y = rhs`` with :func:`_lu_factor`'s factors."""
-    w, pivots = lu
-    n = len(w)
-    y = [rhs[p] for p in pivots]
-    for i in range(n):
-        y[i] -= sum(w[i][k] * y[k] for k in range(i))
-    for i in range(n - 1, -1, -1):
-        y[i] = (y[i] - sum(w[i][k] * y[k] for k in range(i + 1, n))) / w[i][i]
-    return y
-
-
 def prediction_steps(horizon: float, max_step: float) -> int:
     """Equal RK4 steps over ``horizon``: the fewest with a step ``<= max_step``."""
-    return 0 if horizon <= 0 else sub_step_count(horizon, max_step)
+    return 0 if horizon <= 0 else equal_steps(horizon, max_step)
 
