@@ -19,11 +19,24 @@ one is for the current sample. After the command of sample N - 1 (``N = round(du
 dt)``) it steps to state N, which it keeps (a state with k >= N is not the run's), and is
 finished.
 
-Real time (``mode: realtime``): it publishes state 0, then, once a reader of
-``joint_states`` and a writer of the commands are matched, a wall-clock timer at ``dt`` steps
-the model with the newest command (zero-order hold; 0 before the first) and publishes a
-JointState per step (stamp: the node's clock, ``/clock`` with ``use_sim_time``); it is
-finished after N steps.
+Real time (``mode: realtime``): the plant owns time too, ``t_k = k dt`` with k the steps it
+has taken: each state is stamped ``k dt`` (and ``/clock`` says the same), so the
+controller numbers the states by the plant's own steps, never by the wall clock. It
+publishes state 0 (again every ``retry_period`` s, and at once when a new reader matches)
+until a command comes while its readers are there (the suite answered state 0: the loop is
+closed; the readers: the controller's and the actuator's in a ``dosc-ros run``, whose
+``run_id`` it has, else one). Then a wall-clock timer at ``dt`` steps the model once per
+tick with the newest command (zero-order hold) and publishes each state. A loaded machine
+wakes the timer late: the plant then falls behind the wall clock instead of jumping
+ahead, and counts it: ``missed`` (timer periods that passed without a step), ``lag_s``
+(how far its time is behind the wall clock), ``realtime_factor`` (its time over the wall
+time since the first step) and the age of the command it held (samples since the state a
+labelled command answers: the loop's latency in the plant's time), on ``/diagnostics``
+every second (WARN once a period was missed) and in its finish line. It is finished after
+N steps.
+
+Its process takes the scheduling ``dosc-ros run`` asks its nodes for
+(``DOSC_ROS_SCHEDULING``, :mod:`dosc_ros.ros.scheduling`), as the suite's plant node.
 
 A command that is not one finite number is refused, counted and logged (one line naming the
 topic). A model it cannot serve is refused at start with one line naming the parameter.
@@ -36,6 +49,7 @@ import signal
 import sys
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -46,7 +60,12 @@ from std_msgs.msg import Float64MultiArray
 from ..core.parameters import ConfigError
 from ..core.simulator import divergence_check, sample_count, sample_time
 from ..mujoco_plant.adapter import from_params
+from ..ros.diagnostics import PERIOD as DIAGNOSTICS_PERIOD
+from ..ros.diagnostics import TOPIC as DIAGNOSTICS_TOPIC
+from ..ros.diagnostics import diagnostic_array
 from ..ros.parameters import declare_node_parameters
+from ..ros.qos import default_qos
+from ..ros.scheduling import tune_process
 
 try:
     from rosgraph_msgs.msg import Clock as ClockMsg
@@ -97,40 +116,54 @@ class MujocoPlantNode(Node):
         self.diverged = None
         self.refused = {"length": 0, "not_finite": 0, "other_sample": 0}
         self.commands = 0
-        self.stepping = False   # real time: set once its peers are matched (on_tick)
+        self.stepping = False   # real time: set by the first command (the loop is closed)
         self.repeats = 0
+        # Real time: lateness against the wall clock (see the module docstring).
+        self.missed = 0
+        self.lag_s = 0.0
+        self.realtime_factor = None
+        self._dt_ns = self.dt * 1e9
+        self._started_ns = None    # steady time of the first command
+        self._stepped_ns = None    # steady time of the newest step
+        self._readers = 0          # matched readers of joint_states when state 0 last went out
+        self._held_label = None    # the sample the held command is labelled for (k=<j>)
+        self.command_ages = []     # per step: k - that label (the loop's latency, samples)
+        # Readers a real-time run waits for: in a dosc-ros run (its run id) the controller and
+        # the actuator both read joint_states; a controller that joined late would number the
+        # states from the first it saw, not from state 0.
+        self.readers_needed = 2 if p["run_id"] else 1
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
         self.clock_pub = None
-        if self.mode == "lockstep" and p["publish_clock"] and ClockMsg is not None:
+        if p["publish_clock"] and ClockMsg is not None:
             self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self.command_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC,
                                                     self.on_command, qos)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                     default_qos())
+        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD,
+                                                   self.publish_diagnostics, clock=self._steady)
+        self.retry_period = p["retry_period"]
         if self.mode == "lockstep":
-            self.retry_period = p["retry_period"]
             self.retry_timer = self.create_timer(self.retry_period / 4, self.on_retry,
                                                  clock=self._steady)
-            self.publish_state()
         else:
             self.step_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
-            self.publish_state()
+        self.publish_state()
         self.get_logger().info(f"MuJoCo model {self.plant.model_path}: joint "
                                f"{self.joint!r}, n = {self.plant.n}, {self.mode}, "
                                f"{self.steps} samples of {self.dt:g} s")
 
     # -- publishing -----------------------------------------------------------
     def publish_state(self) -> None:
-        """JointState of the current sample (lock-step stamp ``k dt``; real time the clock)."""
+        """JointState of the current sample, stamped with the plant's time ``k dt``."""
         position, velocity, effort = self.sim.joint_state()
         msg = JointState()
         msg.name = [self.joint]
         msg.position, msg.velocity, msg.effort = [position], [velocity], [effort]
-        if self.mode == "lockstep":
-            stamp = _time_msg(sample_time(self.k, self.dt))
-        else:
-            stamp = self.get_clock().now().to_msg()
+        stamp = _time_msg(sample_time(self.k, self.dt))
         msg.header.stamp = stamp
         self.state_pub.publish(msg)
         if self.clock_pub is not None:
@@ -138,6 +171,34 @@ class MujocoPlantNode(Node):
             clock.clock = stamp
             self.clock_pub.publish(clock)
         self._published_at = self._steady.now().nanoseconds
+
+    def status(self) -> dict:
+        """What ``/diagnostics`` says of the node: its state, sample, refusals and, in real
+        time, its lateness against the wall clock."""
+        if self.diverged is not None:
+            state = "diverged"
+        elif self.finished:
+            state = "finished"
+        else:
+            state = "running" if self.mode == "lockstep" or self.stepping else "waiting"
+        body = {"node": "plant", "state": state, "mode": self.mode, "k": self.k,
+                "steps": self.steps, "commands": self.commands, "counters": dict(self.refused)}
+        if self.mode == "realtime":
+            body.update(missed=self.missed, lag_s=round(self.lag_s, 6),
+                        realtime_factor=self.realtime_factor, **self.age_figures())
+        return body
+
+    def age_figures(self) -> dict:
+        """Median, 99th percentile and maximum of the held command's age (samples)."""
+        if not self.command_ages:
+            return {}
+        ages = sorted(self.command_ages)
+        return {"command_age_median": ages[len(ages) // 2],
+                "command_age_p99": ages[min(len(ages) - 1, int(0.99 * len(ages)))],
+                "command_age_max": ages[-1]}
+
+    def publish_diagnostics(self) -> None:
+        self.diagnostics_pub.publish(diagnostic_array(self, self.status()))
 
     # -- commands -------------------------------------------------------------
     def refuse(self, reason: str, detail: str) -> None:
@@ -158,6 +219,14 @@ class MujocoPlantNode(Node):
         self.commands += 1
         if self.mode == "realtime":
             self.u_held = u
+            self._held_label = command_sample(msg)
+            if not self.stepping and not self.finished and \
+                    self.state_pub.get_subscription_count() >= self.readers_needed:
+                # The suite answered a state: the loop is closed, the plant's time starts.
+                # (Before its readers are all there the command may be the actuator's
+                # watchdog answering state 0 with zero torque while no controller runs.)
+                self.stepping = True
+                self._started_ns = self._stepped_ns = self._steady.now().nanoseconds
             return
         if self.finished:
             return
@@ -186,7 +255,22 @@ class MujocoPlantNode(Node):
             self.finished = True
         elif self.k >= self.steps:
             self.finished = True
-            self.get_logger().info(f"finished: {self.k} samples")
+            self.get_logger().info(f"finished: {self.k} samples{self.lateness()}")
+        if self.finished:
+            self.publish_diagnostics()
+
+    def lateness(self) -> str:
+        """Real time: how the plant kept the wall clock, in words (empty in lock-step)."""
+        if self.mode != "realtime" or self.realtime_factor is None:
+            return ""
+        wall = (self._stepped_ns - self._started_ns) * 1e-9
+        ages = self.age_figures()
+        age = (f"; held command's age median {ages['command_age_median']}, p99 "
+               f"{ages['command_age_p99']}, max {ages['command_age_max']} samples"
+               if ages else "")
+        return (f" in {wall:.3f} s of wall time (real-time factor {self.realtime_factor:.3f}; "
+                f"{self.missed} timer periods missed, its time {self.lag_s:.3f} s behind the "
+                f"wall clock{age})")
 
     def on_retry(self) -> None:
         if self.finished:
@@ -197,18 +281,34 @@ class MujocoPlantNode(Node):
             self.publish_state()
 
     def on_tick(self) -> None:
+        """Real time: one step per tick (a late tick is counted, never made up by a jump)."""
         if self.finished:
             return
+        now = self._steady.now().nanoseconds
         if not self.stepping:
-            # Its clock starts once a reader of its state and a writer of its commands are
-            # matched: steps taken before the suite is there would be a run nobody drives.
-            if self.state_pub.get_subscription_count() < 1 or \
-                    self.command_sub.get_publisher_count() < 1:
-                return
-            self.stepping = True
+            self.offer_first_state(now)
+            return
+        periods = round((now - self._stepped_ns) / self._dt_ns)
+        self.missed += max(0, periods - 1)
+        self._stepped_ns = now
+        elapsed = (now - self._started_ns) * 1e-9
+        if self._held_label is not None:
+            self.command_ages.append(self.k - self._held_label)
         self.advance(self.u_held)
+        self.lag_s = max(0.0, elapsed - self.k * self.dt)
+        self.realtime_factor = self.k * self.dt / elapsed if elapsed > 0 else None
         if not self.finished:
             self.publish_state()
+
+    def offer_first_state(self, now: int) -> None:
+        """Real time, before the first command: state 0 again when a new reader matches and
+        every ``retry_period`` s (steps taken before the suite answers would be a run nobody
+        drives, and a reader must see state 0 to number the states from it)."""
+        readers = self.state_pub.get_subscription_count()
+        if readers > self._readers or (now - self._published_at) * 1e-9 >= self.retry_period:
+            self.repeats += 1
+            self.publish_state()
+        self._readers = readers
 
 
 def _time_msg(t: float):
@@ -232,6 +332,8 @@ def main(argv=None) -> int:
         except ConfigError as exc:
             print(f"mujoco_plant_node: configuration error: {exc}", file=sys.stderr)
             return 2
+        for line in tune_process("plant"):   # what dosc-ros run asks of its nodes
+            node.get_logger().info(line)
         while rclpy.ok() and not stop and not node.finished:
             rclpy.spin_once(node, timeout_sec=0.1)
         return 3 if node.diverged is not None else 0   # 3: dosc-ros's exit for a divergence
