@@ -260,7 +260,7 @@ class Supervisor:
             if self.alive() is not None:
                 return False
             if self.external:
-                return not self.missing_links()
+                return not self.missing_links() or self._external_run_over()
             if not self.plant_here:
                 return self.plant_state() in STARTED_STATES
             return not self.missing_links()
@@ -279,7 +279,7 @@ class Supervisor:
                     f"{timeout:g} s (its status: {self.joined_at or 'none received'}); "
                     "still missing here: " + ("; ".join(self.missing_links()) or "nothing"))
             return
-        missing = self.missing_links()
+        missing = [] if self.external and self._external_run_over() else self.missing_links()
         if missing:
             starting = self.still_starting()
             if starting:
@@ -289,6 +289,12 @@ class Supervisor:
                     "configuration, such as many rbf.centres, takes long to read and build); "
                     "raise --discovery-timeout")
             raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
+
+    def _external_run_over(self) -> bool:
+        """An external plant: the controller answered the last sample already. A short run
+        can be over before a loaded host looks at the graph; its rows are in the record
+        files, and a plant node of ours has exited after it (its links with it)."""
+        return (self.recorder.status["controller"] or {}).get("state") == "finished"
 
     def still_starting(self) -> list[str]:
         """The nodes of this host (:attr:`local_roles`) whose process runs but which are not
