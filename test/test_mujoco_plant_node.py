@@ -122,7 +122,9 @@ def test_realtime_node_steps_on_its_timer_and_holds_the_newest_command(ros_conte
                            context=ros_context)
     ros_executor.add_node(node)
     probe = Answerer(ros_context, ros_executor, answer=False)
-    assert spin_until(ros_executor, lambda: node.command_sub.get_publisher_count() >= 1, 10)
+    # It steps once a command answers state 0 (the loop is closed).
+    assert spin_until(ros_executor, lambda: probe.states and
+                      node.command_sub.get_publisher_count() >= 1, 10)
     probe.pub.publish(_command(2.0))
     assert spin_until(ros_executor, lambda: node.finished, 20)
     assert node.k == 200 and node.commands == 1 and node.u_held == 2.0

@@ -132,14 +132,24 @@ class MujocoPlantNode(Node):
         # the actuator both read joint_states; a controller that joined late would number the
         # states from the first it saw, not from state 0.
         self.readers_needed = 2 if p["run_id"] else 1
+        self._offered_all = False  # state 0 went out with readers_needed readers matched
+        self._last_state = None    # the newest JointState published
+        self._finished_ns = None   # real time: steady time of the last step
+        self.silence_timeout = p["silence_timeout"]
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
+        # Real time it holds the newest command: a best-effort reader, so that a reliable
+        # writer never waits for its acknowledgements (a loaded machine made the actuator's
+        # publish fail: "cannot publish data").
+        command_qos = qos if self.mode == "lockstep" else QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
+            history=HistoryPolicy.KEEP_LAST)
         self.clock_pub = None
         if p["publish_clock"] and ClockMsg is not None:
             self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self.command_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC,
-                                                    self.on_command, qos)
+                                                    self.on_command, command_qos)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      default_qos())
@@ -166,6 +176,7 @@ class MujocoPlantNode(Node):
         stamp = _time_msg(sample_time(self.k, self.dt))
         msg.header.stamp = stamp
         self.state_pub.publish(msg)
+        self._last_state = msg
         if self.clock_pub is not None:
             clock = ClockMsg()
             clock.clock = stamp
@@ -220,10 +231,9 @@ class MujocoPlantNode(Node):
         if self.mode == "realtime":
             self.u_held = u
             self._held_label = command_sample(msg)
-            if not self.stepping and not self.finished and \
-                    self.state_pub.get_subscription_count() >= self.readers_needed:
+            if not self.stepping and not self.finished and self._offered_all:
                 # The suite answered a state: the loop is closed, the plant's time starts.
-                # (Before its readers are all there the command may be the actuator's
+                # (Before state 0 went to all its readers the command may be the actuator's
                 # watchdog answering state 0 with zero torque while no controller runs.)
                 self.stepping = True
                 self._started_ns = self._stepped_ns = self._steady.now().nanoseconds
@@ -248,6 +258,8 @@ class MujocoPlantNode(Node):
         except ArithmeticError as exc:
             reason = str(exc)
         self.k += 1
+        if self.mode == "realtime":
+            self._finished_ns = self._steady.now().nanoseconds
         if reason is not None:
             self.diverged = sample_time(self.k, self.dt)
             self.get_logger().error(f"the MuJoCo model diverged by t = {self.diverged:g} s "
@@ -280,9 +292,31 @@ class MujocoPlantNode(Node):
             self.repeats += 1
             self.publish_state()
 
+    @property
+    def done(self) -> bool:
+        """Whether the node may exit: lock-step or a divergence once finished; real time once
+        its last state (N - 1) was answered (a command labelled ``k=N-1``; unlabelled
+        commands cannot say so), or ``silence_timeout`` s after its last step."""
+        if not self.finished:
+            return False
+        if self.mode == "lockstep" or self.diverged is not None or self._held_label is None:
+            return True
+        if self._held_label >= self.steps - 1:
+            return True
+        return (self._steady.now().nanoseconds - self._finished_ns) * 1e-9 \
+            >= self.silence_timeout
+
     def on_tick(self) -> None:
         """Real time: one step per tick (a late tick is counted, never made up by a jump)."""
         if self.finished:
+            # Until its last state is answered: it again every retry_period (a loaded reader
+            # may have lost it, and the process must not exit with it undelivered).
+            now = self._steady.now().nanoseconds
+            if not self.done and self._last_state is not None \
+                    and (now - self._published_at) * 1e-9 >= self.retry_period:
+                self.repeats += 1
+                self.state_pub.publish(self._last_state)
+                self._published_at = now
             return
         now = self._steady.now().nanoseconds
         if not self.stepping:
@@ -308,6 +342,7 @@ class MujocoPlantNode(Node):
         if readers > self._readers or (now - self._published_at) * 1e-9 >= self.retry_period:
             self.repeats += 1
             self.publish_state()
+            self._offered_all = self._offered_all or readers >= self.readers_needed
         self._readers = readers
 
 
@@ -334,7 +369,7 @@ def main(argv=None) -> int:
             return 2
         for line in tune_process("plant"):   # what dosc-ros run asks of its nodes
             node.get_logger().info(line)
-        while rclpy.ok() and not stop and not node.finished:
+        while rclpy.ok() and not stop and not node.done:
             rclpy.spin_once(node, timeout_sec=0.1)
         return 3 if node.diverged is not None else 0   # 3: dosc-ros's exit for a divergence
     finally:
