@@ -6,6 +6,7 @@ Each node runs in-process on a private context and executor; every wait is bound
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 
@@ -117,25 +118,70 @@ def test_lockstep_node_refuses_bad_and_foreign_commands(ros_context, ros_executo
 
 def test_realtime_node_steps_on_its_timer_and_holds_the_newest_command(ros_context,
                                                                        ros_executor):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
     from dosc_ros.nodes.mujoco_plant_node import MujocoPlantNode
     node = MujocoPlantNode(_params(mode="realtime", dt=0.01, duration=2.0),
                            context=ros_context)
     ros_executor.add_node(node)
     probe = Answerer(ros_context, ros_executor, answer=False)
+    diagnostics = []
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
     # It steps once a command answers state 0 (the loop is closed).
     assert spin_until(ros_executor, lambda: probe.states and
                       node.command_sub.get_publisher_count() >= 1, 10)
+    assert node.k == 0 and not node.stepping
     probe.pub.publish(_command(2.0))
+    assert spin_until(ros_executor, lambda: node.k >= 50, 20)
+    # The machine stalls the node's process for 0.3 s (30 periods): the plant's time
+    # falls behind the wall clock and it says so; it does not jump ahead.
+    time.sleep(0.3)
     assert spin_until(ros_executor, lambda: node.finished, 20)
     assert node.k == 200 and node.commands == 1 and node.u_held == 2.0
+    assert node.done      # unlabelled commands: it cannot wait for an answer to its last state
     assert probe.states[-1].effort[0] > 0.0          # the held command drove the motor
-    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in probe.states]
-    assert len(stamps) >= 10
-    gaps = sorted(b - a for a, b in zip(stamps, stamps[1:]))
-    # About dt between states: never faster than its timer; slower only by the machine's
-    # scheduling (a loaded machine wakes a timer late).
-    assert 0.005 < gaps[len(gaps) // 2] < 0.03
-    assert stamps[-1] - stamps[0] >= 0.9 * (len(stamps) - 1) * 0.01
+    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in probe.states]
+    # Each state is stamped with the plant's own time k dt, k = 0..N-1, one per step.
+    assert sorted(set(stamps)) == [k * 10 ** 7 for k in range(200)]
+    assert stamps == sorted(stamps)
+    assert node.missed >= 25 and node.lag_s >= 0.25
+    assert node.realtime_factor < 0.95
+    assert spin_until(ros_executor, lambda: any(
+        a.status[0].values and dict((v.key, v.value) for v in a.status[0].values).get(
+            "state") == "finished" for a in diagnostics), 5)
+    final = [a.status[0] for a in diagnostics][-1]
+    values = {v.key: v.value for v in final.values}
+    assert final.level == DiagnosticStatus.WARN and "missed" in final.message
+    assert int(values["missed"]) == node.missed and values["k"] == "200"
+
+
+def test_realtime_node_waits_for_the_answer_to_its_last_state(ros_context, ros_executor):
+    """Labelled commands: it may exit once the command for sample N - 1 came; without it,
+    it re-sends its last state every retry_period for silence_timeout s."""
+    from dosc_ros.nodes.mujoco_plant_node import MujocoPlantNode
+    params = _params(mode="realtime", duration=0.02, retry_period=0.05, silence_timeout=0.5)
+    for answered, done_by_answer in ((range(20), True), (range(15), False)):
+        node = MujocoPlantNode(params, context=ros_context, node_name=f"plant{len(answered)}")
+        ros_executor.add_node(node)
+        probe = Answerer(ros_context, ros_executor)
+        probe.effort = lambda k, answered=answered: 1.0 if k in answered else math.nan
+        try:
+            assert spin_until(ros_executor, lambda: node.finished, 20)
+            assert node.k == 20 and node.diverged is None
+            if done_by_answer:
+                assert spin_until(ros_executor, lambda: node.done, 0.4)   # < silence_timeout
+                assert node._held_label == 19 and min(node.command_ages) >= 0
+            else:
+                repeats = node.repeats
+                assert not node.done
+                assert spin_until(ros_executor, lambda: node.done, 5)
+                assert node.repeats > repeats     # its last state again, while it waited
+                assert node.refused["not_finite"] >= 1
+        finally:
+            ros_executor.remove_node(probe.node)
+            ros_executor.remove_node(node)
+            probe.node.destroy_node()
+            node.destroy_node()
 
 
 def test_a_model_it_cannot_serve_is_refused_at_start(ros_context, tmp_path):

@@ -83,6 +83,12 @@ def test_realtime_run_finishes(tmp_path, ros_domain):
     summary = json.loads((tmp_path / "rt" / "summary.json").read_text())
     assert summary["outcome"] == "finished" and summary["mode"] == "realtime"
     assert summary["steps"] == 2000 and summary["truth"]["available"] is False
+    # The node stepped all N samples in its own time (stamps k dt) and ended by itself once
+    # its last state was answered; how it kept the wall clock is in its finish line.
+    assert summary["node_exit_codes"]["plant"] == 0
+    log = (tmp_path / "rt" / "logs" / "plant.log").read_text(errors="replace")
+    assert re.search(r"finished: 2000 samples in [0-9.]+ s of wall time \(real-time factor "
+                     r"[0-9.]+; \d+ timer periods missed", log), log[-2000:]
 
 
 def test_other_nodes_choices_and_a_plant_without_a_node_are_refused(tmp_path, ros_domain):
