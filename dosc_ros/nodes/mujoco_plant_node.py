@@ -159,9 +159,10 @@ class MujocoPlantNode(Node):
         if self.mode == "lockstep":
             self.retry_timer = self.create_timer(self.retry_period / 4, self.on_retry,
                                                  clock=self._steady)
-        else:
+            self.publish_state()
+        else:   # state 0 goes out once its readers are there (offer_first_state)
+            self._published_at = 0
             self.step_timer = self.create_timer(self.dt, self.on_tick, clock=self._steady)
-        self.publish_state()
         self.get_logger().info(f"MuJoCo model {self.plant.model_path}: joint "
                                f"{self.joint!r}, n = {self.plant.n}, {self.mode}, "
                                f"{self.steps} samples of {self.dt:g} s")
@@ -335,14 +336,19 @@ class MujocoPlantNode(Node):
             self.publish_state()
 
     def offer_first_state(self, now: int) -> None:
-        """Real time, before the first command: state 0 again when a new reader matches and
-        every ``retry_period`` s (steps taken before the suite answers would be a run nobody
-        drives, and a reader must see state 0 to number the states from it)."""
+        """Real time, before the first command: state 0 again, once its readers are all
+        there, when a new reader matches and every ``retry_period`` s (steps taken before
+        the suite answers would be a run nobody drives, and a reader must see state 0 to
+        number the states from it)."""
         readers = self.state_pub.get_subscription_count()
-        if readers > self._readers or (now - self._published_at) * 1e-9 >= self.retry_period:
+        # Not before all its readers are there: the actuator's watchdog counts from the first
+        # state it sees, and would stop the run safe while no controller can answer yet.
+        if readers >= self.readers_needed and (
+                readers > self._readers or
+                (now - self._published_at) * 1e-9 >= self.retry_period):
             self.repeats += 1
             self.publish_state()
-            self._offered_all = self._offered_all or readers >= self.readers_needed
+            self._offered_all = True
         self._readers = readers
 
 
