@@ -122,3 +122,43 @@ def test_a_divergence_stops_both_at_the_same_sample(tmp_path, ros_domain):
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     want = json.loads((tmp_path / "sim" / "summary.json").read_text())
     assert summary["outcome"] == "diverged" and summary["diverged_at"] == want["diverged_at"]
+
+
+class _GraphAfterTheRun:
+    """What a loaded host's recorder sees once a short external run is over: the plant node
+    of ours exited, so the controller and the actuator report its links unmatched."""
+
+    foreign_runs = set()
+
+    def __init__(self, controller_state: str):
+        gone = ["/dosc/joint_states matched to 0 of 1 publishers"]
+        self.status = {"plant": None, "actuator": {"state": controller_state, "unmatched": gone},
+                       "controller": {"state": controller_state, "unmatched": gone}}
+
+    def get_namespace(self):
+        return "/dosc"
+
+    def get_node_names_and_namespaces(self):
+        return [("actuator", "/dosc"), ("controller", "/dosc")]
+
+    def count_subscribers(self, _name):
+        return 1
+
+    count_publishers = count_subscribers
+
+
+@pytest.mark.parametrize("controller_state", ["finished", "running"])
+def test_a_run_over_before_discovery_ended_is_over_not_a_start_up_failure(ros_executor,
+                                                                         controller_state):
+    """A short real-time run can end (and mujoco_plant_node exit) before a loaded host's
+    discovery looked: with the controller finished it is over; while the controller still
+    runs, links without their plant remain a discovery failure naming them."""
+    from dosc_ros.core.config import load_suite_params
+    from dosc_ros.ros.supervisor import SuiteError, Supervisor
+    params = load_suite_params(REPO / "config" / "mujoco_arm.yaml", {"mode": "realtime"})
+    supervisor = Supervisor(_GraphAfterTheRun(controller_state), ros_executor, params)
+    if controller_state == "finished":
+        supervisor.wait_for_discovery(0.3)
+    else:
+        with pytest.raises(SuiteError, match="discovery incomplete.*joint_states matched to 0"):
+            supervisor.wait_for_discovery(0.3)
