@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from dosc_ros.commands.run import missed_quality
+from dosc_ros.commands.run_summary import missed_quality
 from dosc_ros.ros import processes
 
 pytestmark = pytest.mark.ros

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from dosc_ros.commands import run
+from dosc_ros.commands import preflight
 from dosc_ros.ros.shared_memory import (
     SHM_DIR, StaleFiles, file_key, files_in_use, remove, stale_files)
 
@@ -119,10 +119,10 @@ def test_the_command_lists_then_removes(tmp_path):
 
 def test_a_run_whose_discovery_fails_points_at_stale_files(monkeypatch, tmp_path):
     found = StaleFiles((tmp_path / "fastdds_a", tmp_path / "fastdds_b"), 3 * 2**20)
-    monkeypatch.setattr(run, "stale_files", lambda: found)
-    hint = run.stale_shared_memory_hint("discovery incomplete after 30 s: plant/state")
+    monkeypatch.setattr(preflight, "stale_files", lambda: found)
+    hint = preflight.stale_shared_memory_hint("discovery incomplete after 30 s: plant/state")
     assert "2 stale Fast DDS shared-memory files in /dev/shm, 3 MiB" in hint
     assert "`dosc-ros clean-shm`" in hint
-    assert run.stale_shared_memory_hint("controller node exited during start-up: 1") == ""
-    monkeypatch.setattr(run, "stale_files", lambda: StaleFiles((), 0))
-    assert run.stale_shared_memory_hint("discovery incomplete after 30 s: x") == ""
+    assert preflight.stale_shared_memory_hint("controller node exited during start-up: 1") == ""
+    monkeypatch.setattr(preflight, "stale_files", lambda: StaleFiles((), 0))
+    assert preflight.stale_shared_memory_hint("discovery incomplete after 30 s: x") == ""

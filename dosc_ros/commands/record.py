@@ -16,16 +16,17 @@ stopped or no suite found, 2 bad input or output folder, 130 interrupted.
 
 from __future__ import annotations
 
-import signal
+import contextlib
 import sys
 import tempfile
 import time
 
 from ..errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from .node_parameters import suite_parameters
 from .outputs import (WORK_PREFIX, check_disk, check_memory, claim_out_dir,
                       csv_size_estimate, disk_needs, working_set_bytes)
-
-ROLES = ("plant", "actuator", "controller")
+from .run_summary import missed_quality
+from .session import executor_of, node_on, ros_context, signals_noted
 
 
 def add_arguments(parser) -> None:
@@ -75,78 +76,29 @@ class SuiteWatch:
         return "plant", "it left the ROS graph"
 
 
-def node_parameter_values(node, executor, target: str, timeout: float) -> dict:
-    """Every parameter of the node ``target`` through its services (``ros2 param dump``)."""
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from ..errors import CommandLineError
-    from ..ros.executors import spin_until
-
-    client = AsyncParameterClient(node, target)
-    if not spin_until(executor, client.services_are_ready, timeout):
-        raise CommandLineError(f"no parameter services of {target} within {timeout:g} s "
-                               "(is the suite running, with this ROS_DOMAIN_ID?)")
-
-    def wait(future):
-        if not spin_until(executor, future.done, timeout):
-            raise CommandLineError(f"{target} did not answer within {timeout:g} s")
-        return future.result()
-
-    names = list(wait(client.list_parameters([], 0)).result.names)
-    if not names:
-        raise CommandLineError(f"{target} lists no parameters")
-    values = wait(client.get_parameters(names)).values
-    if len(values) != len(names):
-        # One unreadable parameter (an empty array, as plant_coefficients: [] was) empties
-        # the whole answer: ask for each alone and leave out the ones that cannot be read.
-        single = {name: wait(client.get_parameters([name])).values for name in names}
-        return {name: parameter_value_to_python(got[0]) for name, got in single.items()
-                if len(got) == 1}
-    return {name: parameter_value_to_python(value) for name, value in zip(names, values)}
-
-
-def suite_parameters(node, executor, namespace: str, timeout: float) -> dict:
-    """The validated suite parameters the running nodes hold."""
-    from ..core.parameters import SPEC_BY_NAME, validate
-    from ..ros.parameters import to_python
-
-    params = {name: spec.default for name, spec in SPEC_BY_NAME.items()}   # then the nodes'
-    for role in ROLES:
-        values = node_parameter_values(node, executor, f"{namespace}/{role}", timeout)
-        params.update({name: to_python(value) for name, value in values.items()
-                       if name in SPEC_BY_NAME})
-    return validate(params)
-
-
 def main(args) -> int:
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
 
-    from ..core.simulator import sample_count, summarise
+    from ..core.simulator import sample_count
     from ..ros.bag import write_run_bag
-    from ..ros.executors import make_executor
     from ..ros.recorder import Recorder, plant_truth
     from ..ros.supervisor import Supervisor
-    from .run import missed_quality
-    from .simulate import report_line, write_outputs
+    from .simulate import write_outputs
 
     namespace = "/" + args.namespace.strip("/")
     # Locked, another run's files refused (or removed with --overwrite), probed; the disk
     # is checked once the nodes said how long the run is.
     out_dir = claim_out_dir(args.out, args.overwrite,
                             say=lambda line: print(line, file=sys.stderr))
-    # The recorder's tables go to disk here (a few chunks in memory), as in `run`.
-    work = tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir)
-    context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    executor = make_executor(context)
-    helper = rclpy.create_node("record_params", context=context)
-    executor.add_node(helper)
-    recorder = None
-    watch = SuiteWatch(helper, namespace)
-    previous = {}
-    try:
+    # Each resource entered once on one stack, closed in the reverse order however the
+    # command ends (session.py).
+    with contextlib.ExitStack() as stack:
+        # The recorder's tables go to disk here (a few chunks in memory), as in `run`.
+        work = stack.enter_context(tempfile.TemporaryDirectory(prefix=WORK_PREFIX, dir=out_dir))
+        context = stack.enter_context(ros_context())
+        executor = stack.enter_context(executor_of(context))
+        helper = stack.enter_context(node_on(executor, rclpy.create_node("record_params",
+                                                                        context=context)))
         params = suite_parameters(helper, executor, namespace, args.timeout)
         steps = sample_count(params["duration"], params["dt"])
         n, figures = params["n"], not args.no_figures
@@ -156,65 +108,66 @@ def main(args) -> int:
                    args.out)
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"],
                             run_id=params.get("run_id", ""), context=context,
-                            namespace=namespace, node_name="dosc_record", spill=work.name,
+                            namespace=namespace, node_name="dosc_record", spill=work,
                             truth_of=known_truth(params, plant_truth))
-        executor.add_node(recorder)
+        stack.enter_context(node_on(executor, recorder,
+                                    close=(recorder.close_records, recorder.close_tables)))
         print(f"recording {namespace} ({params['mode']}, {steps} samples of "
               f"{params['dt']:g} s); start the plant if it waits", file=sys.stderr)
         # From here a signal is only noted (the supervisor's loop raises it between spins).
-        previous = {signum: signal.signal(signum, watch.note)
-                    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-        supervisor = Supervisor(recorder, executor, params, alive=watch)
+        watch = SuiteWatch(helper, namespace)
+        stack.enter_context(signals_noted(watch.note))
         recording_from = time.time_ns()   # the bag's wall start (the plant starts later)
-        outcome = supervisor.run(start_timeout=args.timeout, send_start=False)
+        outcome = Supervisor(recorder, executor, params, alive=watch).run(
+            start_timeout=args.timeout, send_start=False)
         if watch.left and outcome.state == "died":
             outcome.state = "stopped"
             outcome.fault = ("the suite was stopped outside dosc-ros record (by its user, "
                              "or killed): " + outcome.fault.replace(" died at ", " left at "))
-        result = outcome.result
-        extra = {}
-        if params["mode"] == "realtime":
-            plant = outcome.plant_status or {}
-            quality, note = missed_quality(params, plant.get("missed"), result.steps,
-                                           plant.get("first_missed"))
-            extra = {"missed": plant.get("missed"), "quality": quality,
-                     "quality_notes": [note] if note else []}
-            if note:
-                print(f"dosc-ros record: warning: {note}", file=sys.stderr)
-        summary = summarise(result, params, mode=params["mode"], namespace=namespace,
-                            outcome=outcome.state, fault=outcome.fault, recorded_by="record",
-                            **extra)
-        write_outputs(out_dir, result.trajectory, summary, figures=not args.no_figures,
+        summary = record_summary(outcome, params, namespace)
+        write_outputs(out_dir, outcome.result.trajectory, summary, figures=figures,
                       params=params)
-        bag = write_run_bag(out_dir, result.trajectory, params,
+        bag = write_run_bag(out_dir, outcome.result.trajectory, params,
                             statuses=outcome.recorder_status, namespace=namespace,
                             run_id=params.get("run_id", ""), wall_start_ns=recording_from,
                             source="record: rebuilt from the recorded topics, one message "
                                    "per topic and sample; wall start: when dosc-ros record "
                                    "began to record")
         print(f"wrote {out_dir}/trajectory.csv, summary.json, {bag}", file=sys.stderr)
-        if outcome.state == "finished":
-            print(report_line(summary))
-            return EXIT_OK
-        if outcome.state == "diverged":
-            print(report_line(summary), file=sys.stderr)
-            return EXIT_DIVERGED
-        if outcome.state == "interrupted":
-            return EXIT_INTERRUPTED
-        print(f"dosc-ros record: error: {outcome.fault}", file=sys.stderr)
-        return EXIT_FAILED
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        executor.shutdown(timeout_sec=1.0)
-        if recorder is not None:
-            recorder.close_records()
-            recorder.close_tables()
-        for node in (recorder, helper):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        work.cleanup()
+        return report(outcome, summary)
+
+
+def record_summary(outcome, params: dict, namespace: str) -> dict:
+    """summary.json of a recorded run (a real-time one's quality warned about here)."""
+    from ..core.simulator import summarise
+
+    extra = {}
+    if params["mode"] == "realtime":
+        plant = outcome.plant_status or {}
+        quality, note = missed_quality(params, plant.get("missed"), outcome.result.steps,
+                                       plant.get("first_missed"))
+        extra = {"missed": plant.get("missed"), "quality": quality,
+                 "quality_notes": [note] if note else []}
+        if note:
+            print(f"dosc-ros record: warning: {note}", file=sys.stderr)
+    return summarise(outcome.result, params, mode=params["mode"], namespace=namespace,
+                     outcome=outcome.state, fault=outcome.fault, recorded_by="record", **extra)
+
+
+def report(outcome, summary: dict) -> int:
+    """The line on how the recorded run ended; the exit status."""
+    from .simulate import report_line
+
+    if outcome.state == "finished":
+        print(report_line(summary))
+        return EXIT_OK
+    if outcome.state == "diverged":
+        print(report_line(summary), file=sys.stderr)
+        return EXIT_DIVERGED
+    if outcome.state == "interrupted":
+        return EXIT_INTERRUPTED
+    print(f"dosc-ros record: error: {outcome.fault}", file=sys.stderr)
+    return EXIT_FAILED
 
 
 def known_truth(params: dict, plant_truth):

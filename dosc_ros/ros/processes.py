@@ -69,7 +69,8 @@ def ignores_sigint(pid: int) -> bool:
 
 
 class NodeProcesses:
-    """The three node processes of one run (a context manager that always stops them)."""
+    """The node processes of one run: a context manager that starts them and always stops
+    them (those started before one that failed to start, too)."""
 
     def __init__(self, params_file, namespace: str, log_dir, env=None, extra_ros_args=(),
                  roles=ROLES, modules=None):
@@ -130,7 +131,8 @@ class NodeProcesses:
 
         Each step signals all children at once and waits for them together, up to one
         deadline. A child that still ignores SIGINT (it has not installed its handler yet)
-        is sent SIGTERM in the first step: it has nothing to finish.
+        is sent SIGTERM in the first step: it has nothing to finish. Once they have
+        ended, a second call only returns the same codes.
         """
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             running = [p for p in self.procs.values() if p.poll() is None]
@@ -155,7 +157,11 @@ class NodeProcesses:
         return {role: proc.poll() for role, proc in self.procs.items()}
 
     def __enter__(self):
-        self.start()
+        try:
+            self.start()
+        except BaseException:
+            self.stop()       # the children started before the one that failed
+            raise
         return self
 
     def __exit__(self, *exc):
@@ -172,8 +178,6 @@ class _NoAliasDumper(yaml.SafeDumper):
 
 def write_params_file(path, params: dict) -> Path:
     """A ROS 2 params file with each node's parameters (nested keys, ``/**/<role>`` blocks)."""
-
-
     document = {}
     for role in ROLES:
         tree: dict = {}
