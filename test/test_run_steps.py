@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,10 +20,12 @@ import pytest
 pytest.importorskip("rclpy")
 
 from dosc_ros import cli  # noqa: E402
-from dosc_ros.commands import outputs  # noqa: E402
+# node_parameters and record: the modules of `record`'s steps, imported in this process.
+from dosc_ros.commands import node_parameters, outputs, record, session  # noqa: E402, F401
 from dosc_ros.commands.suite_run import SuiteRun  # noqa: E402
+from dosc_ros.ros import processes  # noqa: E402
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = pytest.mark.ros
 
 #: The steps run_suite calls, in order.
 STEPS = ("note_signals", "stage_records", "open_ros", "refuse_another_suite", "take_run_id",
@@ -102,6 +105,38 @@ def handlers():
     return {signum: signal.getsignal(signum) for signum in SIGNALS}
 
 
+def test_noted_signals_are_raised_between_spins_and_the_handlers_come_back(handlers):
+    stop = session.StopRequest()
+    with session.signals_noted(stop):
+        assert signal.getsignal(signal.SIGTERM) is stop
+        stop.check()                      # nothing noted: nothing raised
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.signum == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
+    assert {signum: signal.getsignal(signum) for signum in SIGNALS} == handlers
+
+
+def test_node_processes_that_fail_to_start_stop_those_already_started(tmp_path, monkeypatch):
+    started = []
+
+    def command(role, *args, **kwargs):
+        if started:                        # the second child cannot be started
+            return [str(tmp_path / "no-such-program")]
+        started.append(role)
+        return [sys.executable, "-c", "import time; time.sleep(120)"]
+
+    monkeypatch.setattr(processes, "node_command", command)
+    nodes = processes.NodeProcesses(tmp_path / "p.yaml", "/dosc", tmp_path / "logs")
+    with pytest.raises(FileNotFoundError):
+        with nodes:
+            pass
+    assert list(nodes.pids) == ["plant"]
+    assert nodes.procs["plant"].poll() is not None       # ended and reaped
+    assert nodes.stop() == {"plant": nodes.procs["plant"].returncode}   # a second stop
+
+
+@pytest.mark.slow
 def test_the_steps_are_the_sequence_and_a_whole_run_releases_everything(
         ros_domain, tmp_path, monkeypatch, handlers):
     called = []
@@ -122,6 +157,7 @@ def test_the_steps_are_the_sequence_and_a_whole_run_releases_everything(
     assert json.loads((out / "summary.json").read_text())["finished"] is True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("step", STEPS)
 def test_a_step_that_fails_leaves_nothing_behind(step, ros_domain, tmp_path, monkeypatch,
                                                  handlers):
@@ -137,6 +173,7 @@ def test_a_step_that_fails_leaves_nothing_behind(step, ros_domain, tmp_path, mon
         assert (out / "trajectory.csv").exists() and (out / "bag" / "metadata.yaml").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("step", INTERRUPTIBLE)
 def test_a_ctrl_c_at_any_step_keeps_the_data_so_far(step, ros_domain, tmp_path, monkeypatch,
                                                     handlers, capfd):
