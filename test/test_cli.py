@@ -236,15 +236,21 @@ def test_help_and_argument_errors_import_only_the_parser(argv):
 def test_bench_startup_reports_paired_cpu_ratios_against_the_targets():
     from dosc_ros.benchmarks.startup_bench import report
 
-    got = {"plain": [(2.0, 2.5), (4.0, 4.4)], "simulate": [(1.0, 1.5), (4.0, 4.1)],
+    got = {"plain": [(2.0, 2.5), (4.0, 4.4)], "core": [(0.5, 0.6), (1.0, 1.1)],
+           "simulate": [(1.0, 1.5), (4.0, 4.1)],
            "no_figures": [(0.5, 0.9), (1.0, 1.3)], "help": [(0.05, 0.1), (0.07, 0.14)],
            "usage_error": [(0.06, 0.1), (0.06, 0.12)]}
     lines = report(got)
+    assert lines[2].startswith("plain numpy script: 3.00 s CPU"), lines
+    assert lines[3].startswith("core script (the core's objects in a loop): 0.75 s CPU"), lines
     # Ratios are taken within a round (1.0 / 2.0 and 4.0 / 4.0), then their median.
-    assert "CPU / plain script 0.75 (paired rounds 0.50, 1.00; target <= 0.50: MISSED)" \
-        in lines[3], lines
-    assert "CPU / plain script 0.25 (paired rounds 0.25, 0.25; target <= 0.33: met)" \
-        in lines[4], lines
+    assert lines[5] == ("  CPU / plain numpy script 0.75 (paired rounds 0.50, 1.00; target "
+                        "<= 0.50: MISSED)"), lines
+    assert lines[6] == ("  CPU / core script 3.00 (paired rounds 2.00, 4.00; no target: it "
+                        "runs this loop and more)"), lines
+    assert "CPU / plain numpy script 0.25 (paired rounds 0.25, 0.25; target <= 0.33: met)" \
+        in lines[8], lines
+    assert "CPU / core script 1.00 (paired rounds 1.00, 1.00" in lines[9], lines
     assert lines[0] == ("dosc-ros --help: 0.120 s wall, 0.060 s CPU (median; target <= 0.15 s "
                         "wall: met)"), lines[0]
     assert lines[1].endswith("wall: met)") and "0.110 s wall" in lines[1], lines[1]
@@ -254,8 +260,9 @@ def test_bench_startup_reports_paired_cpu_ratios_against_the_targets():
 def test_bench_startup_runs_the_three_processes_paired():
     proc = dosc_ros("bench", "startup", "--rounds", 1, "--duration", 0.05)
     assert proc.returncode == 0, proc.stderr
-    for says in ("dosc-ros --help: ", "plain numpy script: ", "simulate --no-figures: ",
-                 "CPU / plain script", "load average"):
+    for says in ("dosc-ros --help: ", "plain numpy script: ", "core script ",
+                 "simulate --no-figures: ", "CPU / plain numpy script", "CPU / core script",
+                 "load average"):
         assert says in proc.stdout, proc.stdout
 
 

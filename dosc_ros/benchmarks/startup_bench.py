@@ -1,16 +1,26 @@
 """Start-up and output costs: `dosc-ros --help`, an argument error, and the whole
-`simulate` process against a plain numpy script that runs the same loop.
+`simulate` process against plain scripts that run the same loop.
 
-Each round runs, in an order that rotates from round to round, (a) a plain script that
-builds the core's plant, actuator and controller, runs them in the simulator's loop and
-writes the trajectory with ``numpy.savetxt``, (b) ``dosc-ros simulate --example 1 --tau
-TAU --duration D`` (CSV, summary, figures, bag) and (c) the same with ``--no-figures``;
-then ``dosc-ros --help`` and ``dosc-ros simulate --tau`` (an argument error). A
-process's cost is its CPU time (user + system, from ``os.wait4``); the ratios (b) / (a)
-and (c) / (a) are taken within a round and their median printed, so other work on the
-machine moves both sides of a ratio alike. Targets (issue 23): ``--help`` and an
-argument error within 0.15 s wall; the simulate process at most 0.5 of the plain
-script's CPU with its figures and 0.33 without. Nothing fails on a missed target.
+Each round runs, in an order that rotates from round to round, (a) the plain numpy script
+(:mod:`dosc_ros.benchmarks.plain_numpy_loop`: Example 1's closed loop written from the
+paper in straightforward numpy, as a user would write it instead of ``simulate``; it
+imports nothing of dosc_ros, and ``test_startup_bench.py`` checks that its trajectory is
+``simulate``'s to 1e-9 of each column's scale), (b) the core script (the core's own plant,
+actuator and controller in the simulator's loop, ``numpy.savetxt`` for the CSV: the
+straight-line generated code of the core, so the lowest cost of the loop itself), (c)
+``dosc-ros simulate --example 1 --tau TAU --duration D`` (CSV, summary, figures, bag)
+and (d) the same with ``--no-figures``; then ``dosc-ros --help`` and ``dosc-ros
+simulate --tau`` (an argument error). A process's cost is its CPU time (user + system,
+from ``os.wait4``); each ratio (c) / (a), (d) / (a), (c) / (b), (d) / (b) is taken within
+a round and the median of the rounds printed, so other work on the machine moves both
+sides of a ratio alike.
+
+Reading of the target (issue 23 item 8): the simulate process at most 0.5 of the plain
+numpy script's CPU with its figures and 0.33 without; the plain script is (a), the one
+the issue's figures imply (1.09 and 0.77 there). Against (b) no cut can bring ``simulate``
+under 1: it runs (b)'s loop and more; that ratio is printed as what the outputs and the
+start-up cost beyond the loop. ``--help`` and an argument error within 0.15 s wall.
+Nothing fails on a missed target.
 """
 
 from __future__ import annotations
@@ -25,10 +35,12 @@ from pathlib import Path
 TARGET_HELP_S = 0.15
 TARGET_WITH_FIGURES = 0.5
 TARGET_WITHOUT_FIGURES = 1 / 3
+#: The plain numpy script (run as a file: it imports nothing of dosc_ros).
+PLAIN_NUMPY_SCRIPT = Path(__file__).with_name("plain_numpy_loop.py")
 
-#: The plain script: the core objects in the simulator's loop, the record in a numpy
+#: The core script: the core objects in the simulator's loop, the record in a numpy
 #: array, ``numpy.savetxt`` for the CSV (argv: csv path, tau, duration).
-PLAIN_SCRIPT = '''\
+CORE_SCRIPT = '''\
 import sys
 
 import numpy as np
@@ -88,15 +100,18 @@ def run_measured(argv: list[str], cwd: str) -> tuple[float, float, int]:
 
 
 def measure(rounds: int, tau: float, duration: float, work: str) -> dict:
-    """Each round's CPU and wall time of the three processes and the two commands."""
+    """Each round's CPU and wall time of the two scripts, the two simulate processes and the
+    two commands."""
     dosc = dosc_ros_command()
-    script = Path(work) / "plain_loop.py"
-    script.write_text(PLAIN_SCRIPT)
+    core_script = Path(work) / "core_loop.py"
+    core_script.write_text(CORE_SCRIPT)
+    times = [f"{tau:g}", f"{duration:g}"]
     run_args = ["--example", "1", "--tau", f"{tau:g}", "--duration", f"{duration:g}",
                 "--overwrite"]
     kinds = {
-        "plain": [sys.executable, str(script), str(Path(work) / "plain.csv"), f"{tau:g}",
-                  f"{duration:g}"],
+        "plain": [sys.executable, str(PLAIN_NUMPY_SCRIPT), str(Path(work) / "plain.csv"),
+                  *times],
+        "core": [sys.executable, str(core_script), str(Path(work) / "core.csv"), *times],
         "simulate": [*dosc, "simulate", *run_args, "--out", str(Path(work) / "figures")],
         "no_figures": [*dosc, "simulate", *run_args, "--no-figures",
                        "--out", str(Path(work) / "no_figures")],
@@ -104,7 +119,8 @@ def measure(rounds: int, tau: float, duration: float, work: str) -> dict:
     order = list(kinds)
     got = {name: [] for name in [*kinds, "help", "usage_error"]}
     for r in range(rounds):
-        for name in order[r % 3:] + order[:r % 3]:      # rotate: no side always first
+        shift = r % len(order)
+        for name in order[shift:] + order[:shift]:      # rotate: no side always first
             cpu, wall, status = run_measured(kinds[name], work)
             if status != 0:
                 raise RuntimeError(f"{' '.join(kinds[name])} exited {status}")
@@ -132,17 +148,22 @@ def report(got: dict) -> list[str]:
         wall = median(name, 1)
         lines.append(f"{label}: {wall:.3f} s wall, {median(name, 0):.3f} s CPU (median; "
                      f"target <= {TARGET_HELP_S:g} s wall: {_verdict(wall, TARGET_HELP_S)})")
-    lines.append(f"plain numpy script: {median('plain', 0):.2f} s CPU, "
-                 f"{median('plain', 1):.2f} s wall (median)")
+    for name, label in (("plain", "plain numpy script"),
+                        ("core", "core script (the core's objects in a loop)")):
+        lines.append(f"{label}: {median(name, 0):.2f} s CPU, {median(name, 1):.2f} s wall "
+                     "(median)")
     for name, label, target in (("simulate", "simulate (CSV, summary, figures, bag)",
                                  TARGET_WITH_FIGURES),
                                 ("no_figures", "simulate --no-figures", TARGET_WITHOUT_FIGURES)):
-        ratios = [a[0] / b[0] for a, b in zip(got[name], got["plain"])]
-        ratio = statistics.median(ratios)
-        lines.append(f"{label}: {median(name, 0):.2f} s CPU, {median(name, 1):.2f} s wall; "
-                     f"CPU / plain script {ratio:.2f} (paired rounds "
-                     f"{', '.join(f'{v:.2f}' for v in ratios)}; target <= {target:.2f}: "
-                     f"{_verdict(ratio, target)})")
+        lines.append(f"{label}: {median(name, 0):.2f} s CPU, {median(name, 1):.2f} s wall")
+        for base, base_label, goal in (("plain", "plain numpy script", target),
+                                       ("core", "core script", None)):
+            ratios = [a[0] / b[0] for a, b in zip(got[name], got[base])]
+            ratio = statistics.median(ratios)
+            aim = (f"target <= {goal:.2f}: {_verdict(ratio, goal)}" if goal is not None
+                   else "no target: it runs this loop and more")
+            lines.append(f"  CPU / {base_label} {ratio:.2f} (paired rounds "
+                         f"{', '.join(f'{v:.2f}' for v in ratios)}; {aim})")
     return lines
 
 

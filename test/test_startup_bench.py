@@ -1,0 +1,52 @@
+"""The baselines of ``dosc-ros bench startup``: the plain numpy script runs ``simulate``'s
+loop (issue 23 item 8)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dosc_ros.benchmarks import plain_numpy_loop
+from dosc_ros.core.config import example_config_path, load_suite_params
+from dosc_ros.core.recording import read_csv, trajectory_columns
+from dosc_ros.core.simulator import simulate
+
+#: Each column's largest |plain - simulate| over the run, as a share of the column's largest
+#: |value|. The two differ only in the order of rounding (W as an n x N array against the
+#: core's span form, np.interp against the delay line's formula, np.sin against math.sin):
+#: measured 8e-13 at most over 10 s of Example 1 at tau = 0.1 s.
+RELATIVE_TOLERANCE = 1e-9
+
+
+def simulate_rows(tau: float, duration: float) -> np.ndarray:
+    params = load_suite_params(example_config_path(1), {
+        "tau.offset": tau, "tau.amplitude": 0.0, "duration": duration})
+    result = simulate(params)
+    assert result.finished
+    return result.trajectory.data
+
+
+@pytest.mark.parametrize("duration", [pytest.param(10.0, marks=pytest.mark.slow), 1.0])
+def test_the_plain_numpy_script_runs_the_loop_of_simulate(duration):
+    tau = 0.1
+    plain = plain_numpy_loop.simulate(tau, duration)
+    core = simulate_rows(tau, duration)
+    assert plain_numpy_loop.COLUMNS == trajectory_columns(3)
+    assert plain.shape == core.shape == (round(duration / 0.001), len(plain_numpy_loop.COLUMNS))
+    scale = np.abs(core).max(axis=0)
+    worst = np.abs(plain - core).max(axis=0)
+    assert np.all(worst <= RELATIVE_TOLERANCE * scale), {
+        name: (w, s) for name, w, s in zip(plain_numpy_loop.COLUMNS, worst, scale)
+        if w > RELATIVE_TOLERANCE * s}
+    # Not a trivial agreement: the command spikes to thousands and the delay is in effect.
+    assert scale[plain_numpy_loop.COLUMNS.index("v")] > 1000
+    u = core[:, plain_numpy_loop.COLUMNS.index("u")]
+    assert np.all(u[:100] == 0) and np.any(u[100:] != 0)
+
+
+def test_the_plain_script_writes_its_trajectory_csv(tmp_path):
+    path = tmp_path / "plain.csv"
+    plain_numpy_loop.main([str(path), "0.1", "0.05"])
+    header, rows = read_csv(path)
+    assert header == trajectory_columns(3)
+    np.testing.assert_array_equal(rows, plain_numpy_loop.simulate(0.1, 0.05))
