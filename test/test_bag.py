@@ -398,3 +398,74 @@ def test_every_message_is_the_bytes_rosbags_serialises_for_it(tmp_path):
             assert raw == again, (channel.topic, message.log_time)
             seen[channel.topic] = seen.get(channel.topic, 0) + 1
     assert seen["/clock"] == 200 and seen["/dosc/controller/internals"] == 200, seen
+
+
+def _bag_bytes(out):
+    return {name: (out / "bag" / name).read_bytes() for name in ("bag.mcap", "metadata.yaml")}
+
+
+def test_a_bag_written_in_frames_is_the_bag_rosbags_writes_message_by_message(tmp_path,
+                                                                               monkeypatch):
+    # write_frames hands rosbags' MCAP writer a block's records at once: the files must be
+    # those of one Writer.write per message (the chunks, their indexes, the metadata), over
+    # a run of several chunks with statuses written after the samples (as run's are).
+    from rosbags.rosbag2 import Writer
+
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.core.simulator import simulate
+    from dosc_ros.ros import mcap_frames
+    from dosc_ros.ros.bag import write_run_bag
+
+    params = load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 2.5})
+    trajectory = simulate(params).trajectory
+    statuses = {"plant": {"state": "finished", "k": 2500}, "actuator": None}
+    calls = []
+    real_write = Writer.write
+    monkeypatch.setattr(Writer, "write", lambda self, *a: calls.append(1) or real_write(self, *a))
+    written = {}
+    for how in ("frames", "one by one"):
+        if how == "one by one":
+            monkeypatch.setattr(mcap_frames, "_storage", lambda bag: None)
+        calls.clear()
+        out = tmp_path / how.replace(" ", "_")
+        write_run_bag(out, trajectory, params, statuses, run_id="r1",
+                      wall_start_ns=1_766_000_000_123_456_789)
+        written[how] = (_bag_bytes(out), len(calls))
+    (frames, frame_calls), (single, single_calls) = written["frames"], written["one by one"]
+    assert single_calls == 8 * 2500 + 2 and frame_calls == 2    # the start and a status
+    assert len(single["bag.mcap"]) > 2 * 2 ** 20                 # three chunks at least
+    assert frames == single
+
+
+def test_frames_cross_chunks_and_mix_with_single_writes_as_rosbags_writes_them(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from dosc_ros.ros.mcap_frames import payloads, write_frames
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    rng = np.random.default_rng(7)
+    big = rng.normal(size=(700, 613))               # 4.9 kB a message: chunks end mid-frame
+    small = rng.normal(size=(700, 3))
+    stamps = np.sort(rng.integers(10**9, 2 * 10**9, size=700))
+    heads = (b"\x00\x01\x00\x00", b"\x00\x01\x00\x00\x07\x00\x00\x00abcdefg\x00")
+    files = []
+    for batched in (True, False):
+        path = tmp_path / ("frames" if batched else "single") / "bag"   # the same name
+        with Writer(path, version=Writer.VERSION_LATEST,
+                    storage_plugin=StoragePlugin.MCAP) as bag:
+            a = bag.add_connection("/a", ARRAY, typestore=store)
+            b = bag.add_connection("/b", ARRAY, typestore=store)
+            for part in (slice(0, 250), slice(250, 700)):
+                slots = [(a, stamps[part], payloads(heads[0], big[part])),
+                         (b, stamps[part] + 5, payloads(heads[1], small[part]))]
+                if batched:
+                    write_frames(bag, slots)
+                else:
+                    for i in range(len(stamps[part])):
+                        for connection, times, data in slots:
+                            bag.write(connection, int(times[i]), data[i].tobytes())
+                bag.write(b, int(stamps[part][-1]) + 9, b"\x00\x01\x00\x00" + bytes(12))
+        files.append((path / "bag.mcap").read_bytes() + (path / "metadata.yaml").read_bytes())
+    assert len(files[0]) > 3 * 2 ** 20
+    assert files[0] == files[1]

@@ -46,6 +46,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ..core.components import make_deadzone_from_params
 
+from .mcap_frames import payloads, write_frames
 from .messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, applied_fields, estimate_fields,
                        state_fields, truth_fields)
 from .qos import command_qos, loop_qos, offered, record_qos, start_qos, status_qos
@@ -137,6 +138,8 @@ def array_cdr_head(store, layout, width: int) -> bytes:
 
 #: ``rosgraph_msgs/Clock`` after its CDR header: int32 sec, uint32 nanosec (machine order).
 CLOCK_BODY = struct.Struct("=iI")
+#: The same as a numpy record (the bag's clock bodies a block at a time).
+CLOCK_DTYPE = np.dtype([("sec", "=i4"), ("nanosec", "=u4")])
 
 
 def clock_cdr_head(store) -> bytes:
@@ -228,29 +231,28 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         layout_type = types["std_msgs/msg/MultiArrayLayout"]
         dim_type = types["std_msgs/msg/MultiArrayDimension"]
         clock = connect("/clock", "rosgraph_msgs/msg/Clock", start_qos())
-        clock_head, clock_body = clock_cdr_head(store), CLOCK_BODY.pack
+        clock_head = clock_cdr_head(store)
         streams = []
         for key, fields in array_topic_fields(n).items():
             layout = layout_type(dim=[dim_type(label=",".join(fields), size=len(fields),
                                                stride=len(fields))], data_offset=0)
             streams.append((key, connect(f"{ns}/{TOPICS[key]}", ARRAY, qos[key]),
-                            array_cdr_head(store, layout, len(fields)), 8 * len(fields)))
+                            array_cdr_head(store, layout, len(fields))))
         u_column = trajectory.columns.index("u")
         u_before = 0.0
-        write = bag.write
         for first, block in trajectory.blocks():   # a block at a time: memory stays flat
             tables = sample_tables(trajectory.columns, n, first, block, u_before, deadzone)
             u_before = float(block[-1, u_column])
-            times = tables["state"][:, 1]
-            rows = [(connection, head, size, tables[key].tobytes())
-                    for key, connection, head, size in streams]
-            for i in range(len(block)):   # in time order: sample k's messages, its clock
-                stamp = wall_start_ns + round(times[i] * 1e9)
-                for connection, head, size, raw in rows:
-                    write(connection, stamp, head + raw[i * size:(i + 1) * size])
-                tick = round((first + i + 1) * dt * 1e9)
-                write(clock, wall_start_ns + tick,   # /clock carries simulated time
-                      clock_head + clock_body(tick // 1_000_000_000, tick % 1_000_000_000))
+            # Stamps as round() gives them for each sample (np.rint: also half to even).
+            stamps = wall_start_ns + np.rint(tables["state"][:, 1] * 1e9).astype(np.int64)
+            samples = np.arange(first + 1, first + len(block) + 1, dtype=np.float64)
+            ticks = np.rint(samples * dt * 1e9).astype(np.int64)   # /clock: simulated time
+            clock_body = np.empty(len(block), dtype=CLOCK_DTYPE)
+            clock_body["sec"], clock_body["nanosec"] = divmod(ticks, 1_000_000_000)
+            # In time order: sample k's messages, then its clock.
+            write_frames(bag, [(connection, stamps, payloads(head, tables[key]))
+                               for key, connection, head in streams]
+                         + [(clock, wall_start_ns + ticks, payloads(clock_head, clock_body))])
         end = wall_start_ns + round(len(trajectory) * dt * 1e9)
         for role, status in (statuses or {}).items():
             if status is None:
