@@ -29,6 +29,7 @@ def save_png(fig, path, dpi: int) -> Path:
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
+    _drop_spent_layout(fig)
     try:
         with open_new_file(tmp, binary=True) as stream:
             fig.savefig(stream, dpi=dpi, format="png")
@@ -39,6 +40,18 @@ def save_png(fig, path, dpi: int) -> Path:
     finally:
         _pyplot().close(fig)
     return path
+
+
+def _drop_spent_layout(fig) -> None:
+    """Forget the placeholder ``fig.tight_layout()`` leaves as the figure's layout engine.
+
+    It does nothing when the figure is drawn, but ``savefig`` sees a layout engine and
+    walks every artist once more before drawing (a layout pass for an engine that has none
+    to do): a third of the cost of saving a run's figure. The pixels are the same.
+    """
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+    if type(fig.get_layout_engine()) is PlaceHolderLayoutEngine:
+        fig.set_layout_engine(None)   # none (or the rcParams' figure.autolayout choice)
 
 
 #: Above this many samples a series is drawn from its envelope (:func:`envelope`); runs
@@ -160,6 +173,10 @@ def envelope(t: np.ndarray, y: np.ndarray, buckets: int = ENVELOPE_BUCKETS,
     return series.points(1)
 
 
+#: Dots per inch of a run's PNG files. The figures are made at it, so that the text laid out
+#: by ``tight_layout`` is the text drawn (matplotlib caches text metrics per dpi): made at
+#: another dpi, every label is measured twice and the symlog axis' labels parsed twice.
+RUN_FIGURE_DPI = 90
 #: The PNG files :func:`draw_run_figures` writes (in this order).
 RUN_FIGURES = ("tracking.png", "tracking_error.png", "states.png", "surfaces.png",
                "auxiliary.png", "weights.png", "disturbance_estimates.png", "control.png")
@@ -198,7 +215,7 @@ def draw_envelope_figures(columns: list[str], series: Envelopes, out_dir,
     try:
         for name in RUN_FIGURES:
             figure = figures.pop(name)
-            written.append(save_png(figure, out_dir / name, dpi=90))
+            written.append(save_png(figure, out_dir / name, dpi=RUN_FIGURE_DPI))
     finally:
         for figure in figures.values():
             _pyplot().close(figure)
@@ -244,7 +261,7 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
         figures[name] = fig
 
     def panel(name, lines, ylabel, heading=""):
-        fig, ax = plt.subplots(figsize=(7, 3.2))
+        fig, ax = plt.subplots(figsize=(7, 3.2), dpi=RUN_FIGURE_DPI)
         for label, column, style in lines:
             ax.plot(*points(column), style, label=label, linewidth=1.0)
         ax.set_ylabel(ylabel)
@@ -258,7 +275,8 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
           f"y, y_d [{units[0]}]", "output and reference")
     panel("tracking_error.png", [("e = y - y_d", "e", "-")], f"e [{units[0]}]",
           "tracking error")
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True,
+                             dpi=RUN_FIGURE_DPI)
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
         ax.plot(*points(f"x{i}"), "-", label=f"x{i}", linewidth=1.0)
         ax.set_ylabel(f"x{i} [{units[i - 1]}]")
@@ -271,7 +289,8 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
                           for i in range(1, n + 1)],
           f"||W_i|| [{' | '.join(rate(u) for u in units)}]" if len(set(units)) > 1
           else f"||W_i|| [{rate(units[0])}]", "RBF weight norms")
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.8), sharex=True)
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.8), sharex=True,
+                             dpi=RUN_FIGURE_DPI)
     missing = {}   # axis number -> why it has no truth line
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
         t_truth, y_truth = points(f"Dtrue{i}") if f"Dtrue{i}" in index else (None, None)
@@ -287,14 +306,15 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
         if i in missing:
             ax.set_title("\n".join(filter(None, [ax.get_title(), missing[i]])), fontsize=8)
-    fig.tight_layout()
+    if missing:            # the titles grew: lay the figure out again
+        fig.tight_layout()
     figures["control.png"] = control_figure(plt, points, title, context)
     return {name: figures[name] for name in RUN_FIGURES}
 
 
 def control_figure(plt, points, title: str, context: FigureContext):
     """u and v on a symlog axis, the dead-zone band (v inside: u = 0) and t = tau marked."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=RUN_FIGURE_DPI)
     t_u, u = points("u")
     t_v, v = points("v")
     ax.plot(t_u, u, "-", label="u = D(v(t - tau))", linewidth=1.0)
