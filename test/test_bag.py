@@ -469,3 +469,30 @@ def test_frames_cross_chunks_and_mix_with_single_writes_as_rosbags_writes_them(t
         files.append((path / "bag.mcap").read_bytes() + (path / "metadata.yaml").read_bytes())
     assert len(files[0]) > 3 * 2 ** 20
     assert files[0] == files[1]
+
+
+def test_the_bags_own_typestore_is_rosbags_kilted_for_its_types(tmp_path, monkeypatch):
+    # The bag's typestore holds only its own types (made in milliseconds): each must be
+    # the Kilted store's, and a bag written with the whole Kilted store the same file.
+    from rosbags.typesys import Stores, get_typestore
+
+    from dosc_ros.core.config import example_config_path, load_suite_params
+    from dosc_ros.core.simulator import simulate
+    from dosc_ros.ros import bag as bag_module
+
+    kilted, small = get_typestore(Stores.ROS2_KILTED), bag_module.bag_typestore()
+    for name in bag_module.BAG_TYPES:
+        assert small.fielddefs[name] == kilted.fielddefs[name], name
+        assert small.generate_msgdef(name) == kilted.generate_msgdef(name), name
+        assert small.hash_rihs01(name) == kilted.hash_rihs01(name), name
+    params = load_suite_params(example_config_path(2), {"duration": 0.3})
+    trajectory = simulate(params).trajectory
+    written = []
+    for store in (None, kilted):
+        if store is not None:
+            monkeypatch.setattr(bag_module, "bag_typestore", lambda: store)
+        out = tmp_path / ("kilted" if store else "own")
+        bag_module.write_run_bag(out, trajectory, params, {"controller": {"state": "done"}},
+                                 wall_start_ns=1_766_000_000_000_000_001)
+        written.append(_bag_bytes(out))
+    assert written[0] == written[1]

@@ -42,6 +42,7 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import (Qos, QosDurability, QosHistory, QosLiveliness,
                                       QosReliability, QosTime)
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_typestore
 
 from ..core.components import make_deadzone_from_params
@@ -53,6 +54,34 @@ from .qos import command_qos, loop_qos, offered, record_qos, start_qos, status_q
 
 BAG_DIR = "bag"
 ARRAY = "std_msgs/msg/Float64MultiArray"
+
+_BASE, _NAME, _SEQUENCE = Nodetype.BASE, Nodetype.NAME, Nodetype.SEQUENCE
+#: The message types this bag holds, as rosbags' ROS 2 Kilted store defines them (its field
+#: definitions, copied): a typestore of these alone is made in a few milliseconds, where
+#: ``get_typestore(Stores.ROS2_KILTED)`` imports every older distribution's store too
+#: (about 70 ms). ``test_bag.py`` checks them against the Kilted store.
+BAG_TYPES = {
+    "builtin_interfaces/msg/Time": ([], [("sec", (_BASE, ("int32", 0))),
+                                         ("nanosec", (_BASE, ("uint32", 0)))]),
+    "rosgraph_msgs/msg/Clock": ([], [("clock", (_NAME, "builtin_interfaces/msg/Time"))]),
+    "std_msgs/msg/MultiArrayDimension": ([], [("label", (_BASE, ("string", 0))),
+                                              ("size", (_BASE, ("uint32", 0))),
+                                              ("stride", (_BASE, ("uint32", 0)))]),
+    "std_msgs/msg/MultiArrayLayout": ([], [
+        ("dim", (_SEQUENCE, ((_NAME, "std_msgs/msg/MultiArrayDimension"), 0))),
+        ("data_offset", (_BASE, ("uint32", 0)))]),
+    ARRAY: ([], [("layout", (_NAME, "std_msgs/msg/MultiArrayLayout")),
+                 ("data", (_SEQUENCE, ((_BASE, ("float64", 0)), 0)))]),
+    "std_msgs/msg/String": ([], [("data", (_BASE, ("string", 0)))]),
+    "std_msgs/msg/Empty": ([], [("structure_needs_at_least_one_member", (_BASE, ("uint8", 0)))]),
+}
+
+
+def bag_typestore():
+    """A rosbags typestore of :data:`BAG_TYPES` (the Kilted definitions of the bag's types)."""
+    store = get_typestore(Stores.EMPTY)
+    store.register(BAG_TYPES)
+    return store
 
 
 def recorded_internals_fields(n: int) -> list[str]:
@@ -206,7 +235,7 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     tmp = staging / BAG_DIR                      # rosbags names the file bag.mcap
-    store = get_typestore(Stores.ROS2_KILTED)
+    store = bag_typestore()
     types = store.types
     qos = topic_qos(params["mode"])
     ns = "/" + namespace.strip("/")
