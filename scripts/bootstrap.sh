@@ -9,7 +9,7 @@
 #   DOSC_PYTHON       interpreter used to create the venv (default: python3)
 #   DOSC_ROS_WHEELS   ROS 2 wheels installed when rclpy is not importable
 #                     (default: ros-rclpy ros-std-msgs ros-rmw-fastrtps-cpp
-#                     ros-sensor-msgs ros-diagnostic-msgs, Kilted)
+#                     ros-sensor-msgs ros-diagnostic-msgs ros-lifecycle-msgs, Kilted)
 #   DOSC_FORCE_REINSTALL=1   redo the editable install even if the stamp matches
 #
 # If the system python3 can already `import rclpy` (a sourced ROS 2 installation),
@@ -50,7 +50,7 @@ pip_install() {
 }
 # shellcheck disable=SC2206
 ros_wheels=(${DOSC_ROS_WHEELS:-ros-rclpy~=9.1 ros-std-msgs~=5.5 ros-rmw-fastrtps-cpp~=9.3
-    ros-sensor-msgs~=5.5 ros-diagnostic-msgs~=5.5})
+    ros-sensor-msgs~=5.5 ros-diagnostic-msgs~=5.5 ros-lifecycle-msgs~=2.3})
 
 # 1. venv ------------------------------------------------------------------
 if [[ ! -x "$py" ]]; then
@@ -78,6 +78,7 @@ try:
     import std_msgs.msg  # noqa: F401
     import sensor_msgs.msg  # noqa: F401  (JointState)
     import diagnostic_msgs.msg  # noqa: F401
+    import lifecycle_msgs.srv  # noqa: F401  (the nodes' lifecycle services)
 except Exception:
     missing.append('ros')
 if u.find_spec('colcon_core') is None or u.find_spec('colcon_ros') is None:
@@ -97,7 +98,7 @@ if [[ " $missing " == *" ros "* ]]; then
     fi
     log "installing ROS 2 wheels: ${ros_wheels[*]}"
     pip_install "${ros_wheels[@]}"
-    "$py" -c 'import rclpy, std_msgs.msg, sensor_msgs.msg, diagnostic_msgs.msg' \
+    "$py" -c 'import rclpy, std_msgs.msg, sensor_msgs.msg, diagnostic_msgs.msg, lifecycle_msgs.srv' \
         || { log "rclpy still not importable after installing the wheels"; exit 1; }
 fi
 

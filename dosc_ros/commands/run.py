@@ -325,7 +325,9 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                 return EXIT_FAILED, None
             say(f"run id {run_id}: announced by the plant node (on another host)")
         # The nodes stay up after the run (linger_after_run < 0): run stops them itself.
-        write_params_file(params_file, {**params, "run_id": run_id, "linger_after_run": -1.0})
+        # Managed: the supervisor configures and activates them (ros/lifecycle.py).
+        write_params_file(params_file, {**params, "run_id": run_id, "linger_after_run": -1.0,
+                                        "managed": True})
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"], run_id=run_id,
                             context=context, namespace=namespace,
                             node_name="run_recorder" if local

@@ -175,7 +175,8 @@ def node_params(params: dict, node: str) -> dict:
 #: not compared across a suite. Every other parameter a node declares must agree.
 HOST_LOCAL_PARAMETERS = ("record_dir", "release_ahead", "autostart", "publish_clock",
                          "run_id", "silence_timeout", "retry_period", "watchdog_timeout",
-                         "missed_tolerance", "linger_after_run")
+                         "missed_tolerance", "linger_after_run",
+                         "managed")   # who drives the node's lifecycle
 
 
 def agreeing_params(params: dict, node: str) -> dict:

@@ -303,6 +303,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "stalled), for late readers of its status and diagnostics, then exits 0; "
               "< 0: until stopped (`dosc-ros run` sets -1 and stops its nodes itself)",
               ("plant", "actuator", "controller")),
+    # Issue 23 item 4: the nodes are lifecycle (managed) nodes (docs/ros.md).
+    ParamSpec("managed", "bool", False,
+              "false: the node configures and activates itself at start-up (a node started "
+              "by hand); true: it waits, unconfigured, for a lifecycle manager (`dosc-ros "
+              "run` sets true and drives it; `ros2 lifecycle set`) to configure and "
+              "activate it", ("plant", "actuator", "controller")),
     ParamSpec("release_ahead", "bool", True,
               "lock-step: release each torque once the recorded commands fix it, up to 32 "
               "samples ahead of the newest command (false: each torque waits for its own "

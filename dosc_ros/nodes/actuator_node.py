@@ -64,7 +64,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_count, sample_time
-from ..ros.base import SuiteNode, run_node
+from ..ros.base import FINAL_STATES, SuiteNode, run_node
 from ..ros.joint_state import COMMAND_LABEL, JOINT_STATE_TOPICS, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
                             TORQUE_LOOKAHEAD, MessageError, doubles, sample_index)
@@ -72,10 +72,21 @@ from ..ros.records import BAG_BATCH, SENT_TORQUE_RECORD, TORQUE_RECORD, RecordWr
 
 
 class ActuatorNode(SuiteNode):
-    """The actuator node (see the module docstring)."""
+    """The actuator node (see the module docstring).
+
+    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the dead-zone, the delay line
+    and the topics; activate answers commands (status ``running``); deactivate is a safe
+    stop: a zero torque for the plant's next sample (real time: for each sample from the
+    plant's newest state through those released ahead; an external plant gets it as its
+    forward command too), then no more torques (status ``stopped``).
+    """
+
+    RECORDS = ("record", "sent_record")
 
     def __init__(self, params: dict | None = None, **kwargs):
         super().__init__("actuator", params, **kwargs)
+
+    def configure(self) -> None:
         p = self.params
         self.deadzone = make_deadzone_from_params(p)
         self.actuator = Actuator(self.deadzone, make_delay_from_params(p))
@@ -121,7 +132,30 @@ class ActuatorNode(SuiteNode):
         elif self.mode == "realtime":
             self.state_sub = self.array_subscription(TOPICS["state"], self.on_state,
                                                      self.profile("loop"))
+
+    def activate(self) -> None:
         self.publish_status("running", k=-1)
+
+    def deactivate(self) -> None:
+        """Safe stop: zero torque for the samples the plant may still apply, then none."""
+        if self.state in FINAL_STATES:
+            return
+        started = max(self.progress(), self.state_k) >= 0
+        if started:
+            first = self.state_k if self.mode == "realtime" and self.state_k >= 0 \
+                else self.progress() + 1
+            last = min(max(first, self.released_k), self.last_sample)
+            out = self._torque_msg.data
+            for k in range(first, last + 1):
+                out[0] = k
+                out[1] = sample_time(k, self.dt)
+                out[2] = 0.0
+                self.zero_torques += 1
+                self._publish_torque_message()
+            self.get_logger().warning(
+                f"deactivated (lifecycle): safe stop, zero torque for samples {first}.."
+                f"{last}, no torque after")
+        self.publish_status("stopped", k=self.progress(), zero_torques=self.zero_torques)
 
     def _init_forward_command(self, p: dict) -> None:
         """``plant_interface: joint_state``: the forward command to the plant, its states."""
@@ -144,9 +178,6 @@ class ActuatorNode(SuiteNode):
             self.record = RecordWriter(p["record_dir"], TORQUE_RECORD)
             self.record.open(["k", "t", "u"])
 
-    def record_writers(self) -> list:
-        return super().record_writers() + ([self.sent_record] if self.sent_record else [])
-
     def own_links(self) -> list:
         if self.external:   # actuator/torque is for the record only: no reader needed
             return [(self.command_sub, 1), (self.forward_pub, 1), (self.state_sub, 1)]
@@ -163,6 +194,9 @@ class ActuatorNode(SuiteNode):
         return {"released_ahead": self.released_ahead, "late_commands": self.late_commands}
 
     def on_command(self, msg) -> None:
+        if self.lifecycle != "active":
+            self.reject("after_end", f"{TOPICS['command']}: a command while {self.lifecycle}")
+            return
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"], msg)
         if k is not None and k > self.last_sample:
@@ -272,7 +306,7 @@ class ActuatorNode(SuiteNode):
         """An external plant's state: lock-step, check that it steps on command; real
         time, the watchdog (a state the stamp does not place is left to the controller,
         which counts it)."""
-        if self.refusal is not None:
+        if self.refusal is not None or self.lifecycle != "active":
             return
         try:
             k = self.sampler.sample(stamp_ns(msg))
@@ -318,8 +352,8 @@ class ActuatorNode(SuiteNode):
     def on_state(self, msg) -> None:
         """Check the command watchdog; in a safe stop answer a new state with zero torque."""
         data = msg.data
-        if not self.of_own_run(msg, TOPICS["state"]):
-            return   # another run's state (counted foreign)
+        if self.lifecycle != "active" or not self.of_own_run(msg, TOPICS["state"]):
+            return   # not active, or another run's state (counted foreign)
         if len(data) < 2:
             return   # the controller counts malformed states; the watchdog only needs k
         try:

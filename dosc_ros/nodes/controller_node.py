@@ -44,7 +44,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.builders import make_controller_from_params
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_count, sample_time
-from ..ros.base import SuiteNode, run_node
+from ..ros.base import FINAL_STATES, SuiteNode, run_node
 from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, RESEND_WINDOW, TOPICS, MessageError, doubles,
                             estimate_fields, flatten_extras, internals_fields, numbered,
@@ -65,12 +65,21 @@ class ControllerNode(SuiteNode):
         A controller object replacing ``make_controller_from_params(params)``.
     **kwargs
         See :class:`dosc_ros.ros.base.SuiteNode`.
+
+    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the controller and the topics;
+    activate answers states (status ``running``); deactivate stops commanding (status
+    ``stopped``: a state that comes is refused, ``after_end``).
     """
 
+    RECORDS = ("record", "seen_record", "command_record", "estimates_record")
+
     def __init__(self, params: dict | None = None, controller=None, **kwargs):
+        self._given_controller = controller
         super().__init__("controller", params, **kwargs)
+
+    def configure(self) -> None:
         p = self.params
-        self.controller = controller if controller is not None \
+        self.controller = self._given_controller if self._given_controller is not None \
             else make_controller_from_params(p)
         self.n = p["n"]
         self.dt = p["dt"]
@@ -118,7 +127,19 @@ class ControllerNode(SuiteNode):
                                                      state_qos)
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.accept_parameters)
+
+    def release(self) -> None:
+        self.remove_on_set_parameters_callback(self.check_parameters)
+        self.remove_post_set_parameters_callback(self.accept_parameters)
+
+    def activate(self) -> None:
         self.publish_status("running", k=-1)
+
+    def deactivate(self) -> None:
+        if self.state not in FINAL_STATES:
+            self.get_logger().warning(f"deactivated (lifecycle) after sample {self.last_k}: "
+                                      "no more commands")
+            self.state = "stopped"
 
     def _init_joint_state(self, p: dict, state_qos) -> None:
         """``plant_interface: joint_state``: the state from ``sensor_msgs/JointState``."""
@@ -147,10 +168,6 @@ class ControllerNode(SuiteNode):
         if p["record_dir"]:
             self.seen_record = RecordWriter(p["record_dir"], SEEN_STATE_RECORD)
             self.seen_record.open(seen)
-
-    def record_writers(self) -> list:
-        extra = [self.seen_record, self.command_record, self.estimates_record]
-        return super().record_writers() + [record for record in extra if record is not None]
 
     def own_links(self) -> list:
         links = [(self.state_sub, 1), (self.command_pub, 1)]
@@ -236,8 +253,10 @@ class ControllerNode(SuiteNode):
                 # answered states): the run is over.
                 self.publish_status("finished", **{**self._status_fields, "k": self.last_k})
             return False
-        if self.state not in ("running", "finished"):   # a repeat of the last is answered
-            self.reject("after_end", f"state for sample {k} while {self.state}")
+        if self.lifecycle != "active" or self.state not in ("running", "finished"):
+            # (a repeat of the last is answered once finished, while active)
+            self.reject("after_end", f"state for sample {k} while {self.state} "
+                                     f"({self.lifecycle})")
             return False
         return True
 

@@ -38,8 +38,10 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
     executor = executor or make_executor(context)
     run_id = secrets.token_hex(8) if run_id is None else run_id
     record_dir = tempfile.TemporaryDirectory(prefix="dosc_ros_records_")
+    # Managed, as `dosc-ros run`'s: the supervisor configures and activates them through
+    # their lifecycle services.
     node_params = {**params, "autostart": False, "record_dir": record_dir.name,
-                   "run_id": run_id}
+                   "run_id": run_id, "managed": True}
     nodes = []
     recorder = None
     try:
@@ -55,6 +57,7 @@ def run_in_process(params: dict, context, namespace: str = "/dosc",
         for node in nodes:
             executor.add_node(node)
         supervisor = Supervisor(recorder, executor, params)
+        supervisor.local_roles = ("plant", "actuator", "controller")
         supervisor.wait_for_discovery(discovery_timeout)
         if before_start is not None:
             before_start(nodes)

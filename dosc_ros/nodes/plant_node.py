@@ -58,10 +58,19 @@ MAX_SLIP_WINDOWS = 200
 
 
 class PlantNode(SuiteNode):
-    """The plant simulator node (see the module docstring)."""
+    """The plant simulator node (see the module docstring).
+
+    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the plant and its topics;
+    activate makes it wait for its start (status ``waiting``; with ``autostart`` it starts
+    once its links are matched); deactivate stops the integration (status ``stopped``).
+    """
+
+    RECORDS = ("record", "state_record")
 
     def __init__(self, params: dict | None = None, **kwargs):
         super().__init__("plant", params, **kwargs)
+
+    def configure(self) -> None:
         p = self.params
         self.plant = make_plant_from_params(p)
         self.n = self.plant.n
@@ -128,10 +137,17 @@ class PlantNode(SuiteNode):
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
+
+    def activate(self) -> None:
+        self._last_progress = time.monotonic()
         self.publish_status("waiting", k=0, steps=self.steps)
 
-    def record_writers(self) -> list:
-        return super().record_writers() + ([self.state_record] if self.state_record else [])
+    def deactivate(self) -> None:
+        """Safe stop: no more integration (a torque that comes is refused, ``after_end``)."""
+        if self.state in ("waiting", "running"):
+            self.diagnosis = f"deactivated at sample {self.k} (lifecycle)"
+            self.get_logger().warning(self.diagnosis)
+            self._stop("stopped")
 
     # -- start ------------------------------------------------------------------
     def own_links(self) -> list:

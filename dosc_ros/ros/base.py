@@ -1,9 +1,34 @@
-"""What the three suite nodes share: parameters, counters, rejections, status, ``main``.
+"""What the three suite nodes share: lifecycle, parameters, counters, rejections, status,
+``main``.
 
-A suite node is an ``rclpy.node.Node`` whose whole set-up happens in
-``__init__``; tests build it with a private context, injected parameters and
-QoS, and spin it on their own executor. Bad input is never fatal: each
-rejected message is counted by reason (``counters``) and logged, throttled.
+A suite node is an ``rclpy.lifecycle.LifecycleNode`` (a managed node: ``ros2 lifecycle
+get/set`` work on it, through ``<node>/get_state``, ``<node>/change_state``, ...).
+``__init__`` declares its parameters and its status and ``/diagnostics`` publishers (so
+it says its state in every lifecycle state); the transitions do the rest:
+
+- configure: the parameters are checked (the same rules as the config loader) and the
+  node's publishers, subscriptions, timers and record files are made
+  (:meth:`SuiteNode.configure`); a parameter that breaks a rule fails the transition
+  (back to unconfigured) with the reason in the log and in the status
+  (``lifecycle_error``);
+- activate: the node takes part in a run (the plant waits for its start, or starts it
+  itself with ``autostart``; the controller and the actuator answer their inputs);
+- deactivate: a safe stop (:meth:`SuiteNode.deactivate`: the plant stops integrating,
+  the actuator sends zero torque, the controller stops commanding); the run's state word
+  becomes ``stopped`` unless the run had ended;
+- cleanup: everything configure made is destroyed (back to unconfigured);
+- shutdown: a safe stop if active, the same clean-up, then finalized.
+
+An exception inside a transition (a bug, not a bad parameter) moves the node to
+ErrorProcessing, which releases what it holds and ends in finalized, with the reason in
+the log and the status; :func:`run_node` then exits 1. A node constructed with
+``managed`` false (the parameter's default: a node started by hand, or built by a test)
+configures and activates itself in ``__init__`` (a bad parameter raises
+``ConfigError`` there, as before); ``managed`` true leaves it unconfigured for a manager
+(``dosc-ros run``: :mod:`dosc_ros.ros.lifecycle`). Tests build a node with a private
+context, injected parameters and QoS, and spin it on their own executor. Bad input is
+never fatal: each rejected message is counted by reason (``counters``) and logged,
+throttled.
 
 Run identity: with a ``run_id`` (set by ``dosc-ros run``) a node stamps it on every
 message it publishes and takes only messages stamped with it; another run's are
@@ -25,12 +50,12 @@ import time
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from ..core.config import params_fingerprint
-from ..core.parameters import ConfigError, node_parameters
+from ..core.parameters import ConfigError, node_parameters, validate
 from ..core.simulator import sample_time
 from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from . import qos
@@ -39,7 +64,7 @@ from .executors import make_executor
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
                        NonFiniteValue, check_array, decode_labelled_array, from_run,
                        make_array_message, message_label, run_tag, sample_index)
-from .parameters import declare_node_parameters, descriptor, integers_as_floats
+from .parameters import declare_node_parameters, descriptor, integers_as_floats, to_python
 from .qos import offered
 from .run_filter import own_run_filter
 from .scheduling import tune_process
@@ -51,8 +76,9 @@ REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate"
 #: Seconds (steady clock) between checks whether the counters changed since the last status;
 #: a change is republished on ``<role>/status`` so monitors and ``summary.json`` see the counts.
 COUNTER_PERIOD = 0.25
-#: States after which a node's status ``k`` stays what the final word said.
-FINAL_STATES = ("finished", "diverged", "stalled", "refused")
+#: States after which a node's status ``k`` stays what the final word said (``stopped``:
+#: the node was deactivated before its run ended).
+FINAL_STATES = ("finished", "diverged", "stalled", "refused", "stopped")
 #: At most this many foreign publishers are named (a status stays small).
 MAX_NAMED_PUBLISHERS = 20
 #: rmw's node name of an endpoint whose node's name has not been discovered yet.
@@ -114,8 +140,8 @@ def name_foreign_publishers(node, own: dict, seen: dict, named: list, verb: str,
                                       f"this run's and are not {verb}")
 
 
-class SuiteNode(Node):
-    """Base of the plant, actuator and controller nodes.
+class SuiteNode(LifecycleNode):
+    """Base of the plant, actuator and controller nodes (lifecycle nodes: module docstring).
 
     Parameters
     ----------
@@ -131,19 +157,28 @@ class SuiteNode(Node):
     qos : dict, optional
         Role name (``loop``, ``command``, ``record``, ``status``) -> QoSProfile replacing the
         suite's default profile for that role.
+    managed : bool, optional
+        Replaces the ``managed`` parameter: false configures and activates the node here
+        (raising ``ConfigError`` on a bad parameter), true leaves it unconfigured.
     **node_kwargs
         Passed to ``rclpy.node.Node`` (e.g. ``cli_args``, ``parameter_overrides``).
     """
 
     def __init__(self, role: str, params: dict | None = None, *, context=None,
                  namespace: str = DEFAULT_NAMESPACE, node_name: str | None = None,
-                 qos: dict | None = None, **node_kwargs):
+                 qos: dict | None = None, managed: bool | None = None, **node_kwargs):
         super().__init__(node_name or role, namespace=namespace, context=context,
                          **node_kwargs)
         self.role = role
         self.qos_overrides = dict(qos or {})
-        self.params = declare_node_parameters(self, role, params)
+        # Declared here, checked against the rules at configure.
+        self.params = declare_node_parameters(self, role, params, validated=False)
         self.add_pre_set_parameters_callback(integers_as_floats)
+        self.lifecycle = "unconfigured"   # the lifecycle state the status reports
+        self.lifecycle_error = None       # why the last transition failed, in words
+        self.configured = False
+        self._made = None                 # what configure made (destroyed at cleanup)
+        self._configure_exception = None
         self.mode = self.params["mode"]
         self.run_id = self.params.get("run_id", "")
         self.run_tag = run_tag(self.run_id)
@@ -167,6 +202,179 @@ class SuiteNode(Node):
         self.counter_timer = self.create_timer(
             COUNTER_PERIOD, self._publish_changed_counters,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.publish_status("ready")
+        if not (self.params.get("managed", False) if managed is None else managed):
+            self.bring_up()
+
+    # -- lifecycle ---------------------------------------------------------------
+    def configure(self) -> None:
+        """Make the node's publishers, subscriptions, timers and records from ``params``
+        (checked); the configure transition destroys them again if this raises."""
+
+    def activate(self) -> None:
+        """Take part in the run (publish the status that says so)."""
+
+    def deactivate(self) -> None:
+        """The safe stop of this node (the run's state word becomes ``stopped``)."""
+        if self.state not in FINAL_STATES:
+            self.state = "stopped"
+
+    def release(self) -> None:
+        """Undo what :meth:`configure` did besides making entities (callbacks, ...)."""
+
+    def bring_up(self) -> None:
+        """Configure and activate this node itself (``managed`` false).
+
+        Raises
+        ------
+        ConfigError
+            A parameter breaks a rule (the node is destroyed first).
+        RuntimeError
+            A transition failed otherwise (the reason is in the text).
+        """
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            error = self._configure_exception
+            reason = self.lifecycle_error
+            self.destroy_node()
+            if isinstance(error, ConfigError):
+                raise error
+            raise RuntimeError(reason or "configure failed")
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(self.lifecycle_error or "activate failed")
+
+    def finish(self) -> None:
+        """Bring the node to finalized (a safe stop first if active) unless it is there."""
+        if self.lifecycle != "finalized":
+            self.trigger_shutdown()
+
+    def declared_values(self) -> dict:
+        """The current values of this node's suite parameters (``ros2 param set`` of a live
+        one while unconfigured counts at the next configure)."""
+        values = {}
+        for name in self.params:
+            value = self.get_parameter(name).value
+            values[name] = to_python(value) if value is not None else []
+        return values
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        before = self._entities()
+        self._configure_exception = None
+        try:
+            self.params = validate(self.declared_values())
+            self.mode = self.params["mode"]
+            self.run_id = self.params.get("run_id", "")
+            self.run_tag = run_tag(self.run_id)
+            self.counters = {reason: 0 for reason in REJECT_REASONS}
+            self.state = "ready"
+            self.health.run_started = False
+            self.health.ended_at = None
+            self.configure()
+        except (ConfigError, ValueError) as exc:   # a parameter that breaks a rule
+            self._configure_exception = exc
+            self._destroy_made(before)
+            return self._failed("configure", exc, TransitionCallbackReturn.FAILURE,
+                                "unconfigured")
+        except Exception as exc:  # noqa: BLE001 - a bug: ErrorProcessing says why
+            self._configure_exception = exc
+            self._destroy_made(before)
+            return self._failed("configure", exc, TransitionCallbackReturn.ERROR)
+        self._made = self._entities() - before
+        self.configured = True
+        self.lifecycle = "inactive"
+        self.lifecycle_error = None
+        self.publish_status("ready")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.lifecycle = "active"
+        try:
+            self.activate()
+        except Exception as exc:  # noqa: BLE001
+            return self._failed("activate", exc, TransitionCallbackReturn.ERROR)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.lifecycle = "inactive"
+        try:
+            self.deactivate()
+        except Exception as exc:  # noqa: BLE001
+            return self._failed("deactivate", exc, TransitionCallbackReturn.ERROR)
+        self.publish_status(self.state, **self._status_fields)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        try:
+            self._unconfigure()
+        except Exception as exc:  # noqa: BLE001
+            return self._failed("cleanup", exc, TransitionCallbackReturn.ERROR)
+        self.lifecycle = "unconfigured"
+        self.state = "ready"
+        self.publish_status("ready")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        try:
+            if self.lifecycle == "active":
+                self.deactivate()
+            self._unconfigure()
+        except Exception as exc:  # noqa: BLE001
+            return self._failed("shutdown", exc, TransitionCallbackReturn.ERROR)
+        self.lifecycle = "finalized"
+        self.publish_status(self.state, **self._status_fields)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        """ErrorProcessing: release what the node holds, then finalized (FAILURE)."""
+        try:
+            self._unconfigure()
+        except Exception as exc:  # noqa: BLE001 - keep the first reason, log this one
+            self.get_logger().error(f"error processing: {type(exc).__name__}: {exc}")
+        self.lifecycle = "finalized"
+        self.publish_status(self.state, **self._status_fields)
+        return TransitionCallbackReturn.FAILURE
+
+    def _failed(self, transition: str, exc: Exception, code, goal: str | None = None):
+        """Log why ``transition`` failed, keep it in the status; return ``code``."""
+        what = str(exc) if isinstance(exc, (ConfigError, ValueError)) \
+            else f"{type(exc).__name__}: {exc}"
+        self.lifecycle_error = f"{transition} failed: {what}"
+        self.get_logger().error(self.lifecycle_error)
+        if goal is not None:   # (ERROR: on_error publishes the status, finalized)
+            self.lifecycle = goal
+            self.publish_status(self.state)
+        return code
+
+    def _entities(self) -> set:
+        return {*self.publishers, *self.subscriptions, *self.timers}
+
+    def _destroy_made(self, before: set) -> None:
+        """Destroy the entities made since ``before`` and close the records."""
+        for entity in self._entities() - before:
+            self._destroy(entity)
+        self._close_records()
+
+    def _unconfigure(self) -> None:
+        """Undo configure: the subclass' :meth:`release`, the entities, the records."""
+        if not self.configured:
+            return
+        self.configured = False
+        self.release()
+        for entity in self._made or ():
+            self._destroy(entity)
+        self._made = None
+        self._close_records()
+
+    def _destroy(self, entity) -> None:
+        if entity in set(self.timers):
+            self.destroy_timer(entity)
+        elif entity in set(self.subscriptions):
+            self.destroy_subscription(entity)
+        elif entity in set(self.publishers):
+            self.destroy_publisher(entity)
+
+    def _close_records(self) -> None:
+        for record in self.record_writers():
+            record.close()
 
     def destroy_node(self):
         """Close this node's record files (``record_dir``), if it has any, then destroy."""
@@ -175,9 +383,13 @@ class SuiteNode(Node):
         return super().destroy_node()
 
     def record_writers(self) -> list:
-        """This node's open :class:`~dosc_ros.ros.records.RecordWriter` objects."""
-        record = getattr(self, "record", None)
-        return [record] if record is not None else []
+        """This node's :class:`~dosc_ros.ros.records.RecordWriter` objects (none before
+        configure)."""
+        return [record for record in (getattr(self, name, None) for name in self.RECORDS)
+                if record is not None]
+
+    #: The attributes that hold this node's record writers.
+    RECORDS = ("record",)
 
     # -- helpers ---------------------------------------------------------------
     def profile(self, role: str, default=None):
@@ -357,16 +569,18 @@ class SuiteNode(Node):
             self.check_publishers()
         self._status_fields = fields
         self._published_counters = dict(self.counters)
-        unmatched = self.unmatched_links()
+        unmatched = self.unmatched_links() if self.configured else []
         self._published_linked = not unmatched
-        figures = self.status_figures()
+        figures = self.status_figures() if self.configured else {}
         self._published_figures = figures
         self._published_foreign = len(self.foreign_publishers)
         body = {"node": self.role, "state": state, "counters": self.counters,
                 "unmatched": unmatched, "run_id": self.run_id,
                 "foreign_publishers": self.foreign_publishers,
-                "params_fingerprint": self.params_fingerprint(), **figures, **fields}
-        self._published_progress = self.progress()
+                "params_fingerprint": self.params_fingerprint(),
+                "lifecycle": self.lifecycle, "lifecycle_error": self.lifecycle_error,
+                **figures, **fields}
+        self._published_progress = self.current_progress()
         if state not in FINAL_STATES and self._published_progress is not None:
             body["k"] = self._published_progress
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
@@ -393,9 +607,13 @@ class SuiteNode(Node):
         """
         return None
 
+    def current_progress(self) -> int | None:
+        """:meth:`progress` once configured, else None."""
+        return self.progress() if self.configured else None
+
     def _publish_changed_counters(self) -> None:
         """Republish the last status if a count, a figure or the links' match changed."""
-        if self._published_counters is None:
+        if self._published_counters is None or not self.configured:
             return
         self.check_publishers()
         if self.counters != self._published_counters \
@@ -403,7 +621,7 @@ class SuiteNode(Node):
                 or self.status_figures() != self._published_figures \
                 or (not self.unmatched_links()) != self._published_linked \
                 or (self.state not in FINAL_STATES
-                    and self.progress() != self._published_progress):
+                    and self.current_progress() != self._published_progress):
             self.publish_status(self.state, **self._status_fields)
 
 
@@ -476,7 +694,12 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
 
     ``-h`` / ``--help`` (before ``--ros-args``) prints the usage and returns 0 without
     starting a node. Every node's run over ``linger_after_run`` s ago (>= 0) also ends
-    the loop, with 0.
+    the loop, with 0; so does every node finalized (``ros2 lifecycle set <node>
+    shutdown``), with 0, or one finalized by an error in a transition, with 1 and the
+    reason. At the end each node not finalized yet is shut down (a safe stop if active).
+    With ``managed`` true a node waits, unconfigured, for a manager's transitions; a
+    configure that fails then leaves it unconfigured and the process running (the manager
+    reads the reason from the status), as a lifecycle node does.
     """
     classes = node_class_tuple(node_classes)
     process = process or role_of(classes[0])
@@ -512,8 +735,16 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
         # A node started on its own ends linger_after_run s after its run (dosc-ros run
         # sets < 0: it stops its nodes itself, once the recorder has every row).
         while rclpy.ok() and not stop_requests \
-                and not all(node.health.run_over() for node in nodes):
+                and not all(node.health.run_over() for node in nodes) \
+                and not all(node.lifecycle == "finalized" for node in nodes):
             executor.spin_once(timeout_sec=STOP_LATENCY)
+            failed = [node for node in nodes
+                      if node.lifecycle == "finalized" and node.lifecycle_error]
+            if failed:
+                for node in failed:
+                    print(f"{type(node).__name__}: finalized: {node.lifecycle_error}",
+                          file=sys.stderr)
+                return EXIT_FAILED
         return EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
@@ -524,6 +755,13 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
         print(f"{name}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     finally:
+        for node in nodes:
+            if rclpy.ok():
+                try:
+                    node.finish()   # deactivate (safe stop) and shut down
+                except Exception as exc:  # noqa: BLE001 - the node ends all the same
+                    print(f"{type(node).__name__}: shutdown: {type(exc).__name__}: {exc}",
+                          file=sys.stderr)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         for node in nodes:

@@ -111,8 +111,9 @@ class NodeHealth:
         """The node's last status, with its current sample."""
         body = dict(self.node.last_status or {"node": self.node.role,
                                                "state": self.node.state})
-        if body.get("state") not in END_STATES and self.node.progress() is not None:
-            body["k"] = self.node.progress()
+        progress = self.node.current_progress()
+        if body.get("state") not in END_STATES and progress is not None:
+            body["k"] = progress
         return body
 
     def publish(self) -> None:

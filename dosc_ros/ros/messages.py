@@ -255,7 +255,9 @@ class ForeignMessage(MessageError):
 
 #: The states a node's status may report.
 STATUS_STATES = ("ready", "waiting", "running", "finished", "diverged", "stalled",
-                 "safe_stop", "refused")
+                 "safe_stop", "refused", "stopped")
+#: The lifecycle states a node's status may report (``lifecycle``; lifecycle_msgs labels).
+LIFECYCLE_STATES = ("unconfigured", "inactive", "active", "finalized")
 _NUMBER = {"type": ["number", "null"]}
 _COUNT = {"type": ["integer", "null"], "minimum": 0}
 #: The JSON schema of ``<role>/status`` (the fields the recorder and the supervisor read;
@@ -284,6 +286,8 @@ STATUS_SCHEMA = {
                                                     "minItems": 2, "maxItems": 2}},
         "slip_windows_dropped": _COUNT, "loop_start_monotonic": _NUMBER,
         "released_ahead": _COUNT, "late_commands": _COUNT, "safe_stops": _COUNT,
+        "lifecycle": {"enum": list(LIFECYCLE_STATES)},
+        "lifecycle_error": {"type": ["string", "null"]},
     },
 }
 _STATUS_VALIDATORS: list = []

@@ -66,8 +66,13 @@ def to_python(value):
     return value
 
 
-def declare_node_parameters(node, node_name: str, params: dict | None = None) -> dict:
+def declare_node_parameters(node, node_name: str, params: dict | None = None,
+                            validated: bool = True) -> dict:
     """Declare ``node_name``'s parameters on ``node``; return the validated values.
+
+    ``validated=False`` returns the values as declared, unchecked against the rules (a
+    lifecycle node checks them at its configure transition: :mod:`dosc_ros.ros.base`);
+    a value of the wrong type is refused at declaration all the same.
 
     Parameters
     ----------
@@ -91,7 +96,7 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None) ->
     if isinstance(values.get("method"), str) and values["method"]:
         for spec in node_parameters(node_name, method=values["method"])[len(common):]:
             values[spec.name] = _declare(node, spec, params)
-    return validate(values)
+    return validate(values) if validated else values
 
 
 def _declare(node, spec: ParamSpec, params: dict):

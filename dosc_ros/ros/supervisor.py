@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from ..core.simulator import RunResult
 from .base import COUNTER_PERIOD
 from .executors import spin_for, spin_until
+from .lifecycle import Aborted, LifecycleError, LifecycleTimeout, bring_up
 from .messages import TOPICS
 
 
@@ -242,9 +243,12 @@ class Supervisor:
 
         Without the plant here: until the plant's status says it started (or ended).
         ``say``: told once, after a second, what is still missing (an external plant).
+        First this host's nodes (:attr:`local_roles`) are taken to active through their
+        lifecycle services (:meth:`bring_up`), within the same ``timeout``.
         """
         foreign = [None]
         began = time.monotonic()
+        self.bring_up(timeout)
         told = [say is None]
 
         def ready():
@@ -264,7 +268,8 @@ class Supervisor:
             if not self.plant_here:
                 return self.plant_state() in STARTED_STATES
             return not self.missing_links()
-        spin_until(self.executor, ready, timeout, check_every=0.05)
+        spin_until(self.executor, ready, max(0.5, timeout - (time.monotonic() - began)),
+                   check_every=0.05)
         if foreign[0] is not None:
             raise ForeignSuiteError(self.recorder.get_namespace(), foreign[0])
         dead = self.alive()
@@ -281,14 +286,43 @@ class Supervisor:
             return
         missing = self.missing_links()
         if missing:
-            starting = self.still_starting()
-            if starting:
-                raise SuiteError(
-                    f"start-up incomplete after {timeout:g} s: not on the ROS graph yet: the "
-                    f"{', '.join(starting)} node process(es), still starting up (a large "
-                    "configuration, such as many rbf.centres, takes long to read and build); "
-                    "raise --discovery-timeout")
+            self._raise_if_starting(timeout)
             raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
+
+    def _raise_if_starting(self, timeout: float) -> None:
+        """Raise :class:`SuiteError` if nodes of this host are still starting up."""
+        starting = self.still_starting()
+        if starting:
+            raise SuiteError(
+                f"start-up incomplete after {timeout:g} s: not on the ROS graph yet: the "
+                f"{', '.join(starting)} node process(es), still starting up (a large "
+                "configuration, such as many rbf.centres, takes long to read and build); "
+                "raise --discovery-timeout")
+
+    def bring_up(self, timeout: float) -> None:
+        """Configure, then activate, this host's nodes (:attr:`local_roles`, an external
+        plant apart) through their lifecycle services (:func:`dosc_ros.ros.lifecycle.
+        bring_up`); raise :class:`SuiteError` naming the node and the reason."""
+        roles = [role for role in self.local_roles if not (self.external and role == "plant")]
+        if not roles:
+            return
+        ns = self.recorder.get_namespace().rstrip("/")
+
+        def reason_of(name: str):
+            return (self.recorder.status.get(name.rsplit("/", 1)[-1]) or {}).get(
+                "lifecycle_error")
+
+        try:
+            bring_up(self.recorder, self.executor, [f"{ns}/{role}" for role in roles],
+                     timeout, reason_of=reason_of, abort=self.alive)
+        except Aborted as exc:
+            dead = exc.why
+            raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}") from None
+        except LifecycleTimeout as exc:
+            self._raise_if_starting(timeout)
+            raise SuiteError(f"start-up incomplete after {timeout:g} s: {exc}") from None
+        except LifecycleError as exc:
+            raise SuiteError(f"start-up failed: {exc}") from None
 
     def still_starting(self) -> list[str]:
         """The nodes of this host (:attr:`local_roles`) whose process runs but which are not
