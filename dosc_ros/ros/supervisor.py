@@ -213,6 +213,16 @@ class Supervisor:
                 return f"{role} node: {status.get('diagnosis')}"
         return None
 
+    def deactivated(self) -> str | None:
+        """A node of this run deactivated before its run ended (``ros2 lifecycle set ...
+        deactivate``: status ``stopped``), in words, else None."""
+        for role in ("plant", "actuator", "controller"):
+            status = self.recorder.status[role] or {}
+            if status.get("state") == "stopped":
+                return (f"the {role} node was deactivated (lifecycle state "
+                        f"{status.get('lifecycle')}) at sample {status.get('k')}")
+        return None
+
     def foreign_suite(self) -> str | None:
         """Signs of another suite on this domain and namespace, in words, else None.
 
@@ -389,6 +399,10 @@ class Supervisor:
                 if refused is not None:
                     state, fault = "refused", refused
                     break
+                stopped = self.deactivated()
+                if stopped is not None:
+                    state, fault = "interrupted", stopped
+                    break
                 controller = rec.status["controller"] or {}
                 if controller.get("state") in ("finished", "diverged"):
                     state = controller["state"]
@@ -488,6 +502,10 @@ class Supervisor:
                 controller = rec.status["controller"] or {}
                 if controller.get("state") == "diverged":
                     state = "diverged"
+                    break
+                stopped = self.deactivated()
+                if stopped is not None:
+                    state, fault = "interrupted", stopped
                     break
                 dead = self.alive()
                 if dead is not None:
