@@ -292,7 +292,7 @@ def test_a_managed_node_process_waits_for_its_manager_and_ends_at_shutdown(
         cli.node.destroy_node()
 
 
-def test_a_node_deactivated_during_a_run_ends_it_as_interrupted(params, ros_context):
+def test_a_node_deactivated_during_a_run_ends_it_as_stopped(params, ros_context):
     """The supervisor names the deactivated node instead of waiting for a stall."""
     from dosc_ros.nodes.inprocess import run_in_process
 
@@ -303,7 +303,7 @@ def test_a_node_deactivated_during_a_run_ends_it_as_interrupted(params, ros_cont
     began = time.monotonic()
     outcome = run_in_process({**params, "duration": 1.0}, ros_context,
                              before_start=deactivate_controller)
-    assert outcome.state == "interrupted"
+    assert outcome.state == "stopped"
     assert outcome.fault.startswith("the controller node was deactivated (lifecycle state "
                                     "inactive)"), outcome.fault
     assert time.monotonic() - began < params["silence_timeout"]   # no stall wait

@@ -315,6 +315,7 @@ class SuiteNode(LifecycleNode):
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         try:
             if self.lifecycle == "active":
+                self.lifecycle = "finalized"   # (its stop says it is ending, not paused)
                 self.deactivate()
             self._unconfigure()
         except Exception as exc:  # noqa: BLE001

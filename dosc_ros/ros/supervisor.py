@@ -85,8 +85,9 @@ def suite_on_graph(node, namespace: str) -> list[str]:
 
 
 #: Lock-step outcomes whose trajectory keeps every sample received, whole or not (a run
-#: cut short by a dead, silent or stopped node); a finished or diverged one keeps whole rows.
-PARTIAL_STATES = ("died", "stalled", "interrupted")
+#: cut short by a dead, silent, stopped or deactivated node); a finished or diverged one
+#: keeps whole rows.
+PARTIAL_STATES = ("died", "stalled", "interrupted", "stopped")
 
 
 @dataclass
@@ -94,7 +95,9 @@ class Outcome:
     """How a supervised run ended."""
 
     result: RunResult
-    state: str    # finished | diverged | stalled | died | interrupted | incomplete
+    # finished | diverged | stalled | died | interrupted | incomplete | stopped (a node of
+    # the run deactivated through its lifecycle before the run ended)
+    state: str
     fault: str | None = None   # one line naming the node, for stalled / died
     plant_status: dict | None = None
     recorder_status: dict | None = None   # role -> last status of each node
@@ -215,10 +218,11 @@ class Supervisor:
 
     def deactivated(self) -> str | None:
         """A node of this run deactivated before its run ended (``ros2 lifecycle set ...
-        deactivate``: status ``stopped``), in words, else None."""
+        deactivate``: status ``stopped``, lifecycle inactive), in words, else None. (A node
+        whose process is ending, finalized, is left to the process and graph checks.)"""
         for role in ("plant", "actuator", "controller"):
             status = self.recorder.status[role] or {}
-            if status.get("state") == "stopped":
+            if status.get("state") == "stopped" and status.get("lifecycle") == "inactive":
                 return (f"the {role} node was deactivated (lifecycle state "
                         f"{status.get('lifecycle')}) at sample {status.get('k')}")
         return None
@@ -401,7 +405,7 @@ class Supervisor:
                     break
                 stopped = self.deactivated()
                 if stopped is not None:
-                    state, fault = "interrupted", stopped
+                    state, fault = "stopped", stopped
                     break
                 controller = rec.status["controller"] or {}
                 if controller.get("state") in ("finished", "diverged"):
@@ -505,7 +509,7 @@ class Supervisor:
                     break
                 stopped = self.deactivated()
                 if stopped is not None:
-                    state, fault = "interrupted", stopped
+                    state, fault = "stopped", stopped
                     break
                 dead = self.alive()
                 if dead is not None:
