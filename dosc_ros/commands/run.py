@@ -299,7 +299,8 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                               # ahead would outrun that recorder (release_ahead).
                               extra_ros_args=(("-p", f"record_dir:={record_dir.name}")
                                               if local else ("-p", "release_ahead:=false"))
-                              + tuple(remaps),
+                              # Managed: the supervisor configures and activates them.
+                              + ("-p", "managed:=true") + tuple(remaps),
                               roles=("suite",) if composed else roles,
                               modules={"plant": serving} if serving else None)
     try:
@@ -325,9 +326,7 @@ def run_suite(params: dict, out_dir, namespace: str = "/dosc", discovery_timeout
                 return EXIT_FAILED, None
             say(f"run id {run_id}: announced by the plant node (on another host)")
         # The nodes stay up after the run (linger_after_run < 0): run stops them itself.
-        # Managed: the supervisor configures and activates them (ros/lifecycle.py).
-        write_params_file(params_file, {**params, "run_id": run_id, "linger_after_run": -1.0,
-                                        "managed": True})
+        write_params_file(params_file, {**params, "run_id": run_id, "linger_after_run": -1.0})
         recorder = Recorder(params["n"], steps, params["mode"], dt=params["dt"], run_id=run_id,
                             context=context, namespace=namespace,
                             node_name="run_recorder" if local

@@ -40,6 +40,8 @@ FINISH_WAIT = 2.0
 PLANT_DIVERGED_EXIT = 3
 
 STARTED_STATES = ("running", "finished", "diverged", "stalled")
+#: Seconds a failed bring-up looks for signs of another suite before it blames the node.
+FOREIGN_LOOK = 1.0
 
 
 class SuiteError(RuntimeError):
@@ -332,10 +334,21 @@ class Supervisor:
         except Aborted as exc:
             dead = exc.why
             raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}") from None
-        except LifecycleTimeout as exc:
-            self._raise_if_starting(timeout)
-            raise SuiteError(f"start-up incomplete after {timeout:g} s: {exc}") from None
         except LifecycleError as exc:
+            # Two suites started at once share the node names, so the services too: a
+            # refusal may be the other suite's node, already configured by its own run.
+            foreign = [None]
+
+            def another_suite():
+                foreign[0] = self.foreign_suite()
+                return foreign[0] is not None
+
+            spin_until(self.executor, another_suite, FOREIGN_LOOK, check_every=0.05)
+            if foreign[0] is not None:
+                raise ForeignSuiteError(self.recorder.get_namespace(), foreign[0]) from None
+            if isinstance(exc, LifecycleTimeout):
+                self._raise_if_starting(timeout)
+                raise SuiteError(f"start-up incomplete after {timeout:g} s: {exc}") from None
             raise SuiteError(f"start-up failed: {exc}") from None
 
     def still_starting(self) -> list[str]:
