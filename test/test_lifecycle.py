@@ -134,6 +134,11 @@ def test_a_managed_node_walks_every_transition_through_the_lifecycle_services(
         assert cli.get(name) == "inactive"
         assert watch.says(role, ros_executor, lifecycle="inactive", state="stopped")
 
+        # A stopped run does not start again on activate (cleanup and configure do).
+        assert cli.set(name, "activate")
+        assert watch.says(role, ros_executor, lifecycle="active", state="stopped")
+        assert cli.set(name, "deactivate")
+
         assert cli.set(name, "cleanup")
         assert cli.get(name) == "unconfigured"
         assert watch.says(role, ros_executor, lifecycle="unconfigured", state="ready")

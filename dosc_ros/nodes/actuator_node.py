@@ -134,7 +134,9 @@ class ActuatorNode(SuiteNode):
                                                      self.profile("loop"))
 
     def activate(self) -> None:
-        self.publish_status("running", k=-1)
+        # A run that ended (deactivated, refused) does not start again: cleanup, configure.
+        if self.state == "ready":
+            self.publish_status("running", k=-1)
 
     def deactivate(self) -> None:
         """Safe stop: zero torque for the samples the plant may still apply, then none."""

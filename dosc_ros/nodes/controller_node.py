@@ -133,7 +133,9 @@ class ControllerNode(SuiteNode):
         self.remove_post_set_parameters_callback(self.accept_parameters)
 
     def activate(self) -> None:
-        self.publish_status("running", k=-1)
+        # A run that ended (deactivated, refused) does not start again: cleanup, configure.
+        if self.state == "ready":
+            self.publish_status("running", k=-1)
 
     def deactivate(self) -> None:
         if self.state not in FINAL_STATES:
@@ -267,6 +269,9 @@ class ControllerNode(SuiteNode):
 
     def on_joint_state(self, msg) -> None:
         topic = self.state_sub.topic_name
+        if self.lifecycle != "active":
+            self.reject("after_end", f"{topic}: a state while {self.lifecycle}")
+            return
         if self.refusal is not None:
             self.reject("after_end", f"{topic}: state refused: {self.refusal}")
             return

@@ -139,8 +139,10 @@ class PlantNode(SuiteNode):
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
 
     def activate(self) -> None:
-        self._last_progress = time.monotonic()
-        self.publish_status("waiting", k=0, steps=self.steps)
+        # A run that ended (deactivated) does not start again: cleanup, configure.
+        if self.state == "ready":
+            self._last_progress = time.monotonic()
+            self.publish_status("waiting", k=0, steps=self.steps)
 
     def deactivate(self) -> None:
         """Safe stop: no more integration (a torque that comes is refused, ``after_end``)."""

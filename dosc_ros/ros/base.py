@@ -291,6 +291,8 @@ class SuiteNode(LifecycleNode):
             self.activate()
         except Exception as exc:  # noqa: BLE001
             return self._failed("activate", exc, TransitionCallbackReturn.ERROR)
+        if (self.last_status or {}).get("lifecycle") != "active":   # (a run that ended)
+            self.publish_status(self.state, **self._status_fields)
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
