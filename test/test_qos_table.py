@@ -104,7 +104,9 @@ def test_a_live_suite_offers_the_tables_profiles(ros_context, ros_executor, mode
         for node in nodes:
             published = {name for name, _ in probe.get_publisher_names_and_types_by_node(
                 node.get_name(), node.get_namespace())}
-            assert published - RCLPY_TOPICS <= tabled, (node.get_name(), published - tabled)
+            # A lifecycle node's transition_event is rcl_lifecycle's own, as /rosout.
+            own = RCLPY_TOPICS | {f"{node.get_fully_qualified_name()}/transition_event"}
+            assert published - own <= tabled, (node.get_name(), published - tabled)
         assert {absolute(t) for t in WRITERS} == tabled
     finally:
         for node in everything:
