@@ -48,10 +48,11 @@ class DropOnce:
 
 
 def dropping(node_class, attribute: str, k: int, dropped: list):
-    """``node_class`` whose ``attribute`` publisher loses the first message of sample k."""
+    """``node_class`` whose ``attribute`` publisher loses the first message of sample k
+    (wrapped once configure has made it: the nodes are lifecycle nodes)."""
     class Dropping(node_class):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
+        def configure(self):
+            super().configure()
             setattr(self, attribute, DropOnce(getattr(self, attribute), k))
             dropped.append(getattr(self, attribute))
     return Dropping
