@@ -64,7 +64,8 @@ from std_msgs.msg import Float64MultiArray
 from ..core.actuator import Actuator
 from ..core.builders import make_deadzone_from_params, make_delay_from_params
 from ..core.simulator import sample_count, sample_time
-from ..ros.base import FINAL_STATES, SuiteNode, run_node
+from ..ros.base import FINAL_STATES, SuiteNode
+from ..ros.node_main import run_node
 from ..ros.joint_state import COMMAND_LABEL, JOINT_STATE_TOPICS, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, LOCKSTEP_WINDOW, TOPICS, TORQUE_FIELDS,
                             TORQUE_LOOKAHEAD, MessageError, doubles, sample_index)

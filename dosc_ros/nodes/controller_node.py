@@ -44,7 +44,8 @@ from std_msgs.msg import Float64MultiArray
 from ..core.builders import make_controller_from_params
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import sample_count, sample_time
-from ..ros.base import FINAL_STATES, SuiteNode, run_node
+from ..ros.base import FINAL_STATES, SuiteNode
+from ..ros.node_main import run_node
 from ..ros.joint_state import JOINT_STATE_TOPICS, JointStateMap, StampSampler, stamp_ns
 from ..ros.messages import (COMMAND_FIELDS, RESEND_WINDOW, TOPICS, MessageError, doubles,
                             estimate_fields, flatten_extras, internals_fields, numbered,

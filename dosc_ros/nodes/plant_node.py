@@ -41,7 +41,8 @@ from std_msgs.msg import Empty, Float64MultiArray, String
 
 from ..core.builders import make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
-from ..ros.base import SuiteNode, run_node
+from ..ros.base import SuiteNode
+from ..ros.node_main import run_node
 from ..ros.messages import (RESEND_WINDOW, TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD,
                             applied_fields, doubles, start_is_for, state_fields)
 from ..ros.records import APPLIED_RECORD, STATE_RECORD, RecordWriter

@@ -7,7 +7,7 @@ Between nodes of one process Fast DDS delivers a message without a transport or 
 wake-up of another process, so the loop is faster (``docs/ros.md``); what it gives up is
 isolation: one node's crash ends all three, and they share one core's worth of Python.
 Separate processes stay the default. It starts and stops as each node's own process does
-(:func:`dosc_ros.ros.base.run_node`): ``--help``, exit 0 with no traceback on SIGINT or
+(:func:`dosc_ros.ros.node_main.run_node`): ``--help``, exit 0 with no traceback on SIGINT or
 SIGTERM.
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sys
 
-from ..ros.base import run_node
+from ..ros.node_main import run_node
 from .actuator_node import ActuatorNode
 from .controller_node import ControllerNode
 from .plant_node import PlantNode

@@ -1,34 +1,17 @@
-"""What the three suite nodes share: lifecycle, parameters, counters, rejections, status,
-``main``.
+"""What the three suite nodes share: parameters, counters, rejections, status.
 
-A suite node is an ``rclpy.lifecycle.LifecycleNode`` (a managed node: ``ros2 lifecycle
-get/set`` work on it, through ``<node>/get_state``, ``<node>/change_state``, ...).
-``__init__`` declares its parameters and its status and ``/diagnostics`` publishers (so
-it says its state in every lifecycle state); the transitions do the rest:
-
-- configure: the parameters are checked (the same rules as the config loader) and the
-  node's publishers, subscriptions, timers and record files are made
-  (:meth:`SuiteNode.configure`); a parameter that breaks a rule fails the transition
-  (back to unconfigured) with the reason in the log and in the status
-  (``lifecycle_error``);
-- activate: the node takes part in a run (the plant waits for its start, or starts it
-  itself with ``autostart``; the controller and the actuator answer their inputs);
-- deactivate: a safe stop (:meth:`SuiteNode.deactivate`: the plant stops integrating,
-  the actuator sends zero torque, the controller stops commanding); the run's state word
-  becomes ``stopped`` unless the run had ended;
-- cleanup: everything configure made is destroyed (back to unconfigured);
-- shutdown: a safe stop if active, the same clean-up, then finalized.
-
-An exception inside a transition (a bug, not a bad parameter) moves the node to
-ErrorProcessing, which releases what it holds and ends in finalized, with the reason in
-the log and the status; :func:`run_node` then exits 1. A node constructed with
-``managed`` false (the parameter's default: a node started by hand, or built by a test)
-configures and activates itself in ``__init__`` (a bad parameter raises
-``ConfigError`` there, as before); ``managed`` true leaves it unconfigured for a manager
-(``dosc-ros run``: :mod:`dosc_ros.ros.lifecycle`). Tests build a node with a private
-context, injected parameters and QoS, and spin it on their own executor. Bad input is
-never fatal: each rejected message is counted by reason (``counters``) and logged,
-throttled.
+A suite node is a lifecycle node (:class:`dosc_ros.ros.managed.ManagedNode`: what each
+transition does). ``__init__`` declares its parameters and makes its status and
+``/diagnostics`` publishers, so it says its state (``lifecycle`` in its status) in every
+lifecycle state; configure checks the parameters (:meth:`SuiteNode.prepare`) and makes
+the rest (each node's ``configure``). A node constructed with ``managed`` false (the
+parameter's default: a node started by hand, or built by a test) configures and
+activates itself in ``__init__`` (a bad parameter raises ``ConfigError`` there, as
+before); ``managed`` true leaves it unconfigured for a manager (``dosc-ros run``:
+:mod:`dosc_ros.ros.lifecycle`). Tests build a node with a private context, injected
+parameters and QoS, and spin it on their own executor; ``main()`` is
+:func:`dosc_ros.ros.node_main.run_node`. Bad input is never fatal: each rejected message
+is counted by reason (``counters``) and logged, throttled.
 
 Run identity: with a ``run_id`` (set by ``dosc-ros run``) a node stamps it on every
 message it publishes and takes only messages stamped with it; another run's are
@@ -43,31 +26,23 @@ run id, and publishers are checked on the graph: ``docs/faults.md``.)
 from __future__ import annotations
 
 import json
-import signal
-import sys
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from ..core.config import params_fingerprint
-from ..core.parameters import ConfigError, node_parameters, validate
+from ..core.parameters import validate
 from ..core.simulator import sample_time
-from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from . import qos
 from .diagnostics import NodeHealth
-from .executors import make_executor
+from .managed import ManagedNode
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
                        NonFiniteValue, check_array, decode_labelled_array, from_run,
                        make_array_message, message_label, run_tag, sample_index)
-from .parameters import declare_node_parameters, descriptor, integers_as_floats, to_python
+from .parameters import declare_node_parameters, integers_as_floats, to_python
 from .qos import offered
 from .run_filter import own_run_filter
-from .scheduling import tune_process
 
 DEFAULT_NAMESPACE = "/dosc"
 #: Rejection reasons every node counts (issue 5 adds its own on top).
@@ -85,8 +60,6 @@ MAX_NAMED_PUBLISHERS = 20
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 #: Seconds a foreign publisher of such an unnamed node waits for its name before it is named.
 NODE_NAME_WAIT = 5.0
-#: Seconds a node's spin waits at most, so a stop request is seen within this time.
-STOP_LATENCY = 0.25
 
 
 def count_and_log(node, counters: dict, last_log: dict, reason: str, error,
@@ -140,7 +113,7 @@ def name_foreign_publishers(node, own: dict, seen: dict, named: list, verb: str,
                                       f"this run's and are not {verb}")
 
 
-class SuiteNode(LifecycleNode):
+class SuiteNode(ManagedNode):
     """Base of the plant, actuator and controller nodes (lifecycle nodes: module docstring).
 
     Parameters
@@ -174,11 +147,6 @@ class SuiteNode(LifecycleNode):
         # Declared here, checked against the rules at configure.
         self.params = declare_node_parameters(self, role, params, validated=False)
         self.add_pre_set_parameters_callback(integers_as_floats)
-        self.lifecycle = "unconfigured"   # the lifecycle state the status reports
-        self.lifecycle_error = None       # why the last transition failed, in words
-        self.configured = False
-        self._made = None                 # what configure made (destroyed at cleanup)
-        self._configure_exception = None
         self.mode = self.params["mode"]
         self.run_id = self.params.get("run_id", "")
         self.run_tag = run_tag(self.run_id)
@@ -206,46 +174,19 @@ class SuiteNode(LifecycleNode):
         if not (self.params.get("managed", False) if managed is None else managed):
             self.bring_up()
 
-    # -- lifecycle ---------------------------------------------------------------
-    def configure(self) -> None:
-        """Make the node's publishers, subscriptions, timers and records from ``params``
-        (checked); the configure transition destroys them again if this raises."""
-
-    def activate(self) -> None:
-        """Take part in the run (publish the status that says so)."""
-
-    def deactivate(self) -> None:
-        """The safe stop of this node (the run's state word becomes ``stopped``)."""
-        if self.state not in FINAL_STATES:
-            self.state = "stopped"
-
-    def release(self) -> None:
-        """Undo what :meth:`configure` did besides making entities (callbacks, ...)."""
-
-    def bring_up(self) -> None:
-        """Configure and activate this node itself (``managed`` false).
-
-        Raises
-        ------
-        ConfigError
-            A parameter breaks a rule (the node is destroyed first).
-        RuntimeError
-            A transition failed otherwise (the reason is in the text).
-        """
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            error = self._configure_exception
-            reason = self.lifecycle_error
-            self.destroy_node()
-            if isinstance(error, ConfigError):
-                raise error
-            raise RuntimeError(reason or "configure failed")
-        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            raise RuntimeError(self.lifecycle_error or "activate failed")
-
-    def finish(self) -> None:
-        """Bring the node to finalized (a safe stop first if active) unless it is there."""
-        if self.lifecycle != "finalized":
-            self.trigger_shutdown()
+    # -- lifecycle (dosc_ros.ros.managed) ------------------------------------------------
+    def prepare(self) -> None:
+        """Configure, first: the parameters checked against the rules, the run's state
+        and counts new."""
+        self.params = validate(self.declared_values())
+        self.mode = self.params["mode"]
+        self.run_id = self.params.get("run_id", "")
+        self.run_tag = run_tag(self.run_id)
+        self.counters = {reason: 0 for reason in REJECT_REASONS}
+        self.state = "ready"
+        self._status_fields = {}
+        self.health.run_started = False
+        self.health.ended_at = None
 
     def declared_values(self) -> dict:
         """The current values of this node's suite parameters (``ros2 param set`` of a live
@@ -256,128 +197,16 @@ class SuiteNode(LifecycleNode):
             values[name] = to_python(value) if value is not None else []
         return values
 
-    def on_configure(self, state) -> TransitionCallbackReturn:
-        before = self._entities()
-        self._configure_exception = None
-        try:
-            self.params = validate(self.declared_values())
-            self.mode = self.params["mode"]
-            self.run_id = self.params.get("run_id", "")
-            self.run_tag = run_tag(self.run_id)
-            self.counters = {reason: 0 for reason in REJECT_REASONS}
-            self.state = "ready"
-            self.health.run_started = False
-            self.health.ended_at = None
-            self.configure()
-        except (ConfigError, ValueError) as exc:   # a parameter that breaks a rule
-            self._configure_exception = exc
-            self._destroy_made(before)
-            return self._failed("configure", exc, TransitionCallbackReturn.FAILURE,
-                                "unconfigured")
-        except Exception as exc:  # noqa: BLE001 - a bug: ErrorProcessing says why
-            self._configure_exception = exc
-            self._destroy_made(before)
-            return self._failed("configure", exc, TransitionCallbackReturn.ERROR)
-        self._made = self._entities() - before
-        self.configured = True
-        self.lifecycle = "inactive"
-        self.lifecycle_error = None
-        self.publish_status("ready")
-        return TransitionCallbackReturn.SUCCESS
+    def deactivate(self) -> None:
+        """The safe stop (each node's own): the run's state word becomes ``stopped``
+        unless the run had ended."""
+        if self.state not in FINAL_STATES:
+            self.state = "stopped"
 
-    def on_activate(self, state) -> TransitionCallbackReturn:
-        self.lifecycle = "active"
-        try:
-            self.activate()
-        except Exception as exc:  # noqa: BLE001
-            return self._failed("activate", exc, TransitionCallbackReturn.ERROR)
-        if (self.last_status or {}).get("lifecycle") != "active":   # (a run that ended)
-            self.publish_status(self.state, **self._status_fields)
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_deactivate(self, state) -> TransitionCallbackReturn:
-        self.lifecycle = "inactive"
-        try:
-            self.deactivate()
-        except Exception as exc:  # noqa: BLE001
-            return self._failed("deactivate", exc, TransitionCallbackReturn.ERROR)
-        self.publish_status(self.state, **self._status_fields)
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_cleanup(self, state) -> TransitionCallbackReturn:
-        try:
-            self._unconfigure()
-        except Exception as exc:  # noqa: BLE001
-            return self._failed("cleanup", exc, TransitionCallbackReturn.ERROR)
-        self.lifecycle = "unconfigured"
-        self.state = "ready"
-        self.publish_status("ready")
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state) -> TransitionCallbackReturn:
-        try:
-            if self.lifecycle == "active":
-                self.lifecycle = "finalized"   # (its stop says it is ending, not paused)
-                self.deactivate()
-            self._unconfigure()
-        except Exception as exc:  # noqa: BLE001
-            return self._failed("shutdown", exc, TransitionCallbackReturn.ERROR)
-        self.lifecycle = "finalized"
-        self.publish_status(self.state, **self._status_fields)
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state) -> TransitionCallbackReturn:
-        """ErrorProcessing: release what the node holds, then finalized (FAILURE)."""
-        try:
-            self._unconfigure()
-        except Exception as exc:  # noqa: BLE001 - keep the first reason, log this one
-            self.get_logger().error(f"error processing: {type(exc).__name__}: {exc}")
-        self.lifecycle = "finalized"
-        self.publish_status(self.state, **self._status_fields)
-        return TransitionCallbackReturn.FAILURE
-
-    def _failed(self, transition: str, exc: Exception, code, goal: str | None = None):
-        """Log why ``transition`` failed, keep it in the status; return ``code``."""
-        what = str(exc) if isinstance(exc, (ConfigError, ValueError)) \
-            else f"{type(exc).__name__}: {exc}"
-        self.lifecycle_error = f"{transition} failed: {what}"
-        self.get_logger().error(self.lifecycle_error)
-        if goal is not None:   # (ERROR: on_error publishes the status, finalized)
-            self.lifecycle = goal
-            self.publish_status(self.state)
-        return code
-
-    def _entities(self) -> set:
-        return {*self.publishers, *self.subscriptions, *self.timers}
-
-    def _destroy_made(self, before: set) -> None:
-        """Destroy the entities made since ``before`` and close the records."""
-        for entity in self._entities() - before:
-            self._destroy(entity)
-        self._close_records()
-
-    def _unconfigure(self) -> None:
-        """Undo configure: the subclass' :meth:`release`, the entities, the records."""
-        if not self.configured:
+    def report(self, changed_only: bool = False) -> None:
+        if changed_only and (self.last_status or {}).get("lifecycle") == self.lifecycle:
             return
-        self.configured = False
-        self.release()
-        for entity in self._made or ():
-            self._destroy(entity)
-        self._made = None
-        self._close_records()
-
-    def _destroy(self, entity) -> None:
-        if entity in set(self.timers):
-            self.destroy_timer(entity)
-        elif entity in set(self.subscriptions):
-            self.destroy_subscription(entity)
-        elif entity in set(self.publishers):
-            self.destroy_publisher(entity)
-
-    def _close_records(self) -> None:
-        for record in self.record_writers():
-            record.close()
+        self.publish_status(self.state, **self._status_fields)
 
     def destroy_node(self):
         """Close this node's record files (``record_dir``), if it has any, then destroy."""
@@ -626,149 +455,3 @@ class SuiteNode(LifecycleNode):
                 or (self.state not in FINAL_STATES
                     and self.current_progress() != self._published_progress):
             self.publish_status(self.state, **self._status_fields)
-
-
-def role_of(node_class) -> str:
-    """The role of a suite node class: ``PlantNode`` -> ``"plant"``."""
-    return node_class.__name__.removesuffix("Node").lower()
-
-
-def node_usage(node_classes, process: str | None = None) -> str:
-    """The ``--help`` text of a node executable: how to start it, and its parameters.
-
-    ``node_classes``: one node class, or several started in one process (named
-    ``process``, e.g. ``"suite"``); a parameter several of them declare is listed once,
-    with the nodes that take it.
-    """
-    classes = node_class_tuple(node_classes)
-    roles = [role_of(cls) for cls in classes]
-    process = process or roles[0]
-    if len(classes) == 1:
-        summary = (sys.modules[classes[0].__module__].__doc__ or roles[0]).strip().splitlines()[0]
-        starts = "Starts one node of the suite"
-    else:
-        summary = f"The {', '.join(roles)} nodes in one process, on one executor."
-        starts = f"Starts the {', '.join(roles)} nodes"
-    lines = [f"usage: {process}_node [-h] [--ros-args [-p NAME:=VALUE]... [--params-file FILE]"
-             " [-r __ns:=/NAMESPACE]]", "", summary,
-             "", f"{starts} (default namespace /dosc) and spins until Ctrl-C or SIGTERM.",
-             "The parameter file `dosc-ros run` writes (<out>/ros_params.yaml) holds every "
-             "node's values.", "", "parameters (ros2 param describe shows the same):"]
-    specs = {}
-    for role in roles:
-        for spec in node_parameters(role):
-            specs.setdefault(spec.name, (spec, []))[1].append(role)
-    for spec, takers in specs.values():
-        live = "" if spec.live else ", read-only while running"
-        nodes = f", nodes: {', '.join(takers)}" if len(classes) > 1 else ""
-        lines.append(f"  {spec.name} ({spec.kind}{live}{nodes}, default {spec.default!r}): "
-                     f"{descriptor(spec).description}")
-    return "\n".join(lines)
-
-
-def node_class_tuple(node_classes) -> tuple:
-    """``node_classes`` as a tuple: one class, or a sequence of them."""
-    return tuple(node_classes) if isinstance(node_classes, (tuple, list)) else (node_classes,)
-
-
-def wants_help(argv) -> bool:
-    """Whether ``-h`` / ``--help`` comes before any ``--ros-args`` in ``argv[1:]``."""
-    for arg in list(argv)[1:]:
-        if arg == "--ros-args":
-            return False
-        if arg in ("-h", "--help"):
-            return True
-    return False
-
-
-def run_node(node_classes, argv=None, process: str | None = None) -> int:
-    """``main()`` of a node process: init, build, spin until SIGINT / SIGTERM, clean up; exit 0.
-
-    ``node_classes``: one node class, or several spun in one process on one executor
-    (the composed suite, ``process="suite"``); ``process`` names the process in its
-    usage, its errors and its scheduling (default: the one node's role).
-
-    The signals only note the request (rclpy's own handlers are off): raising
-    ``KeyboardInterrupt`` inside an executor callback came out as ``RuntimeError: Unable
-    to convert call argument`` and exit 1, and rclpy shutting the context down under a
-    running timer as ``RCLError: publisher's context is invalid``. The loop ends at the
-    next spin (at most ``STOP_LATENCY`` s), then the nodes are destroyed and the context
-    shut down in order.
-
-    ``-h`` / ``--help`` (before ``--ros-args``) prints the usage and returns 0 without
-    starting a node. Every node's run over ``linger_after_run`` s ago (>= 0) also ends
-    the loop, with 0; so does every node finalized (``ros2 lifecycle set <node>
-    shutdown``), with 0, or one finalized by an error in a transition, with 1 and the
-    reason. At the end each node not finalized yet is shut down (a safe stop if active).
-    With ``managed`` true a node waits, unconfigured, for a manager's transitions; a
-    configure that fails then leaves it unconfigured and the process running (the manager
-    reads the reason from the status), as a lifecycle node does.
-    """
-    classes = node_class_tuple(node_classes)
-    process = process or role_of(classes[0])
-    argv = argv if argv is not None else sys.argv
-    if wants_help(argv):
-        print(node_usage(classes, process))
-        return EXIT_OK
-
-    stop_requests = []
-
-    def request_stop(signum, _frame):
-        stop_requests.append(signum)
-
-    previous = {signum: signal.signal(signum, request_stop)
-                for signum in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    nodes = []
-    executor = None
-    try:
-        for node_class in classes:
-            try:
-                nodes.append(node_class())
-            except ConfigError as exc:
-                print(f"{node_class.__name__}: configuration error: {exc}", file=sys.stderr)
-                return EXIT_USAGE
-        for line in tune_process(process):
-            nodes[0].get_logger().info(line)
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() (Kilted) busy-waits and ignores SIGINT here.
-        # A node started on its own ends linger_after_run s after its run (dosc-ros run
-        # sets < 0: it stops its nodes itself, once the recorder has every row).
-        while rclpy.ok() and not stop_requests \
-                and not all(node.health.run_over() for node in nodes) \
-                and not all(node.lifecycle == "finalized" for node in nodes):
-            executor.spin_once(timeout_sec=STOP_LATENCY)
-            failed = [node for node in nodes
-                      if node.lifecycle == "finalized" and node.lifecycle_error]
-            if failed:
-                for node in failed:
-                    print(f"{type(node).__name__}: finalized: {node.lifecycle_error}",
-                          file=sys.stderr)
-                return EXIT_FAILED
-        return EXIT_OK
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_OK
-    except Exception as exc:  # noqa: BLE001 - a node must say why it stops
-        if stop_requests or not rclpy.ok():
-            return EXIT_OK   # raised by the stop itself (a context shut down under a callback)
-        name = classes[0].__name__ if len(classes) == 1 else f"{process}_node"
-        print(f"{name}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    finally:
-        for node in nodes:
-            if rclpy.ok():
-                try:
-                    node.finish()   # deactivate (safe stop) and shut down
-                except Exception as exc:  # noqa: BLE001 - the node ends all the same
-                    print(f"{type(node).__name__}: shutdown: {type(exc).__name__}: {exc}",
-                          file=sys.stderr)
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)

@@ -1,6 +1,6 @@
 """Scheduling of a node process for a control loop: real-time class, CPU affinity, GC.
 
-:func:`tune_process` is called by :func:`dosc_ros.ros.base.run_node` once a node is built,
+:func:`tune_process` is called by :func:`dosc_ros.ros.node_main.run_node` once a node is built,
 before it spins, with the settings named in the environment variable ``DOSC_ROS_SCHEDULING``
 (a comma-separated list; ``dosc-ros run --scheduling`` sets it for its nodes, default
 :data:`DEFAULT_SCHEDULING` by mode; a node started by hand without it keeps the default
