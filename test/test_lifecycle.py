@@ -248,6 +248,7 @@ def test_an_error_inside_a_transition_ends_in_finalized_with_the_reason(
         assert watch.says("controller", ros_executor, lifecycle="finalized",
                           lifecycle_error="configure failed: RuntimeError: the controller "
                                           "could not be built")
+        assert controller.errored   # through ErrorProcessing: its process would exit 1
     finally:
         for each in (cli.node, probe.node, controller):
             ros_executor.remove_node(each)
@@ -312,3 +313,21 @@ def test_a_node_deactivated_during_a_run_ends_it_as_stopped(params, ros_context)
     assert outcome.fault.startswith("the controller node was deactivated (lifecycle state "
                                     "inactive)"), outcome.fault
     assert time.monotonic() - began < params["silence_timeout"]   # no stall wait
+
+
+def test_a_fault_in_a_transition_ends_the_node_process_with_1_and_the_reason(
+        ros_domain, capsys):
+    """run_node (a node's main()) with a node whose configure fails by a fault: it exits 1
+    at once with the reason, started by hand (managed false)."""
+    from dosc_ros.nodes.actuator_node import ActuatorNode
+    from dosc_ros.ros.node_main import run_node
+
+    class Broken(ActuatorNode):
+        def configure(self):
+            raise RuntimeError("the delay line could not be built")
+
+    began = time.monotonic()
+    assert run_node(Broken, ["actuator_node"]) == 1
+    assert time.monotonic() - began < WAIT
+    assert "Broken: fatal: RuntimeError: configure failed: RuntimeError: the delay line " \
+        "could not be built" in capsys.readouterr().err

@@ -36,14 +36,16 @@ class ManagedNode(LifecycleNode):
 
     ``lifecycle`` is the state its status reports (``unconfigured``, ``inactive``,
     ``active``, ``finalized``), ``lifecycle_error`` why the last transition failed (None
-    once one succeeds), ``configured`` whether what configure makes exists; ``state``
-    is the run's word, ``ready`` again after cleanup.
+    once one succeeds), ``errored`` whether it went through ErrorProcessing,
+    ``configured`` whether what configure makes exists; ``state`` is the run's word,
+    ``ready`` again after cleanup.
     """
 
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
         self.lifecycle = "unconfigured"
         self.lifecycle_error = None
+        self.errored = False
         self.configured = False
         self.state = "ready"
         self._made = None                 # what configure made (destroyed at cleanup)
@@ -164,6 +166,7 @@ class ManagedNode(LifecycleNode):
 
     def on_error(self, state) -> TransitionCallbackReturn:
         """ErrorProcessing: release what the node holds, then finalized (FAILURE)."""
+        self.errored = True
         try:
             self._unconfigure()
         except Exception as exc:  # noqa: BLE001 - keep the first reason, log this one

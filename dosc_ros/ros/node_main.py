@@ -136,8 +136,7 @@ def run_node(node_classes, argv=None, process: str | None = None) -> int:
                 and not all(node.health.run_over() for node in nodes) \
                 and not all(node.lifecycle == "finalized" for node in nodes):
             executor.spin_once(timeout_sec=STOP_LATENCY)
-            failed = [node for node in nodes
-                      if node.lifecycle == "finalized" and node.lifecycle_error]
+            failed = [node for node in nodes if node.errored]
             if failed:
                 for node in failed:
                     print(f"{type(node).__name__}: finalized: {node.lifecycle_error}",
