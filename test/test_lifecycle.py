@@ -190,6 +190,50 @@ def test_deactivating_the_actuator_sends_zero_torque_then_none(params, ros_conte
             each.destroy_node()
 
 
+def test_deactivated_the_plant_stops_integrating_and_the_controller_stops_commanding(
+        params, ros_context, ros_executor):
+    """The other two safe stops: after deactivate a torque moves the plant no more and a
+    state gets no command; each is refused and counted (after_end)."""
+    from std_msgs.msg import Empty
+
+    from dosc_ros.ros.qos import start_qos
+
+    plant = node_class("plant")({**params, "autostart": False, "retry_period": 30.0},
+                                context=ros_context)
+    controller = node_class("controller")(params, context=ros_context)
+    probe = TopicProbe(ros_context, ros_executor)
+    nodes = [plant, controller, probe.node]
+    for node in (plant, controller):
+        ros_executor.add_node(node)
+    try:
+        probe.listen("state", loop_qos())
+        probe.listen("command", command_qos())
+        torque = probe.publisher("torque", loop_qos())
+        state = probe.publisher("state", loop_qos())
+        start = probe.publisher("start", start_qos(), Empty)
+        assert probe.matched(torque) and probe.matched(start) and probe.matched(state, 2)
+        assert spin_until(ros_executor, lambda: plant.state_pub.get_subscription_count() >= 2
+                          and controller.command_pub.get_subscription_count() >= 1, WAIT)
+        start.publish(Empty())
+        assert probe.wait("state", 1) and probe.wait("command", 1)   # state 0, answered
+        assert plant.state == "running"
+
+        plant.trigger_deactivate()
+        controller.trigger_deactivate()
+        assert plant.last_status["state"] == "stopped"
+        assert plant.last_status["diagnosis"] == "deactivated at sample 0 (lifecycle)"
+        probe.send(torque, [0, 0.0, 0.7])
+        probe.send(state, [0, 0.0, 0.5, 0.0, 0.0, 0.0])
+        assert spin_until(ros_executor, lambda: plant.counters["after_end"] == 1
+                          and controller.counters["after_end"] == 1, WAIT)
+        assert plant.k == 0 and len(probe.got["command"]) == 1
+        assert all(m.data[0] == 0.0 for m in probe.got["state"])   # no state 1 came
+    finally:
+        for node in nodes:
+            ros_executor.remove_node(node)
+            node.destroy_node()
+
+
 def test_a_bad_parameter_fails_configure_with_the_reason_and_the_node_answers(
         params, ros_context, ros_executor):
     """dt = 0 passes the declaration (the range is inclusive) and breaks the rule dt > 0:
