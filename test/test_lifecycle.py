@@ -301,12 +301,20 @@ def test_an_error_inside_a_transition_ends_in_finalized_with_the_reason(
 
 def test_a_node_not_managed_brings_itself_up_or_raises_the_bad_parameter(
         params, ros_context, ros_executor):
+    from dosc_ros.ros.lifecycle import LifecycleClient
+
     controller = node_class("controller")(params, context=ros_context)
     ros_executor.add_node(controller)
     cli = LifecycleCli(ros_context, ros_executor)
     try:
         assert cli.get("/dosc/controller") == "active"
         assert controller.last_status["lifecycle"] == "active"
+        # The same through the suite's own client (dosc_ros.ros.lifecycle).
+        client = LifecycleClient(cli.node, ros_executor, "/dosc/controller")
+        assert client.get_state(WAIT) == "active"
+        assert sorted(client.available_transitions(WAIT)) == ["deactivate", "shutdown"]
+        assert client.change_state("deactivate", WAIT) and client.get_state(WAIT) == "inactive"
+        client.destroy()
         with pytest.raises(ConfigError, match="dt"):
             node_class("plant")({**params, "dt": 0.0}, context=ros_context,
                                 node_name="bad_plant")

@@ -125,6 +125,7 @@ def _check(abort) -> None:
 def bring_up(node, executor, names, timeout: float, reason_of=None, abort=None) -> None:
     """Take each node of ``names`` (fully qualified) to active: every one configured,
     then every one activated (a node already inactive or active skips what it has done).
+    The nodes of one step are asked at once, so they build in parallel.
 
     Parameters
     ----------
@@ -154,15 +155,24 @@ def bring_up(node, executor, names, timeout: float, reason_of=None, abort=None) 
         if waiting:
             raise LifecycleTimeout(f"lifecycle services of {', '.join(waiting)} not on the "
                                    f"graph within {timeout:g} s", waiting)
-        states = {c.name: c.get_state(_left(deadline), abort) for c in clients}
-        for client in clients:
-            if states[client.name] not in TO_ACTIVE:
-                raise LifecycleError(f"{client.name} is {states[client.name]}: no transition "
-                                     "takes it to active")
+        answers = _answers(executor, {c.name: c.get_state_client.call_async(GetState.Request())
+                                      for c in clients}, "get_state", deadline, abort)
+        states = {name: answer.current_state.label for name, answer in answers.items()}
+        for name, state in states.items():
+            if state not in TO_ACTIVE:
+                raise LifecycleError(f"{name} is {state}: no transition takes it to active")
         for step in ("configure", "activate"):
-            for client in clients:
-                if step in TO_ACTIVE[states[client.name]]:
-                    _transition(client, step, deadline, reason_of, abort)
+            asked = {c.name: c.change_state_client.call_async(
+                ChangeState.Request(transition=Transition(label=step)))
+                for c in clients if step in TO_ACTIVE[states[c.name]]}
+            refused = [name for name, answer in
+                       _answers(executor, asked, step, deadline, abort).items()
+                       if not answer.success]
+            if refused:
+                raise LifecycleError("; ".join(
+                    f"{name} refused the {step} transition: "
+                    f"{_reason(executor, name, reason_of) or 'no reason given (see its log)'}"
+                    for name in refused))
     finally:
         for client in clients:
             client.destroy()
@@ -172,13 +182,19 @@ def _left(deadline: float) -> float:
     return max(0.1, deadline - time.monotonic())
 
 
-def _transition(client: LifecycleClient, step: str, deadline: float, reason_of,
-                abort) -> None:
-    if client.change_state(step, _left(deadline), abort):
-        return
-    reason = None
-    if reason_of is not None:
-        spin_until(client.executor, lambda: reason_of(client.name), REASON_WAIT)
-        reason = reason_of(client.name)
-    raise LifecycleError(f"{client.name} refused the {step} transition: "
-                         f"{reason or 'no reason given (see its log)'}")
+def _answers(executor, futures: dict, what: str, deadline: float, abort) -> dict:
+    """Name -> answer of each future, once all are done (bounded by ``deadline``)."""
+    if not spin_until(executor, lambda: all(f.done() for f in futures.values())
+                      or _aborted(abort), _left(deadline)):
+        late = [name for name, future in futures.items() if not future.done()]
+        raise LifecycleTimeout(f"{what}: no answer from {', '.join(late)} in time", [])
+    _check(abort)
+    return {name: future.result() for name, future in futures.items()}
+
+
+def _reason(executor, name: str, reason_of) -> str | None:
+    """Why ``name`` refused, from its status (waited for up to ``REASON_WAIT`` s)."""
+    if reason_of is None:
+        return None
+    spin_until(executor, lambda: reason_of(name), REASON_WAIT)
+    return reason_of(name)
