@@ -121,8 +121,7 @@ class ManagedNode(LifecycleNode):
         self.configured = True
         self.lifecycle = "inactive"
         self.lifecycle_error = None
-        self.report()
-        return TransitionCallbackReturn.SUCCESS
+        return self._done("configure")
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         self.lifecycle = "active"
@@ -130,8 +129,7 @@ class ManagedNode(LifecycleNode):
             self.activate()
         except Exception as exc:  # noqa: BLE001
             return self._failed("activate", exc, TransitionCallbackReturn.ERROR)
-        self.report(changed_only=True)   # (a run that ended publishes nothing new)
-        return TransitionCallbackReturn.SUCCESS
+        return self._done("activate", changed_only=True)   # (a run that ended: no news)
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self.lifecycle = "inactive"
@@ -139,8 +137,7 @@ class ManagedNode(LifecycleNode):
             self.deactivate()
         except Exception as exc:  # noqa: BLE001
             return self._failed("deactivate", exc, TransitionCallbackReturn.ERROR)
-        self.report()
-        return TransitionCallbackReturn.SUCCESS
+        return self._done("deactivate")
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         try:
@@ -149,8 +146,7 @@ class ManagedNode(LifecycleNode):
             return self._failed("cleanup", exc, TransitionCallbackReturn.ERROR)
         self.lifecycle = "unconfigured"
         self.state = "ready"
-        self.report()
-        return TransitionCallbackReturn.SUCCESS
+        return self._done("cleanup")
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         try:
@@ -161,8 +157,7 @@ class ManagedNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001
             return self._failed("shutdown", exc, TransitionCallbackReturn.ERROR)
         self.lifecycle = "finalized"
-        self.report()
-        return TransitionCallbackReturn.SUCCESS
+        return self._done("shutdown")
 
     def on_error(self, state) -> TransitionCallbackReturn:
         """ErrorProcessing: release what the node holds, then finalized (FAILURE)."""
@@ -174,6 +169,12 @@ class ManagedNode(LifecycleNode):
         self.lifecycle = "finalized"
         self.report()
         return TransitionCallbackReturn.FAILURE
+
+    def _done(self, transition: str, changed_only: bool = False):
+        """A transition made: say so in the log and the status; SUCCESS."""
+        self.get_logger().info(f"lifecycle: {transition} -> {self.lifecycle}")
+        self.report(changed_only)
+        return TransitionCallbackReturn.SUCCESS
 
     def _failed(self, transition: str, exc: Exception, code, goal: str | None = None):
         """Log why ``transition`` failed, keep it for the status; return ``code``."""
