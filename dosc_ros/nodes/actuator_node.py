@@ -75,7 +75,7 @@ from ..ros.records import BAG_BATCH, SENT_TORQUE_RECORD, TORQUE_RECORD, RecordWr
 class ActuatorNode(SuiteNode):
     """The actuator node (see the module docstring).
 
-    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the dead-zone, the delay line
+    Lifecycle (:mod:`dosc_ros.ros.managed`): configure builds the dead-zone, the delay line
     and the topics; activate answers commands (status ``running``); deactivate is a safe
     stop: a zero torque for the plant's next sample (real time: for each sample from the
     plant's newest state through those released ahead; an external plant gets it as its

@@ -67,7 +67,7 @@ class ControllerNode(SuiteNode):
     **kwargs
         See :class:`dosc_ros.ros.base.SuiteNode`.
 
-    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the controller and the topics;
+    Lifecycle (:mod:`dosc_ros.ros.managed`): configure builds the controller and the topics;
     activate answers states (status ``running``); deactivate stops commanding (status
     ``stopped``: a state that comes is refused, ``after_end``).
     """

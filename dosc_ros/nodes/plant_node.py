@@ -61,7 +61,7 @@ MAX_SLIP_WINDOWS = 200
 class PlantNode(SuiteNode):
     """The plant simulator node (see the module docstring).
 
-    Lifecycle (:mod:`dosc_ros.ros.base`): configure builds the plant and its topics;
+    Lifecycle (:mod:`dosc_ros.ros.managed`): configure builds the plant and its topics;
     activate makes it wait for its start (status ``waiting``; with ``autostart`` it starts
     once its links are matched); deactivate stops the integration (status ``stopped``).
     """

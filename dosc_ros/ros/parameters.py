@@ -71,7 +71,7 @@ def declare_node_parameters(node, node_name: str, params: dict | None = None,
     """Declare ``node_name``'s parameters on ``node``; return the validated values.
 
     ``validated=False`` returns the values as declared, unchecked against the rules (a
-    lifecycle node checks them at its configure transition: :mod:`dosc_ros.ros.base`);
+    lifecycle node checks them at its configure transition: :mod:`dosc_ros.ros.managed`);
     a value of the wrong type is refused at declaration all the same.
 
     Parameters
