@@ -104,10 +104,10 @@ RUN_STATE = {"plant": "waiting", "actuator": "running", "controller": "running"}
 
 @pytest.mark.parametrize("role", ["plant", "actuator", "controller"])
 def test_a_managed_node_walks_every_transition_through_the_lifecycle_services(
-        role, params, ros_context, ros_executor):
+        role, params, ros_context, ros_executor, tmp_path):
     name = f"/dosc/{role}"
-    node = node_class(role)({**params, "managed": True, "autostart": False},
-                            context=ros_context)
+    node = node_class(role)({**params, "managed": True, "autostart": False,
+                             "record_dir": str(tmp_path)}, context=ros_context)
     ros_executor.add_node(node)
     probe = TopicProbe(ros_context, ros_executor)
     cli = LifecycleCli(ros_context, ros_executor)
@@ -125,6 +125,7 @@ def test_a_managed_node_walks_every_transition_through_the_lifecycle_services(
         assert watch.says(role, ros_executor, lifecycle="inactive", state="ready",
                           lifecycle_error=None)
         assert node.count_publishers(f"/dosc/{output}") == 1
+        assert node.record_writers()   # its record files, open
 
         assert cli.set(name, "activate")
         assert cli.get(name) == "active"
@@ -143,6 +144,10 @@ def test_a_managed_node_walks_every_transition_through_the_lifecycle_services(
         assert cli.get(name) == "unconfigured"
         assert watch.says(role, ros_executor, lifecycle="unconfigured", state="ready")
         assert node.count_publishers(f"/dosc/{output}") == 0   # what configure made is gone
+
+        assert cli.set(name, "configure")   # ready for a new run
+        assert watch.says(role, ros_executor, lifecycle="inactive", state="ready")
+        assert node.count_publishers(f"/dosc/{output}") == 1
 
         assert cli.set(name, "shutdown")
         assert cli.get(name) == "finalized"
