@@ -180,7 +180,10 @@ class SuiteRun:
         records = (("-p", f"record_dir:={self.record_dir}") if self.local
                    else ("-p", "release_ahead:=false"))
         self.processes = NodeProcesses(self.params_file, self.namespace, self.out_dir / "logs",
-                                       env=self.env, extra_ros_args=records + self.remaps,
+                                       env=self.env,
+                                       # Managed: the supervisor configures and activates them.
+                                       extra_ros_args=records + ("-p", "managed:=true")
+                                       + self.remaps,
                                        roles=("suite",) if self.composed else self.roles,
                                        modules={"plant": self.serving} if self.serving
                                        else None)

@@ -41,7 +41,8 @@ from std_msgs.msg import Empty, Float64MultiArray, String
 
 from ..core.builders import make_plant_from_params
 from ..core.simulator import divergence_check, sample_count, sample_time
-from ..ros.base import SuiteNode, run_node
+from ..ros.base import SuiteNode
+from ..ros.node_main import run_node
 from ..ros.messages import (RESEND_WINDOW, TOPICS, TORQUE_FIELDS, TORQUE_LOOKAHEAD,
                             applied_fields, doubles, start_is_for, state_fields)
 from ..ros.records import APPLIED_RECORD, STATE_RECORD, RecordWriter
@@ -58,10 +59,19 @@ MAX_SLIP_WINDOWS = 200
 
 
 class PlantNode(SuiteNode):
-    """The plant simulator node (see the module docstring)."""
+    """The plant simulator node (see the module docstring).
+
+    Lifecycle (:mod:`dosc_ros.ros.managed`): configure builds the plant and its topics;
+    activate makes it wait for its start (status ``waiting``; with ``autostart`` it starts
+    once its links are matched); deactivate stops the integration (status ``stopped``).
+    """
+
+    RECORDS = ("record", "state_record")
 
     def __init__(self, params: dict | None = None, **kwargs):
         super().__init__("plant", params, **kwargs)
+
+    def configure(self) -> None:
         p = self.params
         self.plant = make_plant_from_params(p)
         self.n = self.plant.n
@@ -128,10 +138,19 @@ class PlantNode(SuiteNode):
         self._t0 = None
         self._tick_timer = None
         self.watch_timer = self.create_timer(0.05, self.on_watch, clock=self._steady)
-        self.publish_status("waiting", k=0, steps=self.steps)
 
-    def record_writers(self) -> list:
-        return super().record_writers() + ([self.state_record] if self.state_record else [])
+    def activate(self) -> None:
+        # A run that ended (deactivated) does not start again: cleanup, configure.
+        if self.state == "ready":
+            self._last_progress = time.monotonic()
+            self.publish_status("waiting", k=0, steps=self.steps)
+
+    def deactivate(self) -> None:
+        """Safe stop: no more integration (a torque that comes is refused, ``after_end``)."""
+        if self.state in ("waiting", "running"):
+            self.diagnosis = f"deactivated at sample {self.k} (lifecycle)"
+            self.get_logger().warning(self.diagnosis)
+            self._stop("stopped")
 
     # -- start ------------------------------------------------------------------
     def own_links(self) -> list:

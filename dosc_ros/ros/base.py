@@ -1,9 +1,17 @@
-"""What the three suite nodes share: parameters, counters, rejections, status, ``main``.
+"""What the three suite nodes share: parameters, counters, rejections, status.
 
-A suite node is an ``rclpy.node.Node`` whose whole set-up happens in
-``__init__``; tests build it with a private context, injected parameters and
-QoS, and spin it on their own executor. Bad input is never fatal: each
-rejected message is counted by reason (``counters``) and logged, throttled.
+A suite node is a lifecycle node (:class:`dosc_ros.ros.managed.ManagedNode`: what each
+transition does). ``__init__`` declares its parameters and makes its status and
+``/diagnostics`` publishers, so it says its state (``lifecycle`` in its status) in every
+lifecycle state; configure checks the parameters (:meth:`SuiteNode.prepare`) and makes
+the rest (each node's ``configure``). A node constructed with ``managed`` false (the
+parameter's default: a node started by hand, or built by a test) configures and
+activates itself in ``__init__`` (a bad parameter raises ``ConfigError`` there, as
+before); ``managed`` true leaves it unconfigured for a manager (``dosc-ros run``:
+:mod:`dosc_ros.ros.lifecycle`). Tests build a node with a private context, injected
+parameters and QoS, and spin it on their own executor; ``main()`` is
+:func:`dosc_ros.ros.node_main.run_node`. Bad input is never fatal: each rejected message
+is counted by reason (``counters``) and logged, throttled.
 
 Run identity: with a ``run_id`` (set by ``dosc-ros run``) a node stamps it on every
 message it publishes and takes only messages stamped with it; another run's are
@@ -18,31 +26,23 @@ run id, and publishers are checked on the graph: ``docs/faults.md``.)
 from __future__ import annotations
 
 import json
-import signal
-import sys
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from ..core.config import params_fingerprint
-from ..core.parameters import ConfigError, node_parameters
+from ..core.parameters import validate
 from ..core.simulator import sample_time
-from ..errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from . import qos
 from .diagnostics import NodeHealth
-from .executors import make_executor
+from .managed import ManagedNode
 from .messages import (LOOP_PUBLISHER, TOPICS, ArrayData, ArrayEncoder, BadIndex, MessageError,
                        NonFiniteValue, check_array, decode_labelled_array, from_run,
                        make_array_message, message_label, run_tag, sample_index)
-from .parameters import declare_node_parameters, descriptor, integers_as_floats
+from .parameters import declare_node_parameters, integers_as_floats, to_python
 from .qos import offered
 from .run_filter import own_run_filter
-from .scheduling import tune_process
 
 DEFAULT_NAMESPACE = "/dosc"
 #: Rejection reasons every node counts (issue 5 adds its own on top).
@@ -51,16 +51,15 @@ REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate"
 #: Seconds (steady clock) between checks whether the counters changed since the last status;
 #: a change is republished on ``<role>/status`` so monitors and ``summary.json`` see the counts.
 COUNTER_PERIOD = 0.25
-#: States after which a node's status ``k`` stays what the final word said.
-FINAL_STATES = ("finished", "diverged", "stalled", "refused")
+#: States after which a node's status ``k`` stays what the final word said (``stopped``:
+#: the node was deactivated before its run ended).
+FINAL_STATES = ("finished", "diverged", "stalled", "refused", "stopped")
 #: At most this many foreign publishers are named (a status stays small).
 MAX_NAMED_PUBLISHERS = 20
 #: rmw's node name of an endpoint whose node's name has not been discovered yet.
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 #: Seconds a foreign publisher of such an unnamed node waits for its name before it is named.
 NODE_NAME_WAIT = 5.0
-#: Seconds a node's spin waits at most, so a stop request is seen within this time.
-STOP_LATENCY = 0.25
 
 
 def count_and_log(node, counters: dict, last_log: dict, reason: str, error,
@@ -114,8 +113,8 @@ def name_foreign_publishers(node, own: dict, seen: dict, named: list, verb: str,
                                       f"this run's and are not {verb}")
 
 
-class SuiteNode(Node):
-    """Base of the plant, actuator and controller nodes.
+class SuiteNode(ManagedNode):
+    """Base of the plant, actuator and controller nodes (lifecycle nodes: module docstring).
 
     Parameters
     ----------
@@ -131,18 +130,22 @@ class SuiteNode(Node):
     qos : dict, optional
         Role name (``loop``, ``command``, ``record``, ``status``) -> QoSProfile replacing the
         suite's default profile for that role.
+    managed : bool, optional
+        Replaces the ``managed`` parameter: false configures and activates the node here
+        (raising ``ConfigError`` on a bad parameter), true leaves it unconfigured.
     **node_kwargs
         Passed to ``rclpy.node.Node`` (e.g. ``cli_args``, ``parameter_overrides``).
     """
 
     def __init__(self, role: str, params: dict | None = None, *, context=None,
                  namespace: str = DEFAULT_NAMESPACE, node_name: str | None = None,
-                 qos: dict | None = None, **node_kwargs):
+                 qos: dict | None = None, managed: bool | None = None, **node_kwargs):
         super().__init__(node_name or role, namespace=namespace, context=context,
                          **node_kwargs)
         self.role = role
         self.qos_overrides = dict(qos or {})
-        self.params = declare_node_parameters(self, role, params)
+        # Declared here, checked against the rules at configure.
+        self.params = declare_node_parameters(self, role, params, validated=False)
         self.add_pre_set_parameters_callback(integers_as_floats)
         self.mode = self.params["mode"]
         self.run_id = self.params.get("run_id", "")
@@ -167,6 +170,43 @@ class SuiteNode(Node):
         self.counter_timer = self.create_timer(
             COUNTER_PERIOD, self._publish_changed_counters,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.publish_status("ready")
+        if not (self.params.get("managed", False) if managed is None else managed):
+            self.bring_up()
+
+    # -- lifecycle (dosc_ros.ros.managed) ------------------------------------------------
+    def prepare(self) -> None:
+        """Configure, first: the parameters checked against the rules, the run's state
+        and counts new."""
+        self.params = validate(self.declared_values())
+        self.mode = self.params["mode"]
+        self.run_id = self.params.get("run_id", "")
+        self.run_tag = run_tag(self.run_id)
+        self.counters = {reason: 0 for reason in REJECT_REASONS}
+        self.state = "ready"
+        self._status_fields = {}
+        self.health.run_started = False
+        self.health.ended_at = None
+
+    def declared_values(self) -> dict:
+        """The current values of this node's suite parameters (``ros2 param set`` of a live
+        one while unconfigured counts at the next configure)."""
+        values = {}
+        for name in self.params:
+            value = self.get_parameter(name).value
+            values[name] = to_python(value) if value is not None else []
+        return values
+
+    def deactivate(self) -> None:
+        """The safe stop (each node's own): the run's state word becomes ``stopped``
+        unless the run had ended."""
+        if self.state not in FINAL_STATES:
+            self.state = "stopped"
+
+    def report(self, changed_only: bool = False) -> None:
+        if changed_only and (self.last_status or {}).get("lifecycle") == self.lifecycle:
+            return
+        self.publish_status(self.state, **self._status_fields)
 
     def destroy_node(self):
         """Close this node's record files (``record_dir``), if it has any, then destroy."""
@@ -175,9 +215,13 @@ class SuiteNode(Node):
         return super().destroy_node()
 
     def record_writers(self) -> list:
-        """This node's open :class:`~dosc_ros.ros.records.RecordWriter` objects."""
-        record = getattr(self, "record", None)
-        return [record] if record is not None else []
+        """This node's :class:`~dosc_ros.ros.records.RecordWriter` objects (none before
+        configure)."""
+        return [record for record in (getattr(self, name, None) for name in self.RECORDS)
+                if record is not None]
+
+    #: The attributes that hold this node's record writers.
+    RECORDS = ("record",)
 
     # -- helpers ---------------------------------------------------------------
     def profile(self, role: str, default=None):
@@ -357,16 +401,18 @@ class SuiteNode(Node):
             self.check_publishers()
         self._status_fields = fields
         self._published_counters = dict(self.counters)
-        unmatched = self.unmatched_links()
+        unmatched = self.unmatched_links() if self.configured else []
         self._published_linked = not unmatched
-        figures = self.status_figures()
+        figures = self.status_figures() if self.configured else {}
         self._published_figures = figures
         self._published_foreign = len(self.foreign_publishers)
         body = {"node": self.role, "state": state, "counters": self.counters,
                 "unmatched": unmatched, "run_id": self.run_id,
                 "foreign_publishers": self.foreign_publishers,
-                "params_fingerprint": self.params_fingerprint(), **figures, **fields}
-        self._published_progress = self.progress()
+                "params_fingerprint": self.params_fingerprint(),
+                "lifecycle": self.lifecycle, "lifecycle_error": self.lifecycle_error,
+                **figures, **fields}
+        self._published_progress = self.current_progress()
         if state not in FINAL_STATES and self._published_progress is not None:
             body["k"] = self._published_progress
         self.status_pub.publish(String(data=json.dumps(body, sort_keys=True)))
@@ -393,9 +439,13 @@ class SuiteNode(Node):
         """
         return None
 
+    def current_progress(self) -> int | None:
+        """:meth:`progress` once configured, else None."""
+        return self.progress() if self.configured else None
+
     def _publish_changed_counters(self) -> None:
         """Republish the last status if a count, a figure or the links' match changed."""
-        if self._published_counters is None:
+        if self._published_counters is None or not self.configured:
             return
         self.check_publishers()
         if self.counters != self._published_counters \
@@ -403,131 +453,5 @@ class SuiteNode(Node):
                 or self.status_figures() != self._published_figures \
                 or (not self.unmatched_links()) != self._published_linked \
                 or (self.state not in FINAL_STATES
-                    and self.progress() != self._published_progress):
+                    and self.current_progress() != self._published_progress):
             self.publish_status(self.state, **self._status_fields)
-
-
-def role_of(node_class) -> str:
-    """The role of a suite node class: ``PlantNode`` -> ``"plant"``."""
-    return node_class.__name__.removesuffix("Node").lower()
-
-
-def node_usage(node_classes, process: str | None = None) -> str:
-    """The ``--help`` text of a node executable: how to start it, and its parameters.
-
-    ``node_classes``: one node class, or several started in one process (named
-    ``process``, e.g. ``"suite"``); a parameter several of them declare is listed once,
-    with the nodes that take it.
-    """
-    classes = node_class_tuple(node_classes)
-    roles = [role_of(cls) for cls in classes]
-    process = process or roles[0]
-    if len(classes) == 1:
-        summary = (sys.modules[classes[0].__module__].__doc__ or roles[0]).strip().splitlines()[0]
-        starts = "Starts one node of the suite"
-    else:
-        summary = f"The {', '.join(roles)} nodes in one process, on one executor."
-        starts = f"Starts the {', '.join(roles)} nodes"
-    lines = [f"usage: {process}_node [-h] [--ros-args [-p NAME:=VALUE]... [--params-file FILE]"
-             " [-r __ns:=/NAMESPACE]]", "", summary,
-             "", f"{starts} (default namespace /dosc) and spins until Ctrl-C or SIGTERM.",
-             "The parameter file `dosc-ros run` writes (<out>/ros_params.yaml) holds every "
-             "node's values.", "", "parameters (ros2 param describe shows the same):"]
-    specs = {}
-    for role in roles:
-        for spec in node_parameters(role):
-            specs.setdefault(spec.name, (spec, []))[1].append(role)
-    for spec, takers in specs.values():
-        live = "" if spec.live else ", read-only while running"
-        nodes = f", nodes: {', '.join(takers)}" if len(classes) > 1 else ""
-        lines.append(f"  {spec.name} ({spec.kind}{live}{nodes}, default {spec.default!r}): "
-                     f"{descriptor(spec).description}")
-    return "\n".join(lines)
-
-
-def node_class_tuple(node_classes) -> tuple:
-    """``node_classes`` as a tuple: one class, or a sequence of them."""
-    return tuple(node_classes) if isinstance(node_classes, (tuple, list)) else (node_classes,)
-
-
-def wants_help(argv) -> bool:
-    """Whether ``-h`` / ``--help`` comes before any ``--ros-args`` in ``argv[1:]``."""
-    for arg in list(argv)[1:]:
-        if arg == "--ros-args":
-            return False
-        if arg in ("-h", "--help"):
-            return True
-    return False
-
-
-def run_node(node_classes, argv=None, process: str | None = None) -> int:
-    """``main()`` of a node process: init, build, spin until SIGINT / SIGTERM, clean up; exit 0.
-
-    ``node_classes``: one node class, or several spun in one process on one executor
-    (the composed suite, ``process="suite"``); ``process`` names the process in its
-    usage, its errors and its scheduling (default: the one node's role).
-
-    The signals only note the request (rclpy's own handlers are off): raising
-    ``KeyboardInterrupt`` inside an executor callback came out as ``RuntimeError: Unable
-    to convert call argument`` and exit 1, and rclpy shutting the context down under a
-    running timer as ``RCLError: publisher's context is invalid``. The loop ends at the
-    next spin (at most ``STOP_LATENCY`` s), then the nodes are destroyed and the context
-    shut down in order.
-
-    ``-h`` / ``--help`` (before ``--ros-args``) prints the usage and returns 0 without
-    starting a node. Every node's run over ``linger_after_run`` s ago (>= 0) also ends
-    the loop, with 0.
-    """
-    classes = node_class_tuple(node_classes)
-    process = process or role_of(classes[0])
-    argv = argv if argv is not None else sys.argv
-    if wants_help(argv):
-        print(node_usage(classes, process))
-        return EXIT_OK
-
-    stop_requests = []
-
-    def request_stop(signum, _frame):
-        stop_requests.append(signum)
-
-    previous = {signum: signal.signal(signum, request_stop)
-                for signum in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    nodes = []
-    executor = None
-    try:
-        for node_class in classes:
-            try:
-                nodes.append(node_class())
-            except ConfigError as exc:
-                print(f"{node_class.__name__}: configuration error: {exc}", file=sys.stderr)
-                return EXIT_USAGE
-        for line in tune_process(process):
-            nodes[0].get_logger().info(line)
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() (Kilted) busy-waits and ignores SIGINT here.
-        # A node started on its own ends linger_after_run s after its run (dosc-ros run
-        # sets < 0: it stops its nodes itself, once the recorder has every row).
-        while rclpy.ok() and not stop_requests \
-                and not all(node.health.run_over() for node in nodes):
-            executor.spin_once(timeout_sec=STOP_LATENCY)
-        return EXIT_OK
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return EXIT_OK
-    except Exception as exc:  # noqa: BLE001 - a node must say why it stops
-        if stop_requests or not rclpy.ok():
-            return EXIT_OK   # raised by the stop itself (a context shut down under a callback)
-        name = classes[0].__name__ if len(classes) == 1 else f"{process}_node"
-        print(f"{name}: fatal: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from ..core.simulator import RunResult
 from .base import COUNTER_PERIOD
 from .executors import spin_for, spin_until
+from .lifecycle import Aborted, LifecycleError, LifecycleTimeout, bring_up
 from .messages import TOPICS
 
 
@@ -39,6 +40,8 @@ FINISH_WAIT = 2.0
 PLANT_DIVERGED_EXIT = 3
 
 STARTED_STATES = ("running", "finished", "diverged", "stalled")
+#: Seconds a failed bring-up looks for signs of another suite before it blames the node.
+FOREIGN_LOOK = 1.0
 
 
 class SuiteError(RuntimeError):
@@ -84,8 +87,9 @@ def suite_on_graph(node, namespace: str) -> list[str]:
 
 
 #: Lock-step outcomes whose trajectory keeps every sample received, whole or not (a run
-#: cut short by a dead, silent or stopped node); a finished or diverged one keeps whole rows.
-PARTIAL_STATES = ("died", "stalled", "interrupted")
+#: cut short by a dead, silent, stopped or deactivated node); a finished or diverged one
+#: keeps whole rows.
+PARTIAL_STATES = ("died", "stalled", "interrupted", "stopped")
 
 
 @dataclass
@@ -93,7 +97,9 @@ class Outcome:
     """How a supervised run ended."""
 
     result: RunResult
-    state: str    # finished | diverged | stalled | died | interrupted | incomplete
+    # finished | diverged | stalled | died | interrupted | incomplete | stopped (a node of
+    # the run deactivated through its lifecycle before the run ended)
+    state: str
     fault: str | None = None   # one line naming the node, for stalled / died
     plant_status: dict | None = None
     recorder_status: dict | None = None   # role -> last status of each node
@@ -212,6 +218,17 @@ class Supervisor:
                 return f"{role} node: {status.get('diagnosis')}"
         return None
 
+    def deactivated(self) -> str | None:
+        """A node of this run deactivated before its run ended (``ros2 lifecycle set ...
+        deactivate``: status ``stopped``, lifecycle inactive), in words, else None. (A node
+        whose process is ending, finalized, is left to the process and graph checks.)"""
+        for role in ("plant", "actuator", "controller"):
+            status = self.recorder.status[role] or {}
+            if status.get("state") == "stopped" and status.get("lifecycle") == "inactive":
+                return (f"the {role} node was deactivated (lifecycle state "
+                        f"{status.get('lifecycle')}) at sample {status.get('k')}")
+        return None
+
     def foreign_suite(self) -> str | None:
         """Signs of another suite on this domain and namespace, in words, else None.
 
@@ -242,9 +259,12 @@ class Supervisor:
 
         Without the plant here: until the plant's status says it started (or ended).
         ``say``: told once, after a second, what is still missing (an external plant).
+        First this host's nodes (:attr:`local_roles`) are taken to active through their
+        lifecycle services (:meth:`bring_up`), within the same ``timeout``.
         """
         foreign = [None]
         began = time.monotonic()
+        self.bring_up(timeout)
         told = [say is None]
 
         def ready():
@@ -264,7 +284,8 @@ class Supervisor:
             if not self.plant_here:
                 return self.plant_state() in STARTED_STATES
             return not self.missing_links()
-        spin_until(self.executor, ready, timeout, check_every=0.05)
+        spin_until(self.executor, ready, max(0.5, timeout - (time.monotonic() - began)),
+                   check_every=0.05)
         if foreign[0] is not None:
             raise ForeignSuiteError(self.recorder.get_namespace(), foreign[0])
         dead = self.alive()
@@ -281,13 +302,7 @@ class Supervisor:
             return
         missing = [] if self.external and self._external_run_over() else self.missing_links()
         if missing:
-            starting = self.still_starting()
-            if starting:
-                raise SuiteError(
-                    f"start-up incomplete after {timeout:g} s: not on the ROS graph yet: the "
-                    f"{', '.join(starting)} node process(es), still starting up (a large "
-                    "configuration, such as many rbf.centres, takes long to read and build); "
-                    "raise --discovery-timeout")
+            self._raise_if_starting(timeout)
             raise SuiteError(f"discovery incomplete after {timeout:g} s: " + "; ".join(missing))
 
     def _external_run_over(self) -> bool:
@@ -295,6 +310,52 @@ class Supervisor:
         can be over before a loaded host looks at the graph; its rows are in the record
         files, and a plant node of ours has exited after it (its links with it)."""
         return (self.recorder.status["controller"] or {}).get("state") == "finished"
+
+    def _raise_if_starting(self, timeout: float) -> None:
+        """Raise :class:`SuiteError` if nodes of this host are still starting up."""
+        starting = self.still_starting()
+        if starting:
+            raise SuiteError(
+                f"start-up incomplete after {timeout:g} s: not on the ROS graph yet: the "
+                f"{', '.join(starting)} node process(es), still starting up (a large "
+                "configuration, such as many rbf.centres, takes long to read and build); "
+                "raise --discovery-timeout")
+
+    def bring_up(self, timeout: float) -> None:
+        """Configure, then activate, this host's nodes (:attr:`local_roles`, an external
+        plant apart) through their lifecycle services (:func:`dosc_ros.ros.lifecycle.
+        bring_up`); raise :class:`SuiteError` naming the node and the reason."""
+        roles = [role for role in self.local_roles if not (self.external and role == "plant")]
+        if not roles:
+            return
+        ns = self.recorder.get_namespace().rstrip("/")
+
+        def reason_of(name: str):
+            return (self.recorder.status.get(name.rsplit("/", 1)[-1]) or {}).get(
+                "lifecycle_error")
+
+        try:
+            bring_up(self.recorder, self.executor, [f"{ns}/{role}" for role in roles],
+                     timeout, reason_of=reason_of, abort=self.alive)
+        except Aborted as exc:
+            dead = exc.why
+            raise SuiteError(f"{dead[0]} node exited during start-up: {dead[1]}") from None
+        except LifecycleError as exc:
+            # Two suites started at once share the node names, so the services too: a
+            # refusal may be the other suite's node, already configured by its own run.
+            foreign = [None]
+
+            def another_suite():
+                foreign[0] = self.foreign_suite()
+                return foreign[0] is not None
+
+            spin_until(self.executor, another_suite, FOREIGN_LOOK, check_every=0.05)
+            if foreign[0] is not None:
+                raise ForeignSuiteError(self.recorder.get_namespace(), foreign[0]) from None
+            if isinstance(exc, LifecycleTimeout):
+                self._raise_if_starting(timeout)
+                raise SuiteError(f"start-up incomplete after {timeout:g} s: {exc}") from None
+            raise SuiteError(f"start-up failed: {exc}") from None
 
     def still_starting(self) -> list[str]:
         """The nodes of this host (:attr:`local_roles`) whose process runs but which are not
@@ -360,6 +421,10 @@ class Supervisor:
                 refused = self.refusal()
                 if refused is not None:
                     state, fault = "refused", refused
+                    break
+                stopped = self.deactivated()
+                if stopped is not None:
+                    state, fault = "stopped", stopped
                     break
                 controller = rec.status["controller"] or {}
                 if controller.get("state") in ("finished", "diverged"):
@@ -460,6 +525,10 @@ class Supervisor:
                 controller = rec.status["controller"] or {}
                 if controller.get("state") == "diverged":
                     state = "diverged"
+                    break
+                stopped = self.deactivated()
+                if stopped is not None:
+                    state, fault = "stopped", stopped
                     break
                 dead = self.alive()
                 if dead is not None:
