@@ -32,7 +32,7 @@ setup(
         'cmaes',           # optuna's CmaEsSampler (tune's sampler: cmaes)
     ],
     extras_require={
-        'test': ['pytest', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],
+        'test': ['pytest', 'pytest-xdist', 'hypothesis', 'ruff', 'mcap', 'mcap-ros2-support'],
     },
     zip_safe=True,
     maintainer='dosc_ros developers',

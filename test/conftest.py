@@ -62,10 +62,23 @@ except ValueError as exc:
     DOMAIN_IDS, _DOMAINS_ERROR = [], str(exc)
 
 
+#: An xdist worker's own domain (id, lock), held for the worker's life: see pytest_configure.
+_worker_domain = []
+
+
 def pytest_configure(config):
-    """A malformed ``DOSC_TEST_DOMAINS`` stops the run with one line, before any test."""
+    """A malformed ``DOSC_TEST_DOMAINS`` stops the run with one line, before any test.
+
+    An xdist worker (``pytest -n``) also claims a domain of its own for its whole life and
+    makes it its ``ROS_DOMAIN_ID``: a test that starts ROS processes without the
+    ``ros_domain`` fixture then shares its domain with no test of another worker.
+    """
     if _DOMAINS_ERROR is not None:
         raise pytest.UsageError(_DOMAINS_ERROR)
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        domain_id, handle = claim_domain_id()
+        _worker_domain[:] = [domain_id, handle]
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
 
 
 _claims = [0]
@@ -302,33 +315,106 @@ def package_modules() -> list[str]:
     return sorted(names)
 
 
-def _ran_every_test_file(session) -> bool:
+def _ran_every_test_file(session, exitstatus) -> bool:
     """True for a run of the whole test folder (any ``-m`` lane), without ``-k`` and not
     stopped early: only then must it have imported every module."""
     config = session.config
     folder = os.path.join(str(config.rootpath), "test")
     given = [os.path.abspath(arg) for arg in config.args]
     return (given == [folder] and not config.option.keyword and not session.shouldstop
-            and not session.shouldfail and session.testscollected > 0)
+            and not session.shouldfail and exitstatus != pytest.ExitCode.INTERRUPTED)
+
+
+def _imported_modules() -> set[str]:
+    import sys
+    return {name for name in sys.modules if name == "dosc_ros" or name.startswith("dosc_ros.")}
+
+
+# --- scripts/test.sh's two passes: in parallel, then the timing-sensitive tests alone -------
+
+#: ``parallel``: the tests not marked ``serial`` (run under ``pytest -n``); ``serial``: only
+#: those (one at a time, on an otherwise idle pytest). Unset: every test.
+PASS_ENV = "DOSC_TEST_PASS"
+#: A JSON file in which the passes of one ``scripts/test.sh`` run gather the modules they
+#: imported: the every-module check of the last pass is over their union.
+IMPORTS_ENV = "DOSC_TEST_IMPORTS"
+PASSES = ("parallel", "serial")
+
+#: The dosc_ros modules the xdist workers of this run imported (each reports its own).
+_worker_modules: set[str] = set()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``DOSC_TEST_PASS``, keep only the tests of that pass (the others deselected)."""
+    which = os.environ.get(PASS_ENV)
+    if not which:
+        return
+    if which not in PASSES:
+        raise pytest.UsageError(f"{PASS_ENV}: expected one of {', '.join(PASSES)}, got "
+                                f"{which!r}")
+    keep, drop = [], []
+    for item in items:
+        serial = item.get_closest_marker("serial") is not None
+        (keep if serial == (which == "serial") else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """pytest-xdist, in the controller: a worker is done; its imports count for the lane."""
+    _worker_modules.update(getattr(node, "workeroutput", {}).get("dosc_modules", ()))
+
+
+def _gather_passes(session, imported: set[str], which: str, path: str) -> bool:
+    """Add this pass's modules and test count to the file at ``path``; ``imported`` becomes
+    the union over the passes so far. True if the lane is to be checked now (the serial
+    pass, last, after a parallel pass over the whole folder)."""
+    import json
+
+    try:
+        with open(path) as handle:
+            gathered = json.load(handle)
+    except (OSError, ValueError):
+        gathered = {}
+    imported |= set(gathered.get("modules", ()))
+    collected = {**gathered.get("collected", {}), which: session.testscollected}
+    with open(path, "w") as handle:
+        json.dump({"modules": sorted(imported), "collected": collected}, handle)
+    return which == "serial" and "parallel" in collected and sum(collected.values()) > 0
 
 
 def pytest_sessionfinish(session, exitstatus):
     """A lane over the whole test folder (the fast one is ``-m "not slow"``) must import
-    every ``dosc_ros`` module in this process, by its tests or the test files holding
-    them: a module no test of the lane touches fails the run, named."""
-    if not _ran_every_test_file(session):
+    every ``dosc_ros`` module, by its tests or the test files holding them: a module no
+    test of the lane touches fails the run, named. Counted: this process's imports, its
+    xdist workers' (each sends its own in ``workeroutput``) and, in ``scripts/test.sh``'s
+    serial pass, the parallel pass's before it (gathered in ``DOSC_TEST_IMPORTS``)."""
+    worker_output = getattr(session.config, "workeroutput", None)
+    if worker_output is not None:       # an xdist worker: its controller checks
+        worker_output["dosc_modules"] = sorted(_imported_modules())
         return
-    import sys
-
-    missing = [name for name in package_modules() if name not in sys.modules]
+    if not _ran_every_test_file(session, exitstatus):
+        return
+    imported = _imported_modules() | _worker_modules
+    which, path = os.environ.get(PASS_ENV), os.environ.get(IMPORTS_ENV)
+    if which and path:
+        if not _gather_passes(session, imported, which, path):
+            return
+    elif session.testscollected == 0:
+        return
+    missing = [name for name in package_modules() if name not in imported]
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     lane = session.config.option.markexpr or "all tests"
     if missing:
         if reporter is not None:
             reporter.write_line(f"no test of the lane {lane!r} imported these dosc_ros modules: "
                                 f"{', '.join(missing)}", red=True)
-        if session.exitstatus == pytest.ExitCode.OK:
+        if session.exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED):
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
     elif reporter is not None:
-        reporter.write_line(f"lane {lane!r}: every one of the {len(package_modules())} "
-                            "dosc_ros modules was imported by its tests")
+        passes = " (both passes)" if which else ""
+        reporter.write_line(f"lane {lane!r}{passes}: every one of the "
+                            f"{len(package_modules())} dosc_ros modules was imported by its "
+                            "tests")

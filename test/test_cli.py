@@ -167,6 +167,7 @@ def test_bench_core_quick_prints_figures_and_targets():
     assert "tau = 0.02 s" in out and "finished" in out
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path):
     pytest.importorskip("rclpy")
@@ -185,6 +186,7 @@ def test_bench_ros_realtime_only_prints_slips_beside_the_machine_probe(tmp_path)
     assert stalls["probe_period_s"] == 0.001 and len(stalls["cpus"]) >= 1
 
 
+@pytest.mark.serial
 def test_bench_machine_prints_each_cpu():
     proc = dosc_ros("bench", "machine", "--duration", 0.5)
     assert proc.returncode == 0, proc.stderr

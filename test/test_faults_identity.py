@@ -318,6 +318,7 @@ def injected_mid_run(injector, messages) -> bool:
     return not arrays or injector.injected_at == Injector.INJECT_AT
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 @settings(max_examples=6, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

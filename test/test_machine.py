@@ -80,6 +80,7 @@ def test_the_report_counts_stalls_that_overlap_across_cpus():
     assert "no record" in ProbeReport().describe()
 
 
+@pytest.mark.serial
 def test_the_probes_run_one_per_cpu_and_report_their_wakeups(tmp_path):
     with StallProbes(save_to=tmp_path / "stalls.json") as probes:
         deadline = time.monotonic() + 0.5

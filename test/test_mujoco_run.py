@@ -77,6 +77,7 @@ def test_lockstep_run_equals_simulate_bit_for_bit(tmp_path, ros_domain):
     assert "MuJoCo model" in log and "finished: 2000 samples" in log
 
 
+@pytest.mark.serial
 def test_realtime_run_finishes(tmp_path, ros_domain):
     done = run(as_test(doc_commands()["run"], tmp_path / "rt", "--mode", "realtime"))
     assert done.returncode == 0, done.stderr[-2000:]

@@ -362,6 +362,7 @@ def test_signals_while_simulate_writes_leave_whole_files_and_exit_130(tmp_path, 
         assert summary["outcome"] == "interrupted" and summary["finished"] is False
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize("delay", [0.05, 0.1, 0.15, 0.2, 0.3, 0.5])
 def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
     exe = Path(sys.executable).parent / "dosc-ros"

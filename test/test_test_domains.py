@@ -71,10 +71,10 @@ def _pytest(env: dict) -> subprocess.CompletedProcess:
 
 
 def test_a_pytest_run_reads_the_range_and_the_users_domain_from_its_environment():
-    given = _pytest({"DOSC_TEST_DOMAINS": "231-232", "ROS_DOMAIN_ID": "231"})
+    given = _pytest({"DOSC_TEST_DOMAINS": "229-230", "ROS_DOMAIN_ID": "229"})
     assert given.returncode == 0, given.stdout + given.stderr
-    assert ("took domain 231; 2 ids" in given.stdout
-            or "took domain 232; 2 ids" in given.stdout), given.stdout
+    assert ("took domain 229; 2 ids" in given.stdout
+            or "took domain 230; 2 ids" in given.stdout), given.stdout
     default = _pytest({"ROS_DOMAIN_ID": "7"})
     assert default.returncode == 0, default.stdout + default.stderr
     assert "; 99 ids, 7 in them: False" in default.stdout, default.stdout
