@@ -134,7 +134,9 @@ class Forger:
         self.send("internals",
                   array_message([k, t] + [huge] * (len(internals_fields(3)) - 2),
                                 ",".join(internals_fields(3)) + label))
-        if k == 10:
+        # Once: a loaded machine can deliver state 10 twice (the plant sends it again when
+        # no torque came back in time), and the recorder is to count one forged status.
+        if k == 10 and not self.sent["plant_status"]:
             self.send("plant_status", String(data=json.dumps(
                 {"node": "plant", "state": "finished", "k": k, "counters": {},
                  "unmatched": [], "run_id": OTHER_RUN})))

@@ -27,6 +27,8 @@ from ..errors import CommandLineError
 
 #: The probe's sleep (s) and the lateness (s) from which a wake-up is logged as a stall.
 PROBE_PERIOD = 0.001
+#: Seconds a probe may take to start before the watched block starts without it.
+PROBE_START_TIMEOUT = 30.0
 STALL_THRESHOLD = 0.002
 #: This much stalled time (s) on one CPU, within tau of a slip, explains it (attribute_slips).
 ATTRIBUTION_STALL = 0.005
@@ -89,6 +91,7 @@ def probe(cpu: int, out: Path, threshold: float = STALL_THRESHOLD,
     except (OSError, AttributeError) as exc:
         fifo, refusal = False, (refusal + "; " if refusal else "") + f"SCHED_FIFO: {exc}"
     parent = os.getppid()
+    print("ready", flush=True)      # SIGTERM is handled from here on (StallProbes waits)
     bins = [0] * 1001   # lateness in 0.1 ms bins, the last one >= 100 ms
     stalls, wakeups, worst = [], 0, 0.0
     before = time.monotonic()
@@ -185,6 +188,24 @@ def _ms(seconds) -> str:
     return "none" if seconds is None else f"{1e3 * seconds:.2f} ms"
 
 
+def _wait_for_line(proc: subprocess.Popen, line: str, timeout: float) -> bool:
+    """Whether ``proc`` printed ``line`` on its stdout pipe within ``timeout`` s."""
+    import selectors
+
+    deadline = time.monotonic() + timeout
+    with selectors.DefaultSelector() as selector:
+        selector.register(proc.stdout, selectors.EVENT_READ)
+        while (left := deadline - time.monotonic()) > 0:
+            if not selector.select(left):
+                return False
+            got = proc.stdout.readline()
+            if not got:                 # it exited
+                return False
+            if got.decode(errors="replace").strip() == line:
+                return True
+    return False
+
+
 class StallProbes:
     """Context manager: one :func:`probe` process per CPU while the block runs.
 
@@ -216,7 +237,11 @@ class StallProbes:
             out = Path(self._dir.name) / f"cpu{cpu}.json"
             self._procs.append((out, subprocess.Popen(
                 [sys.executable, "-m", __name__, "probe", str(cpu), str(out),
-                 repr(self.threshold)])))
+                 repr(self.threshold)], stdout=subprocess.PIPE)))
+        # Each probe watches the whole block: the block starts once every probe handles
+        # SIGTERM (a probe still starting when a short block ended was killed unheard).
+        for _, proc in self._procs:
+            _wait_for_line(proc, "ready", PROBE_START_TIMEOUT)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -229,6 +254,8 @@ class StallProbes:
             except (subprocess.TimeoutExpired, OSError, ValueError):
                 proc.kill()
                 proc.wait()
+            finally:
+                proc.stdout.close()
         if self._dir is not None:
             self._dir.cleanup()
         if self.save_to is not None and self.report.cpus:
