@@ -53,7 +53,7 @@ else
     trap 'rm -f "$imports"' EXIT
     export DOSC_TEST_IMPORTS="$imports"
     DOSC_TEST_PASS=parallel pytest_pass "parallel pass, $workers workers" \
-        -n "$workers" "$@"
+        -n "$workers" --dist loadgroup "$@"
     parallel_rc=$rc
     # The serial pass follows unless the first was interrupted or broke, or failed under -x.
     exitfirst=0

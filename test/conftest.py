@@ -359,6 +359,11 @@ def pytest_collection_modifyitems(config, items):
     if drop:
         config.hook.pytest_deselected(items=drop)
         items[:] = keep
+    if which == "parallel":
+        # The long (slow) tests first, the short ones after: the workers hand out tests in
+        # this order, so the short ones fill the gaps at the end instead of a long test
+        # running alone there. (A stable sort: the same order in every worker.)
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.hookimpl(optionalhook=True)

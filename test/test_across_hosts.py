@@ -171,6 +171,7 @@ def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
             stop(proc)
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_a_real_time_run_across_the_link_reports_its_latency(ros_domain, two_hosts, tmp_path):
     """Example 2, tau = 0, 100 Hz (as the real-time fault tests): the latency over the link."""

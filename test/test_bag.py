@@ -233,6 +233,7 @@ def _raw_messages(bag_dir, topic):
                 mcap_reader.make_reader(stream).iter_messages(topics=[topic])]
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 @pytest.mark.ros
 def test_a_real_time_bag_shows_the_missed_samples_and_the_gaps(ros_domain, tmp_path):

@@ -62,6 +62,7 @@ def option_runs():
     return _option_runs()
 
 
+@pytest.mark.xdist_group("option_runs")   # the module fixture computed on one worker
 def test_sigma_placement_changes_the_result_and_runs(option_runs):
     # inside = Lambda (z Phi - sigma W) leaks the weights 1/Lambda = 100x slower than
     # outside: ||W_3|| at 3 s is 3.8e-7 (outside) against 0.21 (inside); e differs by up
@@ -74,6 +75,7 @@ def test_sigma_placement_changes_the_result_and_runs(option_runs):
         assert np.sqrt(np.mean(e[t >= 1.0] ** 2)) < 0.015
 
 
+@pytest.mark.xdist_group("option_runs")   # the module fixture computed on one worker
 def test_omega_init_changes_the_result_and_runs(option_runs):
     # alpha starts the DSC filters on the virtual controls, so the first command has no
     # omega' = alpha / eps kick: |v(0)| 383 against 2141 with omega(0) = 0. After the

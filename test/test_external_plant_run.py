@@ -155,6 +155,7 @@ def test_lockstep_with_the_example_plant_is_the_loop_computed_without_ros(tmp_pa
         assert columns[name] == values, name   # exactly: the nodes do the core's arithmetic
 
 
+@pytest.mark.serial
 def test_realtime_with_both_topics_remapped_to_the_root_namespace(tmp_path, ros_domain):
     (plant, run), _ = doc_commands()
     assert "joint_states:=/joint_states" in plant and "joint_states:=/joint_states" in run

@@ -215,6 +215,7 @@ def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
     assert k_died - 1 <= rows <= k_died + 1, (rows, k_died, summary.get("partial_rows"))
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_a_controller_killed_in_real_time_is_named_and_the_data_is_kept(
         ros_context, ros_executor, tmp_path):
@@ -373,6 +374,7 @@ def check_isolated(out_dir, tau: float) -> None:
         assert counters is not None and not any(counters.values()), (role, counters)
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_a_real_time_run_that_diverges_ends_cleanly_with_data_and_diagnosis(
         ros_domain, tmp_path):

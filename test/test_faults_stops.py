@@ -91,6 +91,7 @@ def test_an_early_ctrl_c_ends_run_and_its_nodes_within_seconds(ros_domain, tmp_p
     assert took < 6.0, f"{took:.1f} s"
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_a_real_time_stall_of_the_actuator_warns_and_is_not_clean(ros_domain, tmp_path):
     """Issue 22 item 12: the actuator stopped (SIGSTOP) for STALL s of a real-time run: the

@@ -130,6 +130,7 @@ def kill(proc) -> None:
         proc.stdin.close()
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 def test_watchdog_releases_zero_torque_and_a_restarted_controller_picks_up(
         ros_context, ros_executor, params, tmp_path, suite_scheduling):
@@ -347,6 +348,7 @@ def test_restart_needs_the_filters_started_at_the_virtual_controls():
     assert v_alpha < 1e4 and peak_alpha < 1000.0
 
 
+@pytest.mark.serial
 def test_real_time_plant_applies_zero_torque_once_the_actuator_is_silent(
         ros_context, ros_executor, params):
     """A probe plays the actuator for 30 samples (u = 1.5), then falls silent."""

@@ -115,6 +115,7 @@ def test_lockstep_node_refuses_bad_and_foreign_commands(ros_context, ros_executo
     assert spin_until(ros_executor, lambda: node.k == 1, 10)
 
 
+@pytest.mark.serial
 def test_realtime_node_steps_on_its_timer_and_holds_the_newest_command(ros_context,
                                                                        ros_executor):
     from dosc_ros.nodes.mujoco_plant_node import MujocoPlantNode

@@ -136,6 +136,7 @@ def colcon_ws(tmp_path_factory):
     return colcon, ws, env
 
 
+@pytest.mark.xdist_group("colcon_ws")   # one colcon build: the module fixture, one worker
 @pytest.mark.slow
 def test_colcon_build_installs_nodes_and_config(colcon_ws):
     _, ws, _ = colcon_ws
@@ -161,6 +162,7 @@ def test_colcon_build_installs_nodes_and_config(colcon_ws):
         assert (site[0] / rel).is_file(), f'{rel} not installed'
 
 
+@pytest.mark.xdist_group("colcon_ws")   # one colcon build: the module fixture, one worker
 @pytest.mark.slow
 def test_colcon_test_runs_pytest_on_the_built_package(colcon_ws):
     colcon, ws, env = colcon_ws
