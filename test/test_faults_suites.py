@@ -58,6 +58,7 @@ def assert_refused(run: Run, code: int) -> None:
     assert "Traceback" not in run.err
 
 
+@pytest.mark.serial   # the second suite must discover the first before it starts nodes
 @pytest.mark.slow
 def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
         ros_context, ros_executor, tmp_path):
