@@ -34,7 +34,7 @@ lint_rc=$?
 # then the `serial` ones (real-time runs, timing under load) one at a time with nothing else
 # of this run beside them. The every-module check counts both passes (DOSC_TEST_IMPORTS).
 # DOSC_TEST_WORKERS=1: one plain pytest over everything, as before the passes.
-workers="${DOSC_TEST_WORKERS:-4}"
+workers="${DOSC_TEST_WORKERS:-3}"
 [[ "$workers" =~ ^[0-9]+$ && "$workers" -ge 1 ]] || {
     echo "[test] DOSC_TEST_WORKERS: expected a whole number >= 1, got '$workers'" >&2; exit 2; }
 pytest_pass() {     # pytest_pass NAME ARGS...: prints "[test] NAME: exit E, S s"; sets rc

@@ -342,6 +342,9 @@ PASSES = ("parallel", "serial")
 
 #: The dosc_ros modules the xdist workers of this run imported (each reports its own).
 _worker_modules: set[str] = set()
+#: The test files holding the tests the parallel pass left to the serial one: the serial
+#: pass collects only these (sparing the import of every other test file).
+_serial_files: set[str] = set()
 
 
 def pytest_collection_modifyitems(config, items):
@@ -356,6 +359,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         serial = item.get_closest_marker("serial") is not None
         (keep if serial == (which == "serial") else drop).append(item)
+        if serial and which == "parallel":
+            _serial_files.add(str(item.path))
     if drop:
         config.hook.pytest_deselected(items=drop)
         items[:] = keep
@@ -369,7 +374,36 @@ def pytest_collection_modifyitems(config, items):
 @pytest.hookimpl(optionalhook=True)
 def pytest_testnodedown(node, error):
     """pytest-xdist, in the controller: a worker is done; its imports count for the lane."""
-    _worker_modules.update(getattr(node, "workeroutput", {}).get("dosc_modules", ()))
+    output = getattr(node, "workeroutput", {})
+    _worker_modules.update(output.get("dosc_modules", ()))
+    _serial_files.update(output.get("dosc_serial_files", ()))
+
+
+def _gathered() -> dict:
+    """What the passes before this one wrote to ``DOSC_TEST_IMPORTS`` ({} if nothing)."""
+    import json
+
+    try:
+        with open(os.environ.get(IMPORTS_ENV, "")) as handle:
+            return json.load(handle)
+    except (OSError, ValueError):
+        return {}
+
+
+def pytest_ignore_collect(collection_path, config):
+    """The serial pass after a parallel pass over the whole folder collects only the test
+    files that hold serial tests (the parallel pass listed them)."""
+    if os.environ.get(PASS_ENV) != "serial" or not collection_path.name.startswith("test_") \
+            or collection_path.suffix != ".py":
+        return None
+    if "files" not in _serial_pass:
+        _serial_pass["files"] = _gathered().get("serial_files")
+    files = _serial_pass["files"]
+    return True if files is not None and str(collection_path) not in files else None
+
+
+#: The serial pass's test files, read once from DOSC_TEST_IMPORTS (None: collect all).
+_serial_pass: dict = {}
 
 
 def _gather_passes(session, imported: set[str], which: str, path: str) -> bool:
@@ -385,8 +419,11 @@ def _gather_passes(session, imported: set[str], which: str, path: str) -> bool:
         gathered = {}
     imported |= set(gathered.get("modules", ()))
     collected = {**gathered.get("collected", {}), which: session.testscollected}
+    serial_files = sorted(_serial_files) if which == "parallel" \
+        else gathered.get("serial_files")
     with open(path, "w") as handle:
-        json.dump({"modules": sorted(imported), "collected": collected}, handle)
+        json.dump({"modules": sorted(imported), "collected": collected,
+                   "serial_files": serial_files}, handle)
     return which == "serial" and "parallel" in collected and sum(collected.values()) > 0
 
 
@@ -399,6 +436,7 @@ def pytest_sessionfinish(session, exitstatus):
     worker_output = getattr(session.config, "workeroutput", None)
     if worker_output is not None:       # an xdist worker: its controller checks
         worker_output["dosc_modules"] = sorted(_imported_modules())
+        worker_output["dosc_serial_files"] = sorted(_serial_files)
         return
     if not _ran_every_test_file(session, exitstatus):
         return

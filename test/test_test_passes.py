@@ -58,6 +58,7 @@ def test_the_serial_pass_checks_the_union_of_both_passes_imports(tmp_path):
     assert second == {"dosc_ros", "dosc_ros.cli", "dosc_ros.core.plants"}
     gathered = json.loads(Path(path).read_text())
     assert gathered["collected"] == {"parallel": 40, "serial": 0}
+    assert isinstance(gathered["serial_files"], list)   # the parallel pass's, kept
     # Without a parallel pass over the whole folder before it, nothing is checked.
     assert not conftest._gather_passes(SimpleNamespace(testscollected=3), set(), "serial",
                                        str(tmp_path / "none.json"))
