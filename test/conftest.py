@@ -10,6 +10,11 @@ ends or its process dies), and the test's ``os.environ`` gets
 processes inherit them). ``ros_context`` is an initialised ``rclpy.Context``
 on that domain, ``ros_executor`` an executor on it; both are torn down in
 ``finally`` blocks.
+
+Under pytest-xdist each worker also holds a domain of its own, and the every-module check
+at the end counts the imports of every worker and of both passes of ``scripts/test.sh``
+(``DOSC_TEST_PASS``: the parallel one, then the tests marked ``serial``);
+docs/development.md describes the passes.
 """
 
 from __future__ import annotations
