@@ -63,7 +63,8 @@ def test_the_fixture_takes_its_id_from_the_range(ros_domain):
 
 def _pytest(env: dict) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("DOSC_TEST_DOMAINS",
-                                                          "ROS_DOMAIN_ID")} | env
+                                                          "ROS_DOMAIN_ID")
+           and not k.startswith("PYTEST_XDIST_")} | env     # not an xdist worker either
     return subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
          f"{HERE / Path(__file__).name}::test_the_fixture_takes_its_id_from_the_range"],

@@ -18,8 +18,10 @@ HERE = Path(__file__).resolve().parent
 
 
 def _collected(which: str | None, *args) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k not in (conftest.PASS_ENV,
-                                                          conftest.IMPORTS_ENV)}
+    # A pytest of its own: not a pass of scripts/test.sh, nor an xdist worker.
+    env = {k: v for k, v in os.environ.items()
+           if k not in (conftest.PASS_ENV, conftest.IMPORTS_ENV)
+           and not k.startswith("PYTEST_XDIST_")}
     if which is not None:
         env[conftest.PASS_ENV] = which
     return subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
