@@ -134,7 +134,9 @@ class Forger:
         self.send("internals",
                   array_message([k, t] + [huge] * (len(internals_fields(3)) - 2),
                                 ",".join(internals_fields(3)) + label))
-        if k == 10:
+        # Once: a loaded machine can deliver state 10 twice (the plant sends it again when
+        # no torque came back in time), and the recorder is to count one forged status.
+        if k == 10 and not self.sent["plant_status"]:
             self.send("plant_status", String(data=json.dumps(
                 {"node": "plant", "state": "finished", "k": k, "counters": {},
                  "unmatched": [], "run_id": OTHER_RUN})))
@@ -318,6 +320,7 @@ def injected_mid_run(injector, messages) -> bool:
     return not arrays or injector.injected_at == Injector.INJECT_AT
 
 
+@pytest.mark.serial
 @pytest.mark.slow
 @settings(max_examples=6, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

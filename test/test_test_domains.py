@@ -63,7 +63,8 @@ def test_the_fixture_takes_its_id_from_the_range(ros_domain):
 
 def _pytest(env: dict) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("DOSC_TEST_DOMAINS",
-                                                          "ROS_DOMAIN_ID")} | env
+                                                          "ROS_DOMAIN_ID")
+           and not k.startswith("PYTEST_XDIST_")} | env     # not an xdist worker either
     return subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
          f"{HERE / Path(__file__).name}::test_the_fixture_takes_its_id_from_the_range"],
@@ -71,10 +72,10 @@ def _pytest(env: dict) -> subprocess.CompletedProcess:
 
 
 def test_a_pytest_run_reads_the_range_and_the_users_domain_from_its_environment():
-    given = _pytest({"DOSC_TEST_DOMAINS": "231-232", "ROS_DOMAIN_ID": "231"})
+    given = _pytest({"DOSC_TEST_DOMAINS": "229-230", "ROS_DOMAIN_ID": "229"})
     assert given.returncode == 0, given.stdout + given.stderr
-    assert ("took domain 231; 2 ids" in given.stdout
-            or "took domain 232; 2 ids" in given.stdout), given.stdout
+    assert ("took domain 229; 2 ids" in given.stdout
+            or "took domain 230; 2 ids" in given.stdout), given.stdout
     default = _pytest({"ROS_DOMAIN_ID": "7"})
     assert default.returncode == 0, default.stdout + default.stderr
     assert "; 99 ids, 7 in them: False" in default.stdout, default.stdout
