@@ -101,6 +101,19 @@ class ManagedNode(LifecycleNode):
         if self.lifecycle != "finalized":
             self.trigger_shutdown()
 
+    def destroy_node(self) -> None:
+        """Destroy the node, and its lifecycle state machine with it.
+
+        rclpy's ``LifecycleNode`` leaves its state machine to the garbage collector, and
+        the state machine holds the rcl node: the node, and with the last one the DDS
+        participant, is then only destroyed when the Python object is collected. A node
+        in a reference cycle under ``gc.freeze()`` (the ``gc`` scheduling setting of
+        ``dosc-ros run``) never is, and its process left the participant's Fast DDS
+        shared-memory segments in ``/dev/shm`` at exit.
+        """
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
+
     # -- the transitions ------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
         before = self._entities()
