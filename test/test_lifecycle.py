@@ -10,7 +10,9 @@ with the transition found there); every wait is bounded and every node destroyed
 
 from __future__ import annotations
 
+import gc
 import json
+import os
 import subprocess
 import sys
 import time
@@ -388,3 +390,32 @@ def test_a_fault_in_a_transition_ends_the_node_process_with_1_and_the_reason(
     assert time.monotonic() - began < WAIT
     assert "Broken: fatal: RuntimeError: configure failed: RuntimeError: the delay line " \
         "could not be built" in capsys.readouterr().err
+
+
+def own_segments() -> set[str]:
+    """The Fast DDS participant segments (``/dev/shm/fastdds_<guid>``) this process maps."""
+    with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
+        paths = {line.split(None, 5)[-1].strip() for line in maps}
+    return {path for path in paths if path.startswith("/dev/shm/fastdds_")
+            and "port" not in path and not path.endswith("(deleted)")}
+
+
+def test_a_destroyed_node_releases_its_participant_without_the_garbage_collector(
+        ros_context):
+    """destroy_node takes the lifecycle state machine (which holds the rcl node) with it:
+    the DDS participant, and its shared memory, go at once, not when the collector frees
+    the node. Under ``gc.freeze()`` (``dosc-ros run``'s ``gc`` scheduling) a node in a
+    reference cycle was never freed, and each node process left its segments at exit."""
+    from dosc_ros.ros.managed import ManagedNode
+
+    before = own_segments()
+    gc.disable()
+    try:
+        node = ManagedNode("participant_probe", context=ros_context)
+        node.create_timer(60.0, lambda: node)    # a cycle only the collector would free
+        made = own_segments() - before
+        assert made, "the node's participant mapped no shared-memory segment"
+        node.destroy_node()
+        assert not [path for path in made if os.path.exists(path)]
+    finally:
+        gc.enable()
