@@ -79,9 +79,15 @@ def test_files_of_a_live_participant_are_in_use_by_every_spelling_of_the_folder(
         link = tmp_path / "shm_link"
         link.symlink_to(SHM_DIR)
         monkeypatch.chdir(SHM_DIR.parent)
-        for spelling in (SHM_DIR, link, type(SHM_DIR)("shm")):
-            stale = {path.name for path in stale_files(spelling, min_age=0.0).paths}
-            assert not stale & live, (spelling, sorted(stale & live))
+        stale = {spelling: {path.name for path in stale_files(spelling, min_age=0.0).paths}
+                 for spelling in (SHM_DIR, link, type(SHM_DIR)("shm"))}
+        # A file this participant maps only for a while (another's port it sent to) may be
+        # let go between two looks: judge the files it mapped before and after them all.
+        ours = files_in_use(only_self)
+        live = {name for name in live if file_key(SHM_DIR / name) in ours}
+        assert live, "the participant let go of its own segment while it was alive"
+        for spelling, names in stale.items():
+            assert not names & live, (spelling, sorted(names & live))
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
