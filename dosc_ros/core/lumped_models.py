@@ -115,6 +115,19 @@ def _nonlinear_prediction(model, integrate, x, b, h, u_steps, delta, forcing):
     return integrate(model, b, x, h, u_steps, forcing)
 
 
+class _NonlinearModel:
+    """What the models of ``f`` as a function of ``x`` share: the sample's model
+    ``self._model`` (``x -> n floats``) integrated by ``self._integrate`` over the horizon,
+    and the lumped term ``M(zeta) + residual``."""
+
+    def predict(self, x, b, h, u_steps, delta, forcing) -> np.ndarray:
+        return _nonlinear_prediction(self._model, self._integrate, x, b, h, u_steps, delta,
+                                     forcing)
+
+    def lumped(self, zeta, residual) -> np.ndarray:
+        return np.asarray(self._model(zeta), dtype=float) + residual
+
+
 class GenericStateModel:
     """``M_i = theta_i . [1, x_1..x_i]`` by least squares on the observer's filtered state.
 
@@ -173,7 +186,7 @@ class GenericStateModel:
         return [self.rls.theta, self.rls.covariance]
 
 
-class DeclaredBasisModel:
+class DeclaredBasisModel(_NonlinearModel):
     """``M_i = theta_i . [1, phi_i(x)]`` by least squares on the plant's declared regressors.
 
     ``phi(x)`` goes through the observer's filter ``l / (s + l)`` as ``F_hat`` is ``F``
@@ -240,19 +253,12 @@ class DeclaredBasisModel:
         self.rls.advance(self._phi, f_hat, h)
         self.filter.step(h, gain)
 
-    def predict(self, x, b, h, u_steps, delta, forcing) -> np.ndarray:
-        return _nonlinear_prediction(self._model, self._integrate, x, b, h, u_steps, delta,
-                                     forcing)
-
-    def lumped(self, zeta, residual) -> np.ndarray:
-        return np.asarray(self._model(zeta), dtype=float) + residual
-
     def states(self) -> list:
         return [self.rls.theta, self.rls.covariance] + (
             [] if self.filter.value is None else [self.filter.value])
 
 
-class TrueFModel:
+class TrueFModel(_NonlinearModel):
     """The plant's true ``f`` (the oracle): ``M = f``, nothing learned.
 
     ``f(x)`` goes through the observer's filter, as :class:`DeclaredBasisModel`'s
@@ -301,13 +307,6 @@ class TrueFModel:
 
     def advance(self, f_hat, h: float, gain: float) -> None:
         self.filter.step(h, gain)
-
-    def predict(self, x, b, h, u_steps, delta, forcing) -> np.ndarray:
-        return _nonlinear_prediction(self._model, self._integrate, x, b, h, u_steps, delta,
-                                     forcing)
-
-    def lumped(self, zeta, residual) -> np.ndarray:
-        return np.asarray(self._model(zeta), dtype=float) + residual
 
     def states(self) -> list:
         return [] if self.filter.value is None else [self.filter.value]
