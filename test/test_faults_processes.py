@@ -191,7 +191,11 @@ def kill_mid_run(ros_context, ros_executor, args, role: str, at_sample: int,
     return run, pids, code, ended_after, int(line.group(1)), float(line.group(2))
 
 
+# Serial: the death is named at the sample the loop had reached when it was seen; on a
+# machine loaded by parallel tests the plant still integrates the torques released to it
+# (up to LOCKSTEP_WINDOW) after that, and the rows then end past the named sample.
 @pytest.mark.slow
+@pytest.mark.serial
 @pytest.mark.parametrize("role", ROLES)
 def test_a_killed_node_is_named_the_run_exits_1_and_the_data_is_kept(
         role, ros_context, ros_executor, tmp_path):

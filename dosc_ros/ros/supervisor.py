@@ -107,6 +107,27 @@ class Outcome:
     recorder_foreign_publishers: list | None = None  # others seen on the recorded topics
 
 
+class _Progress:
+    """The newest sample of a run's record, when it last moved, and the progress report."""
+
+    def __init__(self, report, steps: int):
+        self.report, self.steps = report, steps
+        self.seen, self.at = -1, time.monotonic()
+
+    def note(self, k: int) -> bool:
+        """Take the newest sample ``k``; True if it moved (and report it)."""
+        if k == self.seen:
+            return False
+        self.seen, self.at = k, time.monotonic()
+        if self.report is not None:
+            self.report(k + 1, self.steps)
+        return True
+
+    def quiet_for(self) -> float:
+        """Seconds since the sample last moved (or since the watch began)."""
+        return time.monotonic() - self.at
+
+
 class Supervisor:
     """Watch one run through ``recorder`` spun on ``executor``.
 
@@ -410,63 +431,41 @@ class Supervisor:
         """An external plant: spin until the controller has answered the last sample, a
         node refuses the plant, or the loop falls silent; no start, no plant status."""
         rec = self.recorder
-        wall_start = time.perf_counter()
-        progress_at = time.monotonic()
-        seen = -1
-        state, fault = "interrupted", None
-        try:
-            while True:
-                spin_for(self.executor, 0.05)
+        progress = _Progress(self.progress, rec.steps)
+
+        def check():
+            refused = self.refusal()
+            if refused is not None:
+                return "refused", refused
+            stopped = self.deactivated()
+            if stopped is not None:
+                return "stopped", stopped
+            controller = rec.status["controller"] or {}
+            if controller.get("state") in ("finished", "diverged"):
+                return controller["state"], None
+            dead = self.alive()
+            if dead is not None and dead[0] == "plant" and \
+                    dead[1].startswith(f"exit status {PLANT_DIVERGED_EXIT}"):
+                # A plant node of ours (mujoco_plant_node) that stopped on a divergence.
                 rec.poll()
-                refused = self.refusal()
-                if refused is not None:
-                    state, fault = "refused", refused
-                    break
-                stopped = self.deactivated()
-                if stopped is not None:
-                    state, fault = "stopped", stopped
-                    break
-                controller = rec.status["controller"] or {}
-                if controller.get("state") in ("finished", "diverged"):
-                    state = controller["state"]
-                    break
-                dead = self.alive()
-                if dead is not None and dead[0] == "plant" and \
-                        dead[1].startswith(f"exit status {PLANT_DIVERGED_EXIT}"):
-                    # A plant node of ours (mujoco_plant_node) that stopped on a divergence.
-                    rec.poll()
-                    state, fault = "diverged", f"the plant node stopped on a divergence: " \
-                                               f"{dead[1]}"
-                    self._plant_diverged = True
-                    break
-                if dead is not None:
-                    rec.poll()
-                    k = rec.newest_state
-                    state, fault = "died", (f"{dead[0]} node died at sample {k} "
-                                            f"(t = {k * self.params['dt']:g} s): {dead[1]}")
-                    break
-                if rec.newest_state < 0:
-                    if time.monotonic() - progress_at > start_timeout:
-                        state, fault = "stalled", (f"no state within {start_timeout:g} s: "
-                                                   f"{self.awaiting_first_state()}")
-                        break
-                    continue
-                if rec.last_k["truth"] != seen:
-                    seen = rec.last_k["truth"]
-                    if self.progress is not None:
-                        self.progress(seen + 1, rec.steps)
-                    progress_at = time.monotonic()
-                elif time.monotonic() - progress_at > self.silence + 2.0:
-                    state = "stalled"
-                    fault = (f"{self.silent_external()} for {self.silence + 2.0:g} s after "
-                             f"sample {seen}; last samples seen: {rec.last_k}")
-                    break
-        except KeyboardInterrupt:
-            state, fault = "interrupted", "interrupted"
-            self.on_interrupt()
-            spin_for(self.executor, 2 * COUNTER_PERIOD)
-        wall = time.perf_counter() - wall_start
-        return self._outcome(state, fault, wall)
+                self._plant_diverged = True
+                return "diverged", f"the plant node stopped on a divergence: {dead[1]}"
+            if dead is not None:
+                rec.poll()
+                return self._died(dead, rec.newest_state)
+            if rec.newest_state < 0:
+                if progress.quiet_for() > start_timeout:
+                    return "stalled", (f"no state within {start_timeout:g} s: "
+                                       f"{self.awaiting_first_state()}")
+                return None
+            if not progress.note(rec.last_k["truth"]) \
+                    and progress.quiet_for() > self.silence + 2.0:
+                return "stalled", (f"{self.silent_external()} for {self.silence + 2.0:g} s "
+                                   f"after sample {progress.seen}; last samples seen: "
+                                   f"{rec.last_k}")
+            return None
+
+        return self._watch(check)
 
     def run(self, start_timeout: float = 10.0, send_start: bool = True) -> Outcome:
         """Spin until the run ends; return what was recorded and how it ended.
@@ -478,77 +477,73 @@ class Supervisor:
         if self.external:
             return self.run_external(start_timeout)
         rec = self.recorder
-        wall_start = time.perf_counter()
-        progress_at = start_sent = time.monotonic()
-        seen = -1
-        state, fault = "interrupted", None
+        progress = _Progress(self.progress, rec.steps)
+        start_sent = time.monotonic()
         plant_started = False
         finished_at = None   # when the plant said finished
         checks = 0
+
+        def check():
+            nonlocal start_sent, plant_started, finished_at, checks
+            checks += 1
+            if checks % 10 == 0:
+                rec.check_publishers()
+            plant = rec.status["plant"] or {}
+            pstate = plant.get("state")
+            if pstate == "waiting" and not plant_started \
+                    and progress.quiet_for() > start_timeout:
+                return "stalled", "the plant node did not start the loop"
+            if send_start and pstate in (None, "waiting") and not plant_started \
+                    and time.monotonic() - start_sent > START_RESEND:
+                self.start()   # plant/start is volatile: say it again until it is heard
+                start_sent = time.monotonic()
+            if pstate in STARTED_STATES:
+                plant_started = True
+            if pstate == "diverged":
+                return pstate, None
+            if pstate == "finished":
+                # The plant may finish up to a release-ahead window before the
+                # controller and the actuator: wait (bounded) until both have handled
+                # their last messages too, so nothing of the run is still in flight.
+                finished_at = finished_at or time.monotonic()
+                if self._others_finished() or time.monotonic() - finished_at > FINISH_WAIT:
+                    return pstate, None
+            if pstate == "stalled":
+                return "stalled", (f"{self.silent_node()} node silent: "
+                                   f"{plant.get('diagnosis')}; last samples seen: "
+                                   f"{rec.last_k}")
+            if (rec.status["controller"] or {}).get("state") == "diverged":
+                return "diverged", None
+            stopped = self.deactivated()
+            if stopped is not None:
+                return "stopped", stopped
+            dead = self.alive()
+            if dead is not None:
+                rec.poll()
+                # The plant's newest state (its state record; the applied one lags it).
+                return self._died(dead, max(rec.newest_state, rec.last_k["truth"] + 1))
+            if not progress.note(rec.last_k["truth"]) and plant_started \
+                    and progress.quiet_for() > self.silence + 2.0:
+                return "stalled", (f"{self.silent_node(plant_alive=False)} node silent: no "
+                                   f"new plant sample (its record) for "
+                                   f"{self.silence + 2.0:g} s after sample {progress.seen}; "
+                                   f"last samples seen: {rec.last_k}")
+            return None
+
+        return self._watch(check)
+
+    def _watch(self, check) -> Outcome:
+        """Spin, reading the nodes' records every 50 ms, until ``check()`` gives the run's
+        end ``(state, fault)``; a Ctrl-C ends it as interrupted."""
+        rec = self.recorder
+        wall_start = time.perf_counter()
         try:
             while True:
                 spin_for(self.executor, 0.05)   # checks every 50 ms, not per message
                 rec.poll()                         # the rows the nodes wrote meanwhile
-                checks += 1
-                if checks % 10 == 0:
-                    rec.check_publishers()
-                plant = rec.status["plant"] or {}
-                pstate = plant.get("state")
-                if pstate == "waiting" and not plant_started \
-                        and time.monotonic() - progress_at > start_timeout:
-                    state, fault = "stalled", "the plant node did not start the loop"
-                    break
-                if send_start and pstate in (None, "waiting") and not plant_started \
-                        and time.monotonic() - start_sent > START_RESEND:
-                    self.start()   # plant/start is volatile: say it again until it is heard
-                    start_sent = time.monotonic()
-                if pstate in STARTED_STATES:
-                    plant_started = True
-                if pstate == "diverged":
-                    state = pstate
-                    break
-                if pstate == "finished":
-                    # The plant may finish up to a release-ahead window before the
-                    # controller and the actuator: wait (bounded) until both have handled
-                    # their last messages too, so nothing of the run is still in flight.
-                    finished_at = finished_at or time.monotonic()
-                    if self._others_finished() or \
-                            time.monotonic() - finished_at > FINISH_WAIT:
-                        state = pstate
-                        break
-                if pstate == "stalled":
-                    state = "stalled"
-                    node = self.silent_node()
-                    fault = (f"{node} node silent: {plant.get('diagnosis')}; last samples "
-                             f"seen: {rec.last_k}")
-                    break
-                controller = rec.status["controller"] or {}
-                if controller.get("state") == "diverged":
-                    state = "diverged"
-                    break
-                stopped = self.deactivated()
-                if stopped is not None:
-                    state, fault = "stopped", stopped
-                    break
-                dead = self.alive()
-                if dead is not None:
-                    rec.poll()
-                    # The plant's newest state (its state record; the applied one lags it).
-                    k = max(rec.newest_state, rec.last_k["truth"] + 1)
-                    state, fault = "died", (f"{dead[0]} node died at sample {k} "
-                                            f"(t = {k * self.params['dt']:g} s): {dead[1]}")
-                    break
-                if rec.last_k["truth"] != seen:
-                    seen = rec.last_k["truth"]
-                    if self.progress is not None:
-                        self.progress(seen + 1, rec.steps)
-                    progress_at = time.monotonic()
-                elif plant_started and time.monotonic() - progress_at > self.silence + 2.0:
-                    state = "stalled"
-                    fault = (f"{self.silent_node(plant_alive=False)} node silent: no new "
-                             f"plant sample (its record) for "
-                             f"{self.silence + 2.0:g} s after sample {seen}; last samples "
-                             f"seen: {rec.last_k}")
+                ended = check()
+                if ended is not None:
+                    state, fault = ended
                     break
         except KeyboardInterrupt:
             state, fault = "interrupted", "interrupted"
@@ -556,8 +551,12 @@ class Supervisor:
             # what is on the way, so the summary has the counts up to the stop request.
             self.on_interrupt()
             spin_for(self.executor, 2 * COUNTER_PERIOD)
-        wall = time.perf_counter() - wall_start
-        return self._outcome(state, fault, wall)
+        return self._outcome(state, fault, time.perf_counter() - wall_start)
+
+    def _died(self, dead, k: int) -> tuple:
+        """The end of a run whose ``dead = (role, why)`` node died at sample ``k``."""
+        return "died", (f"{dead[0]} node died at sample {k} "
+                        f"(t = {k * self.params['dt']:g} s): {dead[1]}")
 
     def _drain(self, rows: int, idle: float) -> None:
         """Spin until the recorder holds ``rows`` complete rows or receives nothing for ``idle`` s.
