@@ -146,6 +146,11 @@ def test_lockstep_with_the_example_plant_is_the_loop_computed_without_ros(tmp_pa
     assert summary["outcome"] == "finished" and summary["mode"] == "lockstep"
     refused = dict(summary["rejected"]["controller"])
     refused.pop("duplicate")   # the plant's repeat of a state (after 0.5 s) is answered
+    # The plant runs before the suite: its states before the controller was activated are
+    # refused as such (and repeated by the plant until answered).
+    if refused.pop("inactive"):
+        log = (out / "logs" / "controller.log").read_text(errors="replace")
+        assert "rejected (inactive" in log and "a state while" in log, log[-2000:]
     if refused.pop("index"):   # its state 200 after the last command: refused (issue 22)
         log = (out / "logs" / "controller.log").read_text(errors="replace")
         assert "state for sample 200, outside the run (0..199)" in log

@@ -198,7 +198,7 @@ class ActuatorNode(SuiteNode):
 
     def on_command(self, msg) -> None:
         if self.lifecycle != "active":
-            self.reject("after_end", f"{TOPICS['command']}: a command while {self.lifecycle}")
+            self.reject_not_running(f"{TOPICS['command']}: a command while {self.lifecycle}")
             return
         data = msg.data
         k = self.read_sample(data, self._command_size, TOPICS["command"], msg)

@@ -258,8 +258,8 @@ class ControllerNode(SuiteNode):
             return False
         if self.lifecycle != "active" or self.state not in ("running", "finished"):
             # (a repeat of the last is answered once finished, while active)
-            self.reject("after_end", f"state for sample {k} while {self.state} "
-                                     f"({self.lifecycle})")
+            self.reject_not_running(f"state for sample {k} while {self.state} "
+                                    f"({self.lifecycle})")
             return False
         return True
 
@@ -271,7 +271,7 @@ class ControllerNode(SuiteNode):
     def on_joint_state(self, msg) -> None:
         topic = self.state_sub.topic_name
         if self.lifecycle != "active":
-            self.reject("after_end", f"{topic}: a state while {self.lifecycle}")
+            self.reject_not_running(f"{topic}: a state while {self.lifecycle}")
             return
         if self.refusal is not None:
             self.reject("after_end", f"{topic}: state refused: {self.refusal}")

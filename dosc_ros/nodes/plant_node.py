@@ -276,7 +276,7 @@ class PlantNode(SuiteNode):
             return
         k, u = parsed
         if self.state != "running":
-            self.reject("after_end", f"torque for sample {k} while {self.state}")
+            self.reject_not_running(f"torque for sample {k} while {self.state}")
             return
         if self.mode == "realtime":
             self._realtime_torque(k, u)

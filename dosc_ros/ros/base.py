@@ -47,7 +47,9 @@ from .run_filter import own_run_filter
 DEFAULT_NAMESPACE = "/dosc"
 #: Rejection reasons every node counts (issue 5 adds its own on top).
 REJECT_REASONS = ("length", "non_finite", "stale", "future", "time", "duplicate", "after_end",
-                  "index", "foreign")
+                  "index", "foreign", "inactive")
+#: A node's states before its run starts: an input then is ``inactive``, after it ``after_end``.
+BEFORE_START = ("ready", "waiting")
 #: Seconds (steady clock) between checks whether the counters changed since the last status;
 #: a change is republished on ``<role>/status`` so monitors and ``summary.json`` see the counts.
 COUNTER_PERIOD = 0.25
@@ -276,6 +278,11 @@ class SuiteNode(ManagedNode):
     def reject(self, reason: str, error: MessageError | str, period: float = 2.0) -> None:
         """Count a refused message under ``reason`` and log it, at most once per ``period``."""
         count_and_log(self, self.counters, self._last_log, reason, error, period)
+
+    def reject_not_running(self, error: str) -> None:
+        """Refuse an input that came while this node does not run: ``inactive`` before its
+        run starts (not activated yet, or waiting for the start), ``after_end`` after it."""
+        self.reject("inactive" if self.state in BEFORE_START else "after_end", error)
 
     def array_message(self, fields: list[str]):
         """A preallocated array message labelled with ``fields`` and this node's run."""
