@@ -37,26 +37,25 @@ def _pattern(run_id: str) -> str | None:
     return "'.*" + RUN_TAG.replace("|", "\\|") + run_id + "'"   # '.*\|run=<id>'
 
 
-def own_run_filter(run_id: str):
-    """``ContentFilterOptions`` passing only ``run_id``'s messages (None without a run id)."""
+def _label_filter(run_id: str, expression: str):
+    """``ContentFilterOptions`` of ``expression`` (``%0``: ``run_id``'s label pattern), or
+    None without a filterable run id."""
     from rclpy.subscription_content_filter_options import ContentFilterOptions
 
     pattern = _pattern(run_id)
     if pattern is None:
         return None
-    return ContentFilterOptions(filter_expression=f"{LABEL_FIELD} MATCH %0",
-                                expression_parameters=[pattern])
+    return ContentFilterOptions(filter_expression=expression, expression_parameters=[pattern])
+
+
+def own_run_filter(run_id: str):
+    """``ContentFilterOptions`` passing only ``run_id``'s messages (None without a run id)."""
+    return _label_filter(run_id, f"{LABEL_FIELD} MATCH %0")
 
 
 def foreign_filter(run_id: str):
     """``ContentFilterOptions`` passing only messages of another run (labelled otherwise)."""
-    from rclpy.subscription_content_filter_options import ContentFilterOptions
-
-    pattern = _pattern(run_id)
-    if pattern is None:
-        return None
-    return ContentFilterOptions(filter_expression=f"NOT ({LABEL_FIELD} MATCH %0)",
-                                expression_parameters=[pattern])
+    return _label_filter(run_id, f"NOT ({LABEL_FIELD} MATCH %0)")
 
 
 def watch_qos() -> QoSProfile:
