@@ -21,13 +21,15 @@ the run is diverged, its rows those the plant was given).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
-from ..core.simulator import RunResult
 from .base import COUNTER_PERIOD
 from .executors import spin_for, spin_until
 from .lifecycle import Aborted, LifecycleError, LifecycleTimeout, bring_up
 from .messages import TOPICS
+from .run_outcome import Outcome, run_outcome
+
+__all__ = ["Outcome", "SuiteError", "ForeignSuiteError", "Supervisor", "foreign_suite_advice",
+           "suite_on_graph"]
 
 
 #: Seconds after which a start the plant has not acted on is sent again (it ignores repeats).
@@ -84,27 +86,6 @@ def suite_on_graph(node, namespace: str) -> list[str]:
         if others:
             found.append(f"a publisher on {name}")
     return found
-
-
-#: Lock-step outcomes whose trajectory keeps every sample received, whole or not (a run
-#: cut short by a dead, silent, stopped or deactivated node); a finished or diverged one
-#: keeps whole rows.
-PARTIAL_STATES = ("died", "stalled", "interrupted", "stopped")
-
-
-@dataclass
-class Outcome:
-    """How a supervised run ended."""
-
-    result: RunResult
-    # finished | diverged | stalled | died | interrupted | incomplete | stopped (a node of
-    # the run deactivated through its lifecycle before the run ended)
-    state: str
-    fault: str | None = None   # one line naming the node, for stalled / died
-    plant_status: dict | None = None
-    recorder_status: dict | None = None   # role -> last status of each node
-    recorder_counters: dict | None = None  # what the recorder refused, by reason
-    recorder_foreign_publishers: list | None = None  # others seen on the recorded topics
 
 
 class _Progress:
@@ -558,105 +539,6 @@ class Supervisor:
         return "died", (f"{dead[0]} node died at sample {k} "
                         f"(t = {k * self.params['dt']:g} s): {dead[1]}")
 
-    def _drain(self, rows: int, idle: float) -> None:
-        """Spin until the recorder holds ``rows`` complete rows or receives nothing for ``idle`` s.
-
-        A recorder that fell behind keeps receiving, so the wait is bounded by
-        silence, not by a fixed time that a loaded machine could overrun. Only
-        messages for those rows count: in real time a plant that outlives a dead
-        controller keeps publishing newer samples, which must not hold the run.
-        """
-        rec = self.recorder
-
-        def complete():
-            rec.poll()
-            return rec.complete_rows(rows)
-
-        while not complete():
-            before = rec.filled_rows(rows)
-            spin_until(self.executor, complete, idle, check_every=0.2)
-            if rec.filled_rows(rows) == before:
-                return
-
-    def _received_rows(self) -> tuple:
-        """Lock-step, a run cut short: ``(rows, partial)``, every sample the recorder received.
-
-        With the release ahead the plant's record runs up to ``LOCKSTEP_WINDOW`` samples
-        ahead of the controller's (and a killed plant may leave the controller's newest
-        row without its own): those last rows are kept, the columns no record brought NaN.
-        ``partial`` (None when every row is whole) says from which row and what is missing.
-        """
-        rec = self.recorder
-        if rec.internals is None:
-            return 0, None   # no controller row at all: the trajectory has no columns of it
-        rows = min(max(rec.last_k["truth"], rec.last_k["internals"]) + 1, rec.steps)
-        whole = rows
-        while whole > 0 and not rec.complete_rows(whole):
-            whole -= 1
-        if whole == rows:
-            return rows, None
-
-        def missing_in(table) -> int:   # of rows whole..rows-1, those table has no row of
-            return rows - whole - (table.present(rows) - table.present(whole))
-
-        return rows, {"from": whole, "count": rows - whole,
-                      "without_plant_record": missing_in(rec.applied),
-                      "without_controller_record": missing_in(rec.internals),
-                      "note": (f"samples {whole}..{rows - 1} were received from one node "
-                               "only: the columns of the other are empty (NaN) in "
-                               "trajectory.csv (without the plant's record: x, u and the "
-                               "truth; without the controller's: y_d, e, v, mu, z, D_hat, "
-                               "||W|| and the truth)")}
-
     def _outcome(self, state: str, fault: str | None, wall: float) -> Outcome:
-        rec = self.recorder
-        dt = self.params["dt"]
-        plant = rec.status["plant"] or {}
-        controller = rec.status["controller"] or {}
-        diverged_at, diagnosis = None, fault
-        if state == "finished":
-            rows = rec.steps
-        elif state == "diverged" and plant.get("state") == "diverged":
-            # The simulator's step count at a divergence (statuses are schema-checked).
-            rows = plant.get("k", rec.last_k["truth"] + 1)
-            diverged_at, diagnosis = plant.get("diverged_at"), plant.get("diagnosis")
-        elif state == "diverged" and self._plant_diverged:
-            # Its last step's state was past the bound: the samples it was given are the run's.
-            rows = rec.last_k["truth"] + 1
-            diverged_at = rows * dt
-        elif state == "diverged":
-            rows = controller.get("k", rec.last_k["truth"] + 1)
-            diverged_at, diagnosis = controller.get("diverged_at"), controller.get("diagnosis")
-        else:
-            rows = rec.last_k["truth"] + 1
-        rows = max(0, min(int(rows), rec.steps))
-        realtime = self.params["mode"] == "realtime"
-        self._drain(rows, idle=1.0 if realtime else 3.0)
-        wanted = rows
-        partial = None
-        if not realtime and state in PARTIAL_STATES:
-            rows, partial = self._received_rows()
-        elif not realtime:
-            while rows > 0 and not rec.complete_rows(rows):
-                rows -= 1     # keep every complete row of a run that stopped on a fault
-            if rows < wanted and state in ("finished", "diverged"):
-                # The loop ran further than the recorder received: say so, never hide it.
-                fault = (f"recorder received only samples 0..{rows - 1} of {wanted} "
-                         f"(newest per topic: {rec.last_k}); trajectory truncated")
-                if self.joined_at is not None and self.joined_at != "running":
-                    fault += (f" (this host joined after the plant's run had ended: its "
-                              f"first plant status said {self.joined_at}; the other "
-                              "nodes' writers keep the last samples)")
-                diagnosis = fault if state != "diverged" else f"{diagnosis}; {fault}"
-                state = "incomplete"
-        traj, gaps = rec.trajectory(rows, dt, fill_gaps=realtime)
-        result = RunResult(traj, state == "finished", diverged_at, diagnosis, rows, wall)
-        fault = fault if state != "finished" else None
-        result.extras = {"controller_gaps": gaps, "first_gap": rec.first_gap,
-                         "partial_rows": partial}
-        watch = getattr(rec, "foreign_watch", None)
-        if watch is not None:
-            rec.stop_foreign_watch()
-        result.extras["foreign_seen"] = watch.summary() if watch is not None else None
-        return Outcome(result, state, fault, plant, dict(rec.status), dict(rec.counters),
-                       list(rec.foreign_publishers))
+        return run_outcome(self.recorder, self.executor, self.params, state, fault, wall,
+                           plant_diverged=self._plant_diverged, joined_at=self.joined_at)
