@@ -66,6 +66,9 @@ def test_hosts_with_other_gains_are_refused_naming_them(ros_domain, tmp_path):
     assert code_b != 0 and not (tmp_path / "b" / "trajectory.csv").exists(), said_b
 
 
+# Serial: each host reads the other's nodes' parameters through their services within
+# 10 s; under the parallel pass's load a read ran out of it (recorded as None).
+@pytest.mark.serial
 def test_agreeing_hosts_record_every_nodes_parameters(ros_domain, tmp_path):
     host_a = start("plant,actuator", tmp_path / "a")
     host_b = start("controller", tmp_path / "b")
