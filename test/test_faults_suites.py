@@ -58,8 +58,7 @@ def assert_refused(run: Run, code: int) -> None:
     assert "Traceback" not in run.err
 
 
-@pytest.mark.serial   # the second suite must discover the first before it starts nodes
-@pytest.mark.slow
+@pytest.mark.slow      # the host's suite lock refuses the second at once: no timing here
 def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
         ros_context, ros_executor, tmp_path):
     # 300 s: it must still run when the second one starts (a 30 s run ends in about 12 s)
@@ -78,7 +77,9 @@ def test_a_second_suite_on_the_same_domain_and_namespace_is_refused(
         refused_after = time.monotonic() - started
         assert_refused(second, code)
         assert not (tmp_path / "second" / "logs").exists() \
-            or not any((tmp_path / "second" / "logs").iterdir()), "no node was started"
+            or not any((tmp_path / "second" / "logs").iterdir()), \
+            f"nodes were started before the refusal: " \
+            f"{sorted(p.name for p in (tmp_path / 'second' / 'logs').iterdir())} {second.err}"
         first.proc.send_signal(signal.SIGINT)
         assert first.finish() == 130, first.err
     finally:

@@ -28,6 +28,7 @@ from ..ros.scheduling import SCHEDULING_ENV, default_scheduling, parse_schedulin
 from .agreement import suite_agreement
 from .outputs import WORK_PREFIX, SignalGuard
 from .preflight import announced_run_id, preflight, stale_shared_memory_hint
+from .suite_lock import SuiteLockUnavailable, suite_lock
 from .run_summary import foreign_line, run_summary
 from .session import StopRequest, executor_of, node_on, ros_context, signals_noted
 
@@ -130,11 +131,24 @@ class SuiteRun:
 
     def refuse_another_suite(self) -> None:
         """Another suite on this domain and namespace would hear this one: refuse to start.
-        The look is taken from outside the namespace, so a run that is refused never shows
-        the running one a node of its own. With --nodes the other hosts' nodes of this run
-        (the same --run-id) are expected there: no look."""
-        others = preflight(self.context, self.executor, self.namespace, self.run_id) \
-            if self.local else []
+        On this host the suite's lock says it at once (:mod:`.suite_lock`); another host's
+        suite is looked for on the ROS graph. The look is taken from outside the namespace,
+        so a run that is refused never shows the running one a node of its own. With
+        --nodes the other hosts' nodes of this run (the same --run-id) are expected there:
+        no lock and no look."""
+        if not self.local:
+            return
+        try:
+            holder = self.stack.enter_context(suite_lock(
+                self.domain, self.namespace, f"dosc-ros run, run id {self.run_id}, "
+                f"--out {self.out_dir}"))
+        except SuiteLockUnavailable as exc:
+            holder = None
+            self.say(f"dosc-ros run: warning: no host lock for this suite ({exc}): only the "
+                     "ROS graph is looked at for another suite")
+        if holder:
+            self._refuse(f"on this host: {holder}")
+        others = preflight(self.context, self.executor, self.namespace, self.run_id)
         if others:
             self._refuse(", ".join(others[:4]))
 
