@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from dosc_ros.analysis.study import (JOURNAL, MAX_STUDY_RUNS, journal_entry_error,
-                                     read_journal_counted)
+from dosc_ros.analysis.study_design import MAX_STUDY_RUNS
+from dosc_ros.analysis.study_journal import JOURNAL, journal_entry_error, read_journal_counted
 from dosc_ros.cli import main as cli_main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -93,7 +93,8 @@ def test_journal_lines_of_the_wrong_shape_are_skipped_and_counted(tmp_path, caps
 
 
 def test_the_journal_schema_takes_what_execute_writes_and_nothing_else():
-    from dosc_ros.analysis.study import execute, run_key
+    from dosc_ros.analysis.study import execute
+    from dosc_ros.analysis.study_design import run_key
     from dosc_ros.core.config import example_config_path, load_suite_params
 
     params = load_suite_params(example_config_path(2), {"duration": 0.2})

@@ -25,7 +25,10 @@ import pytest
 import yaml
 
 from dosc_ros.analysis.engine import Engine, TaskFailed
-from dosc_ros.analysis.study import JOURNAL, execute, load_study, run_key, run_study
+from dosc_ros.analysis.study import execute, run_study
+from dosc_ros.analysis.study_design import run_key
+from dosc_ros.analysis.study_file import load_study
+from dosc_ros.analysis.study_journal import JOURNAL
 from dosc_ros.analysis.study_report import wilson_interval
 from dosc_ros.cli import main as cli_main
 from dosc_ros.core.config import load_suite_params

@@ -30,7 +30,8 @@ from ..safe_files import open_new_file
 from ..plotting import save_png
 
 from .criterion import BEYOND_ESCAPE, DIVERGED, NOT_TRACKED, TRACKED, verdict_legend
-from .study import SUMMARY_FIELDS, Study, format_value
+from .study import SUMMARY_FIELDS
+from .study_design import Study, format_value
 
 QUANTILES = (0.0, 0.5, 0.9, 1.0)
 

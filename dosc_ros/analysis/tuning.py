@@ -22,7 +22,7 @@ method, one or more scenarios, the search space, the objectives and the sampler:
     batch: 2                      # trials asked, run and told together (default 2)
     start: nominal                # optional: trial 0 is the base's own values (scale 1)
 
-A parameter of the search space is a target of :mod:`dosc_ros.analysis.study`
+A parameter of the search space is a target of :mod:`dosc_ros.analysis.study_design`
 (``pid.p``, ``k[0]``, ``tau``...); ``mode: scale`` multiplies the base value
 (a whole array at once) by the drawn factor, ``set`` (the default) sets it;
 ``log: true`` draws on a log scale; ``integer: true`` draws integers.
@@ -65,8 +65,9 @@ from ..core.methods import METHODS
 from ..core.parameters import SPEC_BY_NAME, ConfigError, validate
 from ..core.simulator import Loop
 from .criterion import TrackingCriterion
-from .study import (_integer, _mapping, _number, describe_point, execute, format_value,
-                    parse_target, read_base, read_document, run_key)
+from .study import execute
+from .study_design import describe_point, format_value, parse_target, run_key
+from .study_file import _integer, _mapping, _number, read_base, read_document
 
 TOP_KEYS = ("name", "base", "method", "duration", "dt", "set", "threshold", "scenarios",
             "parameters", "objectives", "aggregate", "sampler", "trials", "batch", "start")

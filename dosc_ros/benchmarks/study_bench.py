@@ -30,7 +30,7 @@ def add_arguments(parser) -> None:
 
 
 def _tasks(count: int, duration: float) -> list[tuple]:
-    from ..analysis.study import run_key
+    from ..analysis.study_design import run_key
     from ..core.config import example_config_path, load_suite_params
     tasks = []
     for j in range(count):

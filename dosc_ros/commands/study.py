@@ -36,7 +36,8 @@ def add_arguments(parser) -> None:
 
 def main(args) -> int:
     from ..analysis.engine import Engine, TaskFailed
-    from ..analysis.study import load_study, run_study
+    from ..analysis.study import run_study
+    from ..analysis.study_file import load_study
     from ..analysis.study_report import summary_lines, write_report, results_frame
 
     jobs, scheduler = engine_settings(args)
@@ -61,7 +62,7 @@ def main(args) -> int:
               f"{out_dir / 'runs.jsonl'}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
-        from ..analysis.study import JOURNAL, read_journal
+        from ..analysis.study_journal import JOURNAL, read_journal
         kept = len(set(read_journal(out_dir / JOURNAL)) & {run.key for run in runs})
         print(f"interrupted: {kept} of {len(runs)} runs kept in {out_dir / JOURNAL}; the same "
               "command resumes the study", file=sys.stderr)
