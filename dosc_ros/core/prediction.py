@@ -100,38 +100,26 @@ def predict_affine_fast(A, c, b: float, x0, h: float, u_steps, forcing_steps=Non
     With ``forcing_steps`` (``(N, n)``: ``r_j`` added to ``c`` over step ``j``) the
     vectors ``R^j S e_k`` are built too and weighted by ``r_j``.
     """
+    u_steps = np.asarray(u_steps, dtype=float)
+    steps = u_steps.size
+    x0 = np.asarray(x0, dtype=float)
+    if steps == 0:
+        return x0.copy()
+    R, S = _rk4_affine_maps(A, h, x0.size)
+    # The rows of power j: R^j x0, R^j S c, R^j S b e_n (and R^j S e_1..e_n when forced),
+    # weighted by 1, 1, u_{N-1-j} (and r_{N-1-j}); row-major weights (j, k) match the
+    # rows width j + k: one matrix-vector product. Unforced, the forcing's n rows per
+    # power are not built (zero weights would cost n more rows in every doubling).
+    seeds = [x0, S @ np.asarray(c, dtype=float), b * S[:, -1]]
     if forcing_steps is not None:
-        return _predict_affine_fast_forced(A, c, b, x0, h, u_steps, forcing_steps)
-    u_steps = np.asarray(u_steps, dtype=float)
-    steps = u_steps.size
-    x0 = np.asarray(x0, dtype=float)
-    if steps == 0:
-        return x0.copy()
-    R, S = _rk4_affine_maps(A, h, x0.size)
-    # Rows 3j, 3j + 1, 3j + 2 of ``krylov`` are R^j x0, R^j S c and R^j S b e_n.
-    krylov = _powers_by_doubling([x0, S @ np.asarray(c, dtype=float), b * S[:, -1]], R, steps)
-    weights = np.zeros((steps, 3))
-    weights[:, 1] = 1.0
-    weights[:, 2] = u_steps[::-1]
-    # Row-major weights (j, c) match the rows 3j + c: one matrix-vector product.
-    return R @ krylov[3 * steps - 3] + weights.ravel() @ krylov[:3 * steps]
-
-
-def _predict_affine_fast_forced(A, c, b, x0, h, u_steps, forcing_steps) -> np.ndarray:
-    """:func:`predict_affine_fast` with a per-step forcing ``r_j`` (same numbers as the loop)."""
-    u_steps = np.asarray(u_steps, dtype=float)
-    steps = u_steps.size
-    x0 = np.asarray(x0, dtype=float)
-    if steps == 0:
-        return x0.copy()
-    R, S = _rk4_affine_maps(A, h, x0.size)
-    width = 3 + x0.size     # rows per power: R^j x0, R^j S c, R^j S b e_n, R^j S e_1..e_n
-    krylov = _powers_by_doubling([x0, S @ np.asarray(c, dtype=float), b * S[:, -1], *S.T],
-                                 R, steps)
+        seeds.extend(S.T)
+    width = len(seeds)
+    krylov = _powers_by_doubling(seeds, R, steps)
     weights = np.zeros((steps, width))
     weights[:, 1] = 1.0
     weights[:, 2] = u_steps[::-1]
-    weights[:, 3:] = np.asarray(forcing_steps, dtype=float)[::-1]
+    if forcing_steps is not None:
+        weights[:, 3:] = np.asarray(forcing_steps, dtype=float)[::-1]
     return R @ krylov[width * (steps - 1)] + weights.ravel() @ krylov[:width * steps]
 
 
