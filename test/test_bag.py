@@ -22,6 +22,7 @@ mcap_reader = pytest.importorskip("mcap.reader")
 ros2_decoder = pytest.importorskip("mcap_ros2.decoder")
 
 from dosc_ros.core.recording import read_csv  # noqa: E402
+from run_process import run_with_a_stall  # noqa: E402
 
 TOPICS = ["plant/state", "plant/applied", "plant/disturbance_truth", "controller/command",
           "controller/estimates", "controller/internals", "actuator/torque"]
@@ -244,44 +245,16 @@ def test_a_real_time_bag_shows_the_missed_samples_and_the_gaps(ros_domain, tmp_p
     (a torque stamped after the plant's next state is one of its missed samples), each
     on-time sample's applied torque one the actuator sent; stamps are publish times in
     the run's wall window."""
-    import os
-    import re
-    import signal
-
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
     out = tmp_path / "run"
     before = time.time_ns()
-    proc = subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
-                             "--tau", "0.1", "--mode", "realtime", "--duration", "3",
-                             "--no-figures", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    actuator = None
-    said = ""
-    try:
-        for line in proc.stderr:   # bounded: the run ends, closing stderr, or is killed
-            said += line
-            if "loop started" in line:
-                break
-        actuator = int(re.search(r"'actuator': (\d+)", said).group(1))
-        time.sleep(0.5)            # into the run (the fault's place, not a wait for state)
-        os.kill(actuator, signal.SIGSTOP)
-        time.sleep(0.3)            # the fault itself: a stall of the actuator
-        os.kill(actuator, signal.SIGCONT)
-        _, rest = proc.communicate(timeout=120)
-    finally:
-        if actuator is not None:
-            try:
-                os.kill(actuator, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=30)
+    # 0.5 s into the run, the actuator stopped for 0.3 s.
+    _, said = run_with_a_stall(out, duration=3, stall=0.3, after=0.5)
     after = time.time_ns()
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] in ("finished", "diverged"), rest
+    assert summary["outcome"] in ("finished", "diverged"), said
     steps, missed, gaps = summary["steps"], summary["missed"], summary["controller_gaps"]
     assert missed > 0 and summary["slip_windows_dropped"] == 0, summary
     missed_set = {k for k0, k1 in summary["slip_windows"] for k in range(k0, k1 + 1)}

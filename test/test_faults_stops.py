@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
-import selectors
 import signal
 import subprocess
 import sys
@@ -16,6 +14,7 @@ import pytest
 
 from dosc_ros.commands.run_summary import missed_quality
 from dosc_ros.ros import processes
+from run_process import node_pids, read_until, run_with_a_stall
 
 pytestmark = pytest.mark.ros
 
@@ -49,19 +48,6 @@ def test_stop_signals_every_child_at_once_and_terminates_those_still_ignoring_si
     assert took < 5.0, f"stop waited {took:.1f} s: a grace period was spent on a child"
 
 
-def read_until(proc, needle: str, timeout: float) -> str:
-    selector = selectors.DefaultSelector()
-    selector.register(proc.stderr, selectors.EVENT_READ)
-    text, deadline = "", time.monotonic() + timeout
-    try:
-        while needle not in text and time.monotonic() < deadline and proc.poll() is None:
-            if selector.select(timeout=0.2):
-                text += proc.stderr.readline()
-    finally:
-        selector.close()
-    return text
-
-
 @pytest.mark.slow
 def test_an_early_ctrl_c_ends_run_and_its_nodes_within_seconds(ros_domain, tmp_path):
     out = tmp_path / "run"
@@ -71,7 +57,7 @@ def test_an_early_ctrl_c_ends_run_and_its_nodes_within_seconds(ros_domain, tmp_p
                             text=True)
     try:
         said = read_until(proc, "pids", 60.0)
-        pids = {int(p) for p in re.findall(r"'\w+': (\d+)", said)}
+        pids = set(node_pids(said).values())
         assert len(pids) == 3, said
         began = time.monotonic()
         proc.send_signal(signal.SIGINT)
@@ -100,37 +86,16 @@ def test_a_real_time_stall_of_the_actuator_warns_and_is_not_clean(ros_domain, tm
     the issue) or diverges (exit 3, as measured here under load) the missed samples are
     said in a warning and summary.json's quality is degraded."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
-                             "--tau", "0.1", "--mode", "realtime", "--duration", "8",
-                             "--no-figures", "--no-bag", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    actuator = None
-    try:
-        said = read_until(proc, "loop started", 90.0)
-        assert "loop started" in said, said
-        actuator = int(re.search(r"'actuator': (\d+)", said).group(1))
-        os.kill(actuator, signal.SIGSTOP)
-        time.sleep(STALL)          # the fault itself: a stall of the actuator
-        os.kill(actuator, signal.SIGCONT)
-        _, rest = proc.communicate(timeout=120)
-    finally:
-        if actuator is not None:
-            try:
-                os.kill(actuator, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=30)
+    returncode, said = run_with_a_stall(out, duration=8, stall=STALL, options=["--no-bag"])
     summary = json.loads((out / "summary.json").read_text())
     print(f"stall: outcome {summary['outcome']}, missed {summary['missed']}, quality "
-          f"{summary['quality']}, exit {proc.returncode}")
-    assert (summary["outcome"], proc.returncode) in (("finished", 0), ("diverged", 3)), rest
+          f"{summary['quality']}, exit {returncode}")
+    assert (summary["outcome"], returncode) in (("finished", 0), ("diverged", 3)), said
     assert summary["missed"] > 0.001 * summary["steps"], summary["missed"]
     assert summary["quality"] == "degraded"
     (note,) = summary["quality_notes"]
     assert f"{summary['missed']} of {summary['steps']} samples missed their torque" in note
-    assert f"dosc-ros run: warning: {note}" in rest, rest
+    assert f"dosc-ros run: warning: {note}" in said, said
 
 
 def test_missed_samples_within_the_tolerance_are_clean():

@@ -9,7 +9,6 @@ import contextlib
 import json
 import math
 import os
-import selectors
 import signal
 import subprocess
 import sys
@@ -27,6 +26,7 @@ from dosc_ros.core.chunked_rows import ChunkedRows
 from dosc_ros.core.recording import finite_json, read_csv, write_summary
 from dosc_ros.core.simulator import simulate
 from dosc_ros.plotting import RUN_FIGURES
+from run_process import read_until
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -295,22 +295,6 @@ def test_write_run_outputs_removes_a_partial_trajectory(tmp_path):
 
 
 # ------------------------------------------------------------------ signals
-
-def read_until(proc, needle: str, timeout: float) -> str:
-    """``proc``'s stderr lines until one holds ``needle`` (or ``timeout`` s, or its end)."""
-    selector = selectors.DefaultSelector()
-    selector.register(proc.stderr, selectors.EVENT_READ)
-    seen = ""
-    deadline = time.monotonic() + timeout
-    while needle not in seen and time.monotonic() < deadline and proc.poll() is None:
-        if selector.select(timeout=0.5):
-            line = proc.stderr.readline()
-            if not line:
-                break
-            seen += line
-    selector.close()
-    return seen
-
 
 def hammer(proc, signals=(signal.SIGINT, signal.SIGTERM), period=0.05, limit=120.0):
     """Send ``signals`` in turn every ``period`` s until ``proc`` exits; the count sent."""
