@@ -170,10 +170,24 @@ def write_csv(path, columns, data) -> None:
         writer.writerow(columns)
         blocks = [(0, data)] if isinstance(data, np.ndarray) else data
         for _, block in blocks:
-            # NaN (no value: an absent truth, a row never written) is an empty cell.
-            writer.writerows([repr(v) if v == v else "" for v in row]
-                             for row in block.tolist())
+            stream.write(_csv_lines(block))
     write_atomically(path, write)
+
+
+def _csv_lines(block: np.ndarray) -> str:
+    """The CSV lines of ``block``'s rows: each value as ``repr`` gives it, NaN (no value: an
+    absent truth, a row never written) an empty cell, ``\r\n`` after each row.
+
+    The bytes ``csv.writer`` writes for those cells (no value needs quoting); a row is
+    formatted by ``repr`` of its list in one C call, not value by value.
+    """
+    rows = block.tolist()
+    has_nan = np.isnan(block).any(axis=1).tolist() if len(rows) else []
+    lines = [",".join(repr(v) if v == v else "" for v in row) if nan
+             else repr(row)[1:-1].replace(", ", ",")
+             for row, nan in zip(rows, has_nan)]
+    lines.append("")
+    return "\r\n".join(lines) if len(lines) > 1 else ""
 
 
 def read_csv(path) -> tuple[list[str], np.ndarray]:
