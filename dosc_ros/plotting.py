@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,14 +13,33 @@ import numpy as np
 from .safe_files import open_new_file
 
 
-def _pyplot():
+def _matplotlib():
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     # Draw a long path in pieces: without it Agg refuses paths of millions of points
     # ("Exceeded cell block limit"), measured on a 1.8 million-sample series.
     matplotlib.rcParams["agg.path.chunksize"] = 10000
-    return plt
+    return matplotlib
+
+
+def new_figure(figsize: tuple, dpi: int):
+    """A ``Figure`` on an Agg canvas, outside pyplot: the figure ``plt.figure`` makes with
+    the Agg backend, without importing pyplot (its GUI helpers) or registering a manager
+    (nothing to close: the figure is freed with its last reference)."""
+    _matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _close(fig) -> None:
+    """Close ``fig`` in pyplot if pyplot made it (a figure of :func:`new_figure` has no
+    manager to close; pyplot is not imported for it)."""
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close(fig)
 
 
 def save_png(fig, path, dpi: int) -> Path:
@@ -38,7 +58,7 @@ def save_png(fig, path, dpi: int) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     finally:
-        _pyplot().close(fig)
+        _close(fig)
     return path
 
 
@@ -200,7 +220,7 @@ def draw_run_figures(trajectory, out_dir, title: str = "", summary: dict | None 
 
 def run_figures(trajectory, title: str = "", summary: dict | None = None,
                 params: dict | None = None) -> dict:
-    """File name -> matplotlib ``Figure`` of a run (not saved; close them when done)."""
+    """File name -> matplotlib ``Figure`` of a run (not saved; outside pyplot)."""
     return build_run_figures(trajectory.columns, trajectory_envelopes(trajectory), title,
                              FigureContext.of_run(summary, params))
 
@@ -218,7 +238,7 @@ def draw_envelope_figures(columns: list[str], series: Envelopes, out_dir,
             written.append(save_png(figure, out_dir / name, dpi=RUN_FIGURE_DPI))
     finally:
         for figure in figures.values():
-            _pyplot().close(figure)
+            _close(figure)
     return written
 
 
@@ -235,7 +255,6 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
     Each series is drawn from ``series`` (every sample of a run up to
     :data:`MAX_PLOTTED_SAMPLES`, else its envelope).
     """
-    plt = _pyplot()
     context = context or FigureContext()
     index = {name: j for j, name in enumerate(columns)}
 
@@ -261,7 +280,8 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
         figures[name] = fig
 
     def panel(name, lines, ylabel, heading=""):
-        fig, ax = plt.subplots(figsize=(7, 3.2), dpi=RUN_FIGURE_DPI)
+        fig = new_figure((7, 3.2), RUN_FIGURE_DPI)
+        ax = fig.subplots()
         for label, column, style in lines:
             ax.plot(*points(column), style, label=label, linewidth=1.0)
         ax.set_ylabel(ylabel)
@@ -275,8 +295,8 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
           f"y, y_d [{units[0]}]", "output and reference")
     panel("tracking_error.png", [("e = y - y_d", "e", "-")], f"e [{units[0]}]",
           "tracking error")
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.9 * n + 0.6), sharex=True,
-                             dpi=RUN_FIGURE_DPI)
+    fig = new_figure((7, 1.9 * n + 0.6), RUN_FIGURE_DPI)
+    axes = fig.subplots(n, 1, sharex=True)
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
         ax.plot(*points(f"x{i}"), "-", label=f"x{i}", linewidth=1.0)
         ax.set_ylabel(f"x{i} [{units[i - 1]}]")
@@ -289,8 +309,8 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
                           for i in range(1, n + 1)],
           f"||W_i|| [{' | '.join(rate(u) for u in units)}]" if len(set(units)) > 1
           else f"||W_i|| [{rate(units[0])}]", "RBF weight norms")
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.8), sharex=True,
-                             dpi=RUN_FIGURE_DPI)
+    fig = new_figure((7, 2.2 * n + 0.8), RUN_FIGURE_DPI)
+    axes = fig.subplots(n, 1, sharex=True)
     missing = {}   # axis number -> why it has no truth line
     for i, ax in enumerate(np.atleast_1d(axes), start=1):
         t_truth, y_truth = points(f"Dtrue{i}") if f"Dtrue{i}" in index else (None, None)
@@ -308,13 +328,14 @@ def build_run_figures(columns: list[str], series: Envelopes, title: str = "",
             ax.set_title("\n".join(filter(None, [ax.get_title(), missing[i]])), fontsize=8)
     if missing:            # the titles grew: lay the figure out again
         fig.tight_layout()
-    figures["control.png"] = control_figure(plt, points, title, context)
+    figures["control.png"] = control_figure(points, title, context)
     return {name: figures[name] for name in RUN_FIGURES}
 
 
-def control_figure(plt, points, title: str, context: FigureContext):
+def control_figure(points, title: str, context: FigureContext):
     """u and v on a symlog axis, the dead-zone band (v inside: u = 0) and t = tau marked."""
-    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=RUN_FIGURE_DPI)
+    fig = new_figure((7, 3.6), RUN_FIGURE_DPI)
+    ax = fig.subplots()
     t_u, u = points("u")
     t_v, v = points("v")
     ax.plot(t_u, u, "-", label="u = D(v(t - tau))", linewidth=1.0)
