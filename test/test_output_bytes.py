@@ -38,3 +38,27 @@ def test_write_csv_round_trips_blocks(tmp_path):
     header, back = read_csv(path)
     assert header == ["t", "a", "b"]
     np.testing.assert_array_equal(back, rows)
+
+
+def test_the_bags_qos_entries_are_the_nodes_profiles():
+    """The bag records each writer's QoS from plain policies (no rclpy import): the same
+    rmw values as the rclpy profiles the nodes create from them."""
+    from rosbags.rosbag2.metadata import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                          QosReliability, QosTime)
+
+    from dosc_ros.ros import qos
+    from dosc_ros.ros.bag import bag_qos, topic_qos
+
+    zero = QosTime(0, 0)
+    for mode in ("lockstep", "realtime"):
+        for key, policies in topic_qos(mode).items():
+            profile = qos.as_profile(policies)
+            assert bag_qos(policies) == Qos(
+                QosHistory(int(profile.history)), profile.depth,
+                QosReliability(int(profile.reliability)),
+                QosDurability(int(profile.durability)), zero, zero, QosLiveliness.AUTOMATIC,
+                zero, False), key
+        assert qos.offered(qos.loop_qos(mode)) == qos.as_profile(
+            qos.offered_policies(qos.loop_policies(mode)))
+    assert qos.writer_profiles("lockstep")["plant/state"] == qos.as_profile(
+        topic_qos("lockstep")["state"])

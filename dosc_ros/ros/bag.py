@@ -50,7 +50,8 @@ from ..core.components import make_deadzone_from_params
 from .mcap_frames import payloads, write_frames
 from .messages import (COMMAND_FIELDS, TOPICS, TORQUE_FIELDS, applied_fields, estimate_fields,
                        state_fields, truth_fields)
-from .qos import command_qos, loop_qos, offered, record_qos, start_qos, status_qos
+from .qos import (Policies, command_policies, loop_policies, offered_policies,
+                  record_policies, start_policies, status_policies)
 
 BAG_DIR = "bag"
 ARRAY = "std_msgs/msg/Float64MultiArray"
@@ -92,23 +93,25 @@ def recorded_internals_fields(n: int) -> list[str]:
     return fields
 
 
-def bag_qos(profile) -> Qos:
-    """An rclpy ``QoSProfile`` as rosbag2's offered-QoS entry (the rmw enum values)."""
+def bag_qos(policies: Policies) -> Qos:
+    """A profile's :class:`~dosc_ros.ros.qos.Policies` as rosbag2's offered-QoS entry (the
+    rmw enum values, by name: rosbags' enums are rmw's)."""
     zero = QosTime(0, 0)
-    return Qos(QosHistory(int(profile.history)), int(profile.depth),
-               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+    return Qos(QosHistory[policies.history], int(policies.depth),
+               QosReliability[policies.reliability], QosDurability[policies.durability],
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
 
 
 def topic_qos(mode: str) -> dict:
-    """Topic key -> the QoS its writer offers in ``mode`` (as the nodes create them)."""
-    return {"state": offered(loop_qos(mode)), "applied": record_qos(),
-            "disturbance_truth": record_qos(),
-            "command": command_qos(mode),
-            "estimates": record_qos(), "internals": record_qos(),
-            "torque": offered(loop_qos(mode)), "start": start_qos(),
-            "plant_status": status_qos(), "actuator_status": status_qos(),
-            "controller_status": status_qos()}
+    """Topic key -> the QoS policies its writer offers in ``mode`` (as the nodes create
+    them; no rclpy import: ``simulate`` writes its bag without it)."""
+    return {"state": offered_policies(loop_policies(mode)), "applied": record_policies(),
+            "disturbance_truth": record_policies(),
+            "command": command_policies(mode),
+            "estimates": record_policies(), "internals": record_policies(),
+            "torque": offered_policies(loop_policies(mode)), "start": start_policies(),
+            "plant_status": status_policies(), "actuator_status": status_policies(),
+            "controller_status": status_policies()}
 
 
 def array_topic_fields(n: int) -> dict:
@@ -259,7 +262,7 @@ def write_run_bag(out_dir, trajectory, params: dict, statuses: dict | None = Non
         bag.write(start, wall_start_ns, store.serialize_cdr(start_msg, start_type))
         layout_type = types["std_msgs/msg/MultiArrayLayout"]
         dim_type = types["std_msgs/msg/MultiArrayDimension"]
-        clock = connect("/clock", "rosgraph_msgs/msg/Clock", start_qos())
+        clock = connect("/clock", "rosgraph_msgs/msg/Clock", start_policies())
         clock_head = clock_cdr_head(store)
         streams = []
         for key, fields in array_topic_fields(n).items():

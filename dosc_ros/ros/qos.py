@@ -50,50 +50,95 @@ against the doc and against ``get_publishers_info_by_topic`` on a live suite.
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
 LOOP_DEPTH = 100
 RECORD_DEPTH = 20000
 
 
+class Policies(NamedTuple):
+    """A QoS profile's policies as plain values (the rmw names, as ``ros2 topic info -v``
+    prints them): what each role's profile is made of (:func:`as_profile`), and what a
+    bag's metadata records without importing rclpy (the import loads the rcl libraries)."""
+
+    history: str
+    depth: int
+    reliability: str
+    durability: str
+
+
+def loop_policies(mode: str = "lockstep") -> Policies:
+    """State / torque links (:func:`loop_qos`)."""
+    if mode == "realtime":
+        return Policies("KEEP_LAST", 1, "BEST_EFFORT", "VOLATILE")
+    return Policies("KEEP_LAST", LOOP_DEPTH, "RELIABLE", "VOLATILE")
+
+
+def command_policies(mode: str = "lockstep") -> Policies:
+    """The controller-to-actuator link: every command matters in both modes."""
+    return Policies("KEEP_LAST", 10 if mode == "realtime" else LOOP_DEPTH, "RELIABLE",
+                    "VOLATILE")
+
+
+def record_policies() -> Policies:
+    """Estimates, internals, the plant's record (and the recorder's loop subscriptions)."""
+    return Policies("KEEP_LAST", RECORD_DEPTH, "RELIABLE", "TRANSIENT_LOCAL")
+
+
+def status_policies() -> Policies:
+    """Each node's last status word, kept for late joiners."""
+    return Policies("KEEP_LAST", 1, "RELIABLE", "TRANSIENT_LOCAL")
+
+
+def start_policies() -> Policies:
+    """``plant/start``: the default profile (reader and writer)."""
+    return Policies("KEEP_LAST", 10, "RELIABLE", "VOLATILE")
+
+
+def default_policies() -> Policies:
+    """The default profile (RELIABLE, VOLATILE, KEEP_LAST 10): ``/clock``, ``/diagnostics``."""
+    return Policies("KEEP_LAST", 10, "RELIABLE", "VOLATILE")
+
+
+def offered_policies(policies: Policies) -> Policies:
+    """The writer's side of ``policies``: the same, but RELIABLE (:func:`offered`)."""
+    return policies._replace(reliability="RELIABLE")
+
+
+def as_profile(policies: Policies) -> QoSProfile:
+    """The rclpy ``QoSProfile`` of ``policies``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy[policies.history], depth=policies.depth,
+                      reliability=ReliabilityPolicy[policies.reliability],
+                      durability=DurabilityPolicy[policies.durability])
+
+
 def loop_qos(mode: str = "lockstep") -> QoSProfile:
     """State / torque links."""
-    if mode == "realtime":
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                          reliability=ReliabilityPolicy.BEST_EFFORT,
-                          durability=DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return as_profile(loop_policies(mode))
 
 
 def command_qos(mode: str = "lockstep") -> QoSProfile:
     """The controller-to-actuator link: every command matters in both modes."""
-    depth = 10 if mode == "realtime" else LOOP_DEPTH
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return as_profile(command_policies(mode))
 
 
 def record_qos() -> QoSProfile:
     """Estimates, internals, the plant's record (and the recorder's loop subscriptions)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return as_profile(record_policies())
 
 
 def status_qos() -> QoSProfile:
     """Each node's last status word, kept for late joiners."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return as_profile(status_policies())
 
 
 def start_qos() -> QoSProfile:
     """``plant/start``: the default profile (reader and writer)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return as_profile(start_policies())
 
 
 def offered(profile: QoSProfile) -> QoSProfile:
@@ -102,15 +147,14 @@ def offered(profile: QoSProfile) -> QoSProfile:
     A reliable writer matches reliable and best-effort readers alike; to a
     best-effort reader it delivers best effort (it never waits for that reader).
     """
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     return QoSProfile(history=profile.history, depth=profile.depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=profile.durability)
 
 
 def default_qos() -> QoSProfile:
     """The default profile (RELIABLE, VOLATILE, KEEP_LAST 10): ``/clock``, ``/diagnostics``."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    return as_profile(default_policies())
 
 
 #: Writer of each topic (relative to the suite's namespace unless absolute) and its role.
