@@ -50,3 +50,19 @@ def test_the_plain_script_writes_its_trajectory_csv(tmp_path):
     header, rows = read_csv(path)
     assert header == trajectory_columns(3)
     np.testing.assert_array_equal(rows, plain_numpy_loop.simulate(0.1, 0.05))
+
+
+def test_the_phases_of_a_simulate_process_cover_its_cpu(tmp_path):
+    from dosc_ros.benchmarks.startup_bench import measure_phases, report_phases
+
+    (phases,) = measure_phases(1, 0.1, 0.05, str(tmp_path), figures=True)
+    total = phases.pop("total (process)")
+    assert {"import matplotlib", "parameters' objects and the loop", "trajectory.csv",
+            "figures: build (tight_layout)", "figures: draw and save PNG",
+            "bag: write"} <= set(phases)
+    assert all(value >= 0 for value in phases.values()), phases
+    # The steps are parts of the process: together no more than its CPU (os.wait4), and
+    # most of it (what is left is the exit).
+    assert 0.8 * total <= sum(phases.values()) <= total * 1.01 + 0.01, (phases, total)
+    lines = report_phases([{**phases, "total (process)": total}], "simulate")
+    assert lines[0].startswith("where the CPU of simulate goes") and len(lines) == len(phases) + 1

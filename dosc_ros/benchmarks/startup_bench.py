@@ -21,6 +21,11 @@ the issue's figures imply (1.09 and 0.77 there). Against (b) no cut can bring ``
 under 1: it runs (b)'s loop and more; that ratio is printed as what the outputs and the
 start-up cost beyond the loop. ``--help`` and an argument error within 0.15 s wall.
 Nothing fails on a missed target.
+
+``--phases`` adds where one ``simulate`` process's CPU goes (:data:`PHASES_SCRIPT`: the
+command run in a child process with its main steps timed by ``time.process_time``, the
+imports of matplotlib and of the bag writer timed on their own before the run, the
+median of the rounds).
 """
 
 from __future__ import annotations
@@ -72,6 +77,58 @@ np.savetxt(path, rows, delimiter=",", header=",".join(trajectory_columns(plant.n
 '''
 
 
+#: One ``simulate`` process with its steps timed (argv: out dir, then simulate's options):
+#: each step's CPU, in its own order, printed as JSON on the last line of stdout.
+PHASES_SCRIPT = '''\
+import json, sys, time
+clock = time.process_time
+cpu = {"interpreter and site": clock()}
+
+
+def timed(owner, name, label):
+    inner = getattr(owner, name)
+
+    def wrapper(*args, **kwargs):
+        start = clock()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            cpu[label] = cpu.get(label, 0.0) + clock() - start
+    setattr(owner, name, wrapper)
+
+
+start = clock()
+import numpy  # noqa: F401
+cpu["import numpy"] = clock() - start
+start = clock()
+from dosc_ros.cli import main
+import dosc_ros.commands.simulate, dosc_ros.core.simulator, dosc_ros.core.recording
+cpu["import dosc_ros (cli, simulate, core)"] = clock() - start
+figures = "--no-figures" not in sys.argv
+if figures:
+    start = clock()
+    import dosc_ros.plotting
+    dosc_ros.plotting.new_figure((1, 1), 10)
+    cpu["import matplotlib"] = clock() - start
+    timed(dosc_ros.plotting, "build_run_figures", "figures: build (tight_layout)")
+    timed(dosc_ros.plotting, "save_png", "figures: draw and save PNG")
+start = clock()
+import dosc_ros.ros.bag
+cpu["import the bag writer (rosbags)"] = clock() - start
+simulator, recording = dosc_ros.core.simulator, dosc_ros.core.recording
+timed(simulator, "simulate", "parameters' objects and the loop")
+timed(recording.TrajectoryRows, "write_csv", "trajectory.csv")
+timed(simulator, "summarise", "summary")
+timed(recording, "write_summary", "summary")
+timed(dosc_ros.ros.bag, "write_run_bag", "bag: write")
+start = clock()
+status = main(["simulate", "--out", sys.argv[1], *sys.argv[2:]])
+cpu["the rest of the command"] = clock() - start - sum(
+    v for k, v in cpu.items() if k not in ("interpreter and site",) and not k.startswith("import"))
+print(json.dumps({"status": status, "cpu": cpu}))
+'''
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--rounds", type=int, default=5,
                         help="paired rounds (default 5); the medians are printed")
@@ -79,6 +136,8 @@ def add_arguments(parser) -> None:
                         help="constant delay of the Example 1 runs (default 0.1 s)")
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated seconds of each run (default 10)")
+    parser.add_argument("--phases", action="store_true",
+                        help="also print where one simulate process's CPU goes, step by step")
 
 
 def dosc_ros_command() -> list[str]:
@@ -132,6 +191,48 @@ def measure(rounds: int, tau: float, duration: float, work: str) -> dict:
     return got
 
 
+def measure_phases(rounds: int, tau: float, duration: float, work: str,
+                   figures: bool = True) -> list[dict]:
+    """Each round's step -> CPU seconds of one ``simulate`` process (:data:`PHASES_SCRIPT`),
+    and its total (``os.wait4``) under ``"total (process)"``."""
+    import json
+
+    script = Path(work) / "simulate_phases.py"
+    script.write_text(PHASES_SCRIPT)
+    argv = [sys.executable, str(script), str(Path(work) / "phases"), "--example", "1",
+            "--tau", f"{tau:g}", "--duration", f"{duration:g}", "--overwrite",
+            *([] if figures else ["--no-figures"])]
+    got = []
+    for _ in range(rounds):
+        child = subprocess.Popen(argv, cwd=work, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL,
+                                 env={**os.environ, "MPLBACKEND": "Agg"})
+        out = child.stdout.read()
+        _, status, usage = os.wait4(child.pid, 0)
+        child.stdout.close()
+        child.returncode = os.waitstatus_to_exitcode(status)
+        if child.returncode != 0:
+            raise RuntimeError(f"{' '.join(argv)} exited {child.returncode}")
+        cpu = json.loads(out.decode().strip().splitlines()[-1])["cpu"]
+        cpu["total (process)"] = usage.ru_utime + usage.ru_stime
+        got.append(cpu)
+    return got
+
+
+def report_phases(got: list[dict], label: str) -> list[str]:
+    """The printed lines of :func:`measure_phases`: each step's median CPU and share."""
+    import statistics
+
+    total = statistics.median(r["total (process)"] for r in got)
+    lines = [f"where the CPU of {label} goes (median of {len(got)}; total {total:.2f} s):"]
+    for name in got[0]:
+        if name == "total (process)":
+            continue
+        value = statistics.median(r.get(name, 0.0) for r in got)
+        lines.append(f"  {name:42s} {value:6.3f} s  {100 * value / total:4.0f} %")
+    return lines
+
+
 def _verdict(value: float, target: float) -> str:
     return "met" if value <= target else "MISSED"
 
@@ -179,8 +280,13 @@ def main(args) -> int:
           f"{'unknown' if load is None else f'{load:.2f}'} on {os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory(prefix="dosc-bench-startup-") as work:
         got = measure(args.rounds, args.tau, args.duration, work)
-    for line in report(got):
-        print(line)
+        for line in report(got):
+            print(line)
+        if args.phases:
+            for figures, label in ((True, "simulate"), (False, "simulate --no-figures")):
+                phases = measure_phases(args.rounds, args.tau, args.duration, work, figures)
+                for line in report_phases(phases, label):
+                    print(line)
     load = load_average()
     print(f"load average at the end: {'unknown' if load is None else f'{load:.2f}'}")
     return 0
