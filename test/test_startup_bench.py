@@ -66,3 +66,16 @@ def test_the_phases_of_a_simulate_process_cover_its_cpu(tmp_path):
     assert 0.8 * total <= sum(phases.values()) <= total * 1.01 + 0.01, (phases, total)
     lines = report_phases([{**phases, "total (process)": total}], "simulate")
     assert lines[0].startswith("where the CPU of simulate goes") and len(lines) == len(phases) + 1
+
+
+def test_pycache_gives_the_children_a_bytecode_cache_of_their_own(tmp_path, monkeypatch):
+    from dosc_ros.benchmarks.startup_bench import child_environment, measure_phases
+
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    assert child_environment(str(tmp_path))["PYTHONDONTWRITEBYTECODE"] == "1"
+    env = child_environment(str(tmp_path), pycache=True)
+    assert "PYTHONDONTWRITEBYTECODE" not in env
+    assert env["PYTHONPYCACHEPREFIX"] == str(tmp_path / "pycache")
+    measure_phases(1, 0.1, 0.02, str(tmp_path), figures=False, pycache=True)
+    cached = {p.name for p in (tmp_path / "pycache").rglob("*.pyc")}
+    assert any(name.startswith("simulator.") for name in cached), sorted(cached)[:5]

@@ -22,6 +22,11 @@ under 1: it runs (b)'s loop and more; that ratio is printed as what the outputs 
 start-up cost beyond the loop. ``--help`` and an argument error within 0.15 s wall.
 Nothing fails on a missed target.
 
+With ``PYTHONDONTWRITEBYTECODE`` set (as on the machines these figures were measured on)
+every run compiles dosc_ros' modules from source; ``--pycache`` gives the children a
+bytecode cache of their own in the work folder (as an installed package, or any second
+run of a clone, has), filled by one unmeasured run of each command first.
+
 ``--phases`` adds where one ``simulate`` process's CPU goes (:data:`PHASES_SCRIPT`: the
 command run in a child process with its main steps timed by ``time.process_time``, the
 imports of matplotlib and of the bag writer timed on their own before the run, the
@@ -136,6 +141,9 @@ def add_arguments(parser) -> None:
                         help="constant delay of the Example 1 runs (default 0.1 s)")
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated seconds of each run (default 10)")
+    parser.add_argument("--pycache", action="store_true",
+                        help="the children cache bytecode in the work folder (one unmeasured "
+                             "warm-up run each): as an installed package runs")
     parser.add_argument("--phases", action="store_true",
                         help="also print where one simulate process's CPU goes, step by step")
 
@@ -146,19 +154,30 @@ def dosc_ros_command() -> list[str]:
     return [str(script)] if script.is_file() else [sys.executable, "-m", "dosc_ros.cli"]
 
 
-def run_measured(argv: list[str], cwd: str) -> tuple[float, float, int]:
+def child_environment(work: str, pycache: bool = False) -> dict:
+    """The children's environment: Agg; with ``pycache`` bytecode written and read under
+    ``<work>/pycache`` (whatever ``PYTHONDONTWRITEBYTECODE`` says)."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    if pycache:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(Path(work) / "pycache")
+    return env
+
+
+def run_measured(argv: list[str], cwd: str, env: dict | None = None) -> tuple[float, float, int]:
     """``(cpu_s, wall_s, status)`` of one child process: its user + system CPU time."""
     start = time.perf_counter()
     child = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL,
-                             env={**os.environ, "MPLBACKEND": "Agg"})
+                             env=child_environment(cwd) if env is None else env)
     _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - start
     child.returncode = os.waitstatus_to_exitcode(status)   # reaped here, not by Popen
     return usage.ru_utime + usage.ru_stime, wall, child.returncode
 
 
-def measure(rounds: int, tau: float, duration: float, work: str) -> dict:
+def measure(rounds: int, tau: float, duration: float, work: str,
+            pycache: bool = False) -> dict:
     """Each round's CPU and wall time of the two scripts, the two simulate processes and the
     two commands."""
     dosc = dosc_ros_command()
@@ -177,22 +196,26 @@ def measure(rounds: int, tau: float, duration: float, work: str) -> dict:
     }
     order = list(kinds)
     got = {name: [] for name in [*kinds, "help", "usage_error"]}
+    env = child_environment(work, pycache)
+    if pycache:                       # fill the cache: nothing measured
+        for argv in kinds.values():
+            run_measured(argv, work, env)
     for r in range(rounds):
         shift = r % len(order)
         for name in order[shift:] + order[:shift]:      # rotate: no side always first
-            cpu, wall, status = run_measured(kinds[name], work)
+            cpu, wall, status = run_measured(kinds[name], work, env)
             if status != 0:
                 raise RuntimeError(f"{' '.join(kinds[name])} exited {status}")
             got[name].append((cpu, wall))
         for name, argv in (("help", [*dosc, "--help"]),
                            ("usage_error", [*dosc, "simulate", "--tau"])):
-            cpu, wall, _ = run_measured(argv, work)
+            cpu, wall, _ = run_measured(argv, work, env)
             got[name].append((cpu, wall))
     return got
 
 
 def measure_phases(rounds: int, tau: float, duration: float, work: str,
-                   figures: bool = True) -> list[dict]:
+                   figures: bool = True, pycache: bool = False) -> list[dict]:
     """Each round's step -> CPU seconds of one ``simulate`` process (:data:`PHASES_SCRIPT`),
     and its total (``os.wait4``) under ``"total (process)"``."""
     import json
@@ -206,7 +229,7 @@ def measure_phases(rounds: int, tau: float, duration: float, work: str,
     for _ in range(rounds):
         child = subprocess.Popen(argv, cwd=work, stdout=subprocess.PIPE,
                                  stderr=subprocess.DEVNULL,
-                                 env={**os.environ, "MPLBACKEND": "Agg"})
+                                 env=child_environment(work, pycache))
         out = child.stdout.read()
         _, status, usage = os.wait4(child.pid, 0)
         child.stdout.close()
@@ -278,13 +301,19 @@ def main(args) -> int:
     print(f"bench startup: Example 1, tau = {args.tau:g} s, {args.duration:g} s, "
           f"{args.rounds} paired rounds (load average "
           f"{'unknown' if load is None else f'{load:.2f}'} on {os.cpu_count()} cores)")
+    pycache = getattr(args, "pycache", False)
+    print("bytecode: " + ("cached in the work folder (--pycache)" if pycache else
+                          "compiled in every run (PYTHONDONTWRITEBYTECODE is set)"
+                          if os.environ.get("PYTHONDONTWRITEBYTECODE") else
+                          "Python's own cache (__pycache__ beside the sources)"))
     with tempfile.TemporaryDirectory(prefix="dosc-bench-startup-") as work:
-        got = measure(args.rounds, args.tau, args.duration, work)
+        got = measure(args.rounds, args.tau, args.duration, work, pycache)
         for line in report(got):
             print(line)
         if args.phases:
             for figures, label in ((True, "simulate"), (False, "simulate --no-figures")):
-                phases = measure_phases(args.rounds, args.tau, args.duration, work, figures)
+                phases = measure_phases(args.rounds, args.tau, args.duration, work, figures,
+                                        pycache)
                 for line in report_phases(phases, label):
                     print(line)
     load = load_average()
