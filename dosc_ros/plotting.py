@@ -25,7 +25,7 @@ def _matplotlib():
 def new_figure(figsize: tuple, dpi: int):
     """A ``Figure`` on an Agg canvas, outside pyplot: the figure ``plt.figure`` makes with
     the Agg backend, without importing pyplot (its GUI helpers) or registering a manager
-    (nothing to close: the figure is freed with its last reference)."""
+    (nothing to close: the garbage collector frees the figure once nothing refers to it)."""
     _matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
