@@ -50,3 +50,32 @@ def test_the_plain_script_writes_its_trajectory_csv(tmp_path):
     header, rows = read_csv(path)
     assert header == trajectory_columns(3)
     np.testing.assert_array_equal(rows, plain_numpy_loop.simulate(0.1, 0.05))
+
+
+def test_the_phases_of_a_simulate_process_cover_its_cpu(tmp_path):
+    from dosc_ros.benchmarks.startup_bench import measure_phases, report_phases
+
+    (phases,) = measure_phases(1, 0.1, 0.05, str(tmp_path), figures=True)
+    total = phases.pop("total (process)")
+    assert {"import matplotlib", "parameters' objects and the loop", "trajectory.csv",
+            "figures: build (tight_layout)", "figures: draw and save PNG",
+            "bag: write"} <= set(phases)
+    assert all(value >= 0 for value in phases.values()), phases
+    # The steps are parts of the process: together no more than its CPU (os.wait4), and
+    # most of it (what is left is the exit).
+    assert 0.8 * total <= sum(phases.values()) <= total * 1.01 + 0.01, (phases, total)
+    lines = report_phases([{**phases, "total (process)": total}], "simulate")
+    assert lines[0].startswith("where the CPU of simulate goes") and len(lines) == len(phases) + 1
+
+
+def test_pycache_gives_the_children_a_bytecode_cache_of_their_own(tmp_path, monkeypatch):
+    from dosc_ros.benchmarks.startup_bench import child_environment, measure_phases
+
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    assert child_environment(str(tmp_path))["PYTHONDONTWRITEBYTECODE"] == "1"
+    env = child_environment(str(tmp_path), pycache=True)
+    assert "PYTHONDONTWRITEBYTECODE" not in env
+    assert env["PYTHONPYCACHEPREFIX"] == str(tmp_path / "pycache")
+    measure_phases(1, 0.1, 0.02, str(tmp_path), figures=False, pycache=True)
+    cached = {p.name for p in (tmp_path / "pycache").rglob("*.pyc")}
+    assert any(name.startswith("simulator.") for name in cached), sorted(cached)[:5]
