@@ -3,6 +3,8 @@
 #
 # Usage:  bash scripts/bootstrap.sh        (set up only)
 #         source scripts/bootstrap.sh      (set up, then activate the venv in this shell)
+#         (sourced with PYTHONDONTWRITEBYTECODE set, it keeps compiled modules in
+#         <venv>/pycache instead: PYTHONPYCACHEPREFIX)
 #
 # Environment knobs:
 #   DOSC_VENV         venv location (default: <repo>/.venv)
@@ -29,6 +31,16 @@ if [[ "${BASH_SOURCE[0]}" != "$0" ]]; then
             *) export PATH="$DOSC_VENV/bin:$PATH" ;;
         esac
         hash -r
+        # A shell that sets PYTHONDONTWRITEBYTECODE (to keep __pycache__ folders out of
+        # source trees) makes every process compile dosc_ros's modules again: ~0.3 s of CPU
+        # a `simulate` here, and a `run` starts four processes. The scripts keep them in the
+        # venv instead (an installed package has its own; a PYTHONPYCACHEPREFIX is kept).
+        if [[ -n "${PYTHONDONTWRITEBYTECODE:-}" && -z "${PYTHONPYCACHEPREFIX:-}" ]]; then
+            export PYTHONPYCACHEPREFIX="$DOSC_VENV/pycache"
+            unset PYTHONDONTWRITEBYTECODE
+            printf '[bootstrap] compiled modules kept in %s (PYTHONDONTWRITEBYTECODE was set)\n' \
+                "$PYTHONPYCACHEPREFIX" >&2
+        fi
         return 0
     else
         return 1
