@@ -466,3 +466,37 @@ def pytest_sessionfinish(session, exitstatus):
         reporter.write_line(f"lane {lane!r}{passes}: every one of the "
                             f"{len(package_modules())} dosc_ros modules was imported by its "
                             "tests")
+
+
+# --- optional: each test's CPU time (DOSC_TEST_CPU=FILE) -------------------------------------
+
+#: A file to which every test appends ``cpu_s wall_s worker nodeid`` (its set-up, call and
+#: teardown; CPU of the test process and of the children it waited for). Unset: nothing.
+CPU_ENV = "DOSC_TEST_CPU"
+
+
+def _cpu_seconds() -> float:
+    import resource
+
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        usage = resource.getrusage(who)
+        total += usage.ru_utime + usage.ru_stime
+    return total
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under ``DOSC_TEST_CPU``, append the test's CPU and wall seconds to that file."""
+    path = os.environ.get(CPU_ENV)
+    if not path:
+        yield
+        return
+    import time
+
+    cpu, wall = _cpu_seconds(), time.monotonic()
+    yield
+    line = (f"{_cpu_seconds() - cpu:.2f} {time.monotonic() - wall:.2f} "
+            f"{os.environ.get('PYTEST_XDIST_WORKER', '-')} {item.nodeid}\n")
+    with open(path, "a") as handle:
+        handle.write(line)

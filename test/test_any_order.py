@@ -2,16 +2,18 @@
 
 A chain ``f_1 = -x1``, ``f_i = 0.1 sin x_{i-1} - x_i``, ``d_i = 0.1 sin(t + i)``, ``b = 1``
 of order n, from a user's module (``chain_plants:chainN``) with a declared basis, runs under
-the paper's method and the predictor (declared basis) at tau = 0.02 s in ``simulate``,
-``sweep``, ``margin`` and ``study``; the order-4 plant of ``examples/my_plant4.py`` runs in
-``run`` lock-step equal to ``simulate`` bit for bit. The figures asserted are the ones
-measured (docs/own-plant.md gives the commands); the criterion: tracked = finished and the
-rms of y - y_d over the last 10 s <= 0.05.
+the paper's method and the predictor (declared basis) at tau = 0.02 s in ``simulate``;
+the order-4 plant of ``examples/my_plant4.py`` runs in ``run`` lock-step equal to
+``simulate`` bit for bit. Its ``sweep`` and ``study`` on an embedded Dask cluster (the
+workers import the user's module), its ``margin`` and the declared coefficient a study
+perturbs by name are checked on docs/own-plant.md's own commands
+(``test/test_own_plant_doc.py``), which run the same commands on it. The figures asserted
+are the ones measured (docs/own-plant.md gives the commands); the criterion: tracked =
+finished and the rms of y - y_d over the last 10 s <= 0.05.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 import subprocess
@@ -20,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from dosc_ros.core.config import load_suite_params
 from dosc_ros.core.parameters import ConfigError, defaults, validate
@@ -46,11 +47,6 @@ def _chain_orders():
 chain_orders = _chain_orders()
 #: examples/chain_orders.py: the chain's parameters at order n.
 chain_params = chain_orders.chain_params
-
-
-def write_params_file(path: Path, flat: dict) -> Path:
-    path.write_text(yaml.safe_dump(chain_orders.as_params_file(flat)), encoding="utf-8")
-    return path
 
 
 @pytest.fixture
@@ -138,46 +134,6 @@ def test_the_pade_comparator_serves_order_4(chain_dir):
                        **PADE4})
     result = simulate(params)
     assert result.steps == 1000 and result.trajectory.columns[-1] == "Wnorm4"
-
-
-@pytest.mark.slow
-def test_sweep_and_margin_of_an_order_4_plant_from_a_user_module_on_dask_workers(chain_dir):
-    config = write_params_file(chain_dir / "chain4.yaml", chain_params(4))
-    # --jobs 2: an embedded LocalCluster of two worker processes must import the module.
-    done = command("sweep", "--config", str(config), "--taus", "0.02,0.04", "--methods",
-                   "paper", "--duration", "12", "--jobs", "2", "--out", "sweep",
-                   cwd=chain_dir)
-    assert done.returncode == 0, done.stderr
-    assert "plant chain_plants:chain4" in done.stdout
-    table = (chain_dir / "sweep" / "table.md").read_text()
-    assert table.startswith("plant chain_plants:chain4: rms_error_last10s")
-    runs = (chain_dir / "sweep" / "runs.csv").read_text().splitlines()
-    assert len(runs) == 3 and all(",paper," in row and ",True," in row for row in runs[1:])
-    done = command("margin", "--config", str(config), "--methods", "paper", "--start", "0.02",
-                   "--max-tau", "0.08", "--resolution", "0.02", "--duration", "12", "--jobs",
-                   "1", "--out", "margin", cwd=chain_dir)
-    assert done.returncode == 0, done.stderr
-    margins = json.loads((chain_dir / "margin" / "margin.json").read_text())["margins"]
-    assert margins[0]["method"] == "paper" and margins[0]["margin"] >= 0.02
-
-
-@pytest.mark.slow
-def test_a_study_of_an_order_4_plant_perturbs_its_declared_coefficients(tmp_path):
-    """The flexible arm of examples/my_plant4.py: plant_coefficients a, c, e by name."""
-    for name in ("my_plant4.py", "my_plant4.yaml"):
-        (tmp_path / name).write_text((EXAMPLES / name).read_text(), encoding="utf-8")
-    (tmp_path / "study.yaml").write_text(
-        "name: arm4\nbase: {config: my_plant4.yaml}\nmethods: [paper]\nduration: 12\n"
-        "threshold: 0.05\ngrid:\n  tau: [0.02]\nrandom:\n  samples: 2\n  seed: 1\n"
-        "  parameters:\n    plant_coefficients[c]: {distribution: uniform, low: -0.1, "
-        "high: 0.1, mode: relative}\n", encoding="utf-8")
-    done = command("study", "study.yaml", "--jobs", "2", "--out", "study", cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
-    with open(tmp_path / "study" / "results.csv", newline="", encoding="utf-8") as stream:
-        rows = list(csv.DictReader(stream))
-    assert len(rows) == 2 and all(row["finished"] == "True" for row in rows)
-    drawn = [float(row["plant_coefficients[c]"]) for row in rows]   # by its declared name
-    assert all(0.9 <= c <= 1.1 for c in drawn) and drawn[0] != drawn[1]
 
 
 @pytest.mark.slow

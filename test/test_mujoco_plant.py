@@ -195,11 +195,13 @@ def test_the_paper_method_runs_offline_on_the_arm_and_records_no_truth():
 
 @pytest.mark.slow
 def test_bench_mujoco_runs_both_configs_and_prints_its_figures(capsys):
-    """A short `dosc-ros bench mujoco` (the 30 s figures are in docs/mujoco.md)."""
+    """A short `dosc-ros bench mujoco` (the 30 s figures are in docs/mujoco.md). 0.5 s: what
+    is asserted (both runs, their lines' fields) holds for any length, and the predictor at
+    tau = 1 s costs about 12 CPU-s per simulated second."""
     import argparse
 
     from dosc_ros.benchmarks import mujoco_bench
-    args = argparse.Namespace(duration=2.0, configs="mujoco_arm.yaml,mujoco_arm_predictor.yaml",
+    args = argparse.Namespace(duration=0.5, configs="mujoco_arm.yaml,mujoco_arm_predictor.yaml",
                               out=None)
     assert mujoco_bench.main(args) == 0
     lines = capsys.readouterr().out.strip().splitlines()

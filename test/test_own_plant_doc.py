@@ -3,6 +3,7 @@ the figures its table quotes for them."""
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import shlex
@@ -31,8 +32,9 @@ def command_lines(which: int = 0) -> list[str]:
     return [line.strip() for line in blocks[which].splitlines() if line.strip()]
 
 
-def run_block(lines: list[str], cwd: Path) -> Path:
-    """Run ``cd DIR`` and ``dosc-ros ...``/``python ...`` lines as written; the last cwd."""
+def run_block(lines: list[str], cwd: Path, said: dict | None = None) -> Path:
+    """Run ``cd DIR`` and ``dosc-ros ...``/``python ...`` lines as written; the last cwd.
+    ``said`` (if given) gets each command's stdout by its subcommand (``sweep``, ...)."""
     assert lines[0] == "cd examples"
     for line in lines:
         words = shlex.split(line)
@@ -45,6 +47,8 @@ def run_block(lines: list[str], cwd: Path) -> Path:
         done = subprocess.run([*program, *words[1:]], cwd=cwd, capture_output=True, text=True,
                               timeout=540)
         assert done.returncode == 0, f"{line}\n{done.stderr}"
+        if said is not None:
+            said[words[1]] = done.stdout
     return cwd
 
 
@@ -60,7 +64,13 @@ def test_the_commands_of_section_one_run_as_written(ros_domain, tmp_path):
     shutil.copytree(REPO / "examples", tmp_path / "examples")
     lines = command_lines()
     assert all(line.startswith("dosc-ros ") for line in lines[1:])
-    cwd = run_block(lines, tmp_path)
+    # The sweep and the study on an embedded LocalCluster (--jobs 2): its worker processes
+    # must import the user's module (my_plant4.py in the cwd). This test is where that is
+    # shown (test_any_order.py's order-4 sweep, margin and study ran the same commands).
+    for command in ("sweep", "study"):
+        assert "--jobs 2" in next(line for line in lines if line.split()[1] == command)
+    said = {}
+    cwd = run_block(lines, tmp_path, said)
     results = cwd / "results" / "arm4"
     # The table of section 1 quotes these two runs.
     table = section_one()
@@ -71,10 +81,23 @@ def test_the_commands_of_section_one_run_as_written(ros_domain, tmp_path):
         assert summary["finished"] and f"{summary['rms_error_last10s']:.3g}" == f"{quoted:.3g}"
     run = json.loads((results / "run" / "summary.json").read_text())
     assert run["mode"] == "lockstep" and run["finished"]
+    assert "plant my_plant4:flexible_arm" in said["sweep"]
     assert (results / "sweep" / "table.md").read_text().startswith(
         "plant my_plant4:flexible_arm: rms_error_last10s")
-    assert json.loads((results / "margin" / "margin.json").read_text())["margins"]
+    with open(results / "sweep" / "runs.csv", newline="", encoding="utf-8") as stream:
+        runs = list(csv.DictReader(stream))
+    assert sorted((row["method"], row["tau"]) for row in runs) == [
+        ("paper", "0.02"), ("paper", "0.05"), ("predictor", "0.02"), ("predictor", "0.05")]
+    assert all(row["finished"] == "True" for row in runs if row["tau"] == "0.02")
+    margins = json.loads((results / "margin" / "margin.json").read_text())["margins"]
+    assert margins[0]["method"] == "predictor" and margins[0]["margin"] >= 0.02
     assert (results / "study" / "study.md").is_file()
+    # The study perturbs the plant's declared coefficient c by its name, within +-10 %.
+    with open(results / "study" / "results.csv", newline="", encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 3 and all(row["finished"] == "True" for row in rows)
+    drawn = [float(row["plant_coefficients[c]"]) for row in rows]
+    assert all(0.9 <= c <= 1.1 for c in drawn) and len(set(drawn)) == 3
 
 
 @pytest.mark.slow

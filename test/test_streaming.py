@@ -293,6 +293,9 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
                                                                               ros_domain):
     folder = tmp_path / "out"
     first = held_open(folder)
+    # Stopped while the others try: it holds its lock all the same (a process, alive, with
+    # the folder's lock file locked), and does not burn a core for the test's length.
+    first.send_signal(signal.SIGSTOP)
     try:
         # The first command's own write probe comes and goes while it starts: not the
         # second command's doing, so it is left out of both listings.
@@ -311,6 +314,7 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
             assert listing() == before
         assert first.poll() is None            # the first goes on
     finally:
+        first.send_signal(signal.SIGCONT)
         first.send_signal(signal.SIGINT)
         out, err = first.communicate(timeout=120)
     assert first.returncode == 130, err
