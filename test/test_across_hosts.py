@@ -154,7 +154,8 @@ def test_cutting_the_link_names_the_silent_controller_and_keeps_the_data(
         assert 500 <= len(data) < 30000
         params = load_suite_params(example_config_path(1), {"tau.offset": 0.1,
                                                             "duration": 30.0})
-        reference = simulate(params).trajectory.data
+        # simulate's run of the rows kept (its first rows are those of the 30 s run).
+        reference = simulate({**params, "duration": len(data) * 0.001}).trajectory.data
         # Every row up to the cut, exact; the last rows may lack the columns of the node
         # cut off (empty cells: never received, summary.json's partial_rows), never others.
         expected = reference[:len(data)]

@@ -356,8 +356,10 @@ def test_signals_while_simulate_writes_leave_whole_files_and_exit_130(tmp_path, 
     header, data = read_csv(out / "trajectory.csv")
     assert data.shape == (summary["steps"], len(header)) and summary["steps"] > 0
     assert all((out / name).stat().st_size > 1000 for name in RUN_FIGURES)
-    reference = simulate(example1(duration=30.0, **{"tau.offset": 0.1})).trajectory.data
-    assert np.array_equal(data, reference[:len(data)])
+    # simulate's run of the rows kept (its first rows are those of the 30 s run).
+    reference = simulate(example1(duration=len(data) * 0.001,
+                                  **{"tau.offset": 0.1})).trajectory.data
+    assert np.array_equal(data, reference)
     if summary["steps"] < 30000:
         assert summary["outcome"] == "interrupted" and summary["finished"] is False
 

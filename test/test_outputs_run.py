@@ -70,8 +70,9 @@ def test_repeated_signals_while_run_stops_and_writes_lose_no_sample(ros_domain, 
     header, data = read_csv(out / "trajectory.csv")
     assert summary["outcome"] == "interrupted"
     assert data.shape == (summary["steps"], len(header)) and summary["steps"] > 0
+    # simulate's run of the rows kept (its first rows are those of the 30 s run).
     params = load_suite_params(example_config_path(1), {"tau.offset": 0.1, "duration": 30.0})
-    reference = simulate(params).trajectory.data[:len(data)]
+    reference = simulate({**params, "duration": len(data) * 0.001}).trajectory.data
     # Every sample received is kept: the last ones, received from one node only, have the
     # other's columns empty (summary.json partial_rows); every value present is simulate's.
     whole = (summary["partial_rows"] or {}).get("from", len(data))
