@@ -9,6 +9,7 @@ worker killed mid-study loses no run, and that a worst case's params file
 reproduces its run exactly.
 """
 
+import contextlib
 import csv
 import json
 import math
@@ -257,12 +258,12 @@ def wait_for_workers(address: str, count: int, timeout: float = 60.0):
 TEARDOWN_GRACE = 1.0
 
 
-@pytest.fixture
-def cluster(tmp_path):
+@contextlib.contextmanager
+def dask_cluster(log_path: Path):
     """A ``dask scheduler`` and a way to start ``dask worker`` processes; all stopped after."""
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
-    logs = open(tmp_path / "cluster.log", "w")
+    logs = open(log_path, "w")
     procs = []
 
     def start_worker(name):
@@ -295,24 +296,42 @@ def cluster(tmp_path):
         logs.close()
 
 
+@pytest.fixture
+def cluster(tmp_path):
+    """A cluster of this test's own (it may kill its workers)."""
+    with dask_cluster(tmp_path / "cluster.log") as made:
+        yield made
+
+
+@pytest.fixture(scope="module")
+def two_workers(tmp_path_factory):
+    """``(address, client)``: a scheduler with workers w1 and w2, shared by the tests that
+    only send it work (their group keeps them on one xdist worker): its start-up (three
+    processes importing distributed) is paid once."""
+    with dask_cluster(tmp_path_factory.mktemp("cluster") / "cluster.log") as made:
+        address, start_worker = made
+        start_worker("w1"), start_worker("w2")
+        client = wait_for_workers(address, 2)
+        try:
+            yield address, client
+        finally:
+            client.close()
+
+
 @pytest.mark.slow
-def test_study_through_a_running_scheduler_with_two_workers(tmp_path, cluster, capsys):
-    address, start_worker = cluster
-    start_worker("w1"), start_worker("w2")
-    client = wait_for_workers(address, 2)
-    try:
-        spec = write_spec(tmp_path, small_study())
-        out = tmp_path / "out"
-        assert cli_main(["study", str(spec), "--out", str(out), "--scheduler", address]) == 0
-        assert f"the cluster at {address} (2 workers)" in capsys.readouterr().out
-        remote = pd.read_parquet(out / "results.parquet")
-        # the same study in this process
-        assert cli_main(["study", str(spec), "--out", str(tmp_path / "local"),
-                         "--jobs", "1"]) == 0
-        local = pd.read_parquet(tmp_path / "local" / "results.parquet")
-        assert remote.drop(columns=list(TIMING)).equals(local.drop(columns=list(TIMING)))
-    finally:
-        client.close()
+@pytest.mark.xdist_group("study_two_workers")
+def test_study_through_a_running_scheduler_with_two_workers(tmp_path, two_workers, capsys):
+    address, _ = two_workers
+    spec = write_spec(tmp_path, small_study())
+    out = tmp_path / "out"
+    assert cli_main(["study", str(spec), "--out", str(out), "--scheduler", address]) == 0
+    assert f"the cluster at {address} (2 workers)" in capsys.readouterr().out
+    remote = pd.read_parquet(out / "results.parquet")
+    # the same study in this process
+    assert cli_main(["study", str(spec), "--out", str(tmp_path / "local"),
+                     "--jobs", "1"]) == 0
+    local = pd.read_parquet(tmp_path / "local" / "results.parquet")
+    assert remote.drop(columns=list(TIMING)).equals(local.drop(columns=list(TIMING)))
 
 
 def without_wall_time(rows: list[dict]) -> list[dict]:
@@ -322,46 +341,42 @@ def without_wall_time(rows: list[dict]) -> list[dict]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("study_two_workers")
 def test_sweep_and_margin_through_a_running_scheduler_equal_the_in_process_ones(
-        tmp_path, cluster, capsys):
+        tmp_path, two_workers, capsys):
     # Their tasks carry the full parameter set: the outputs are those of --jobs 1, bit for bit
     # (wall_s, the measured time of each run, aside).
-    address, start_worker = cluster
-    start_worker("w1"), start_worker("w2")
-    client = wait_for_workers(address, 2)
-    try:
-        sweep = ["sweep", "--example", "1", "--taus", "0.02,0.1", "--methods", "paper",
-                 "--duration", "1"]
-        margin = ["margin", "--example", "1", "--methods", "paper", "--duration", "1",
-                  "--start", "0.05", "--max-tau", "0.2", "--resolution", "0.05",
-                  "--check-dt", "0.0005"]
-        for where, option in (("remote", ["--scheduler", address]), ("local", ["--jobs", "1"])):
-            assert cli_main(sweep + option + ["--out", str(tmp_path / where / "sweep")]) == 0
-            assert cli_main(margin + option + ["--out", str(tmp_path / where / "margin")]) == 0
-            if where == "remote":
-                assert f"on the cluster at {address}" in capsys.readouterr().out
-        remote, local = tmp_path / "remote", tmp_path / "local"
-        for name in ("table.md", "table.csv", "error_vs_tau.png"):
-            assert (remote / "sweep" / name).read_bytes() == (local / "sweep" / name).read_bytes()
-        runs = [list(csv.DictReader((where / "sweep" / "runs.csv").open(newline="")))
-                for where in (remote, local)]
-        assert len(runs[0]) == 2 and without_wall_time(runs[0]) == without_wall_time(runs[1])
-        assert (remote / "margin" / "margin.md").read_text() == \
-            (local / "margin" / "margin.md").read_text()
-        documents = [json.loads((where / "margin" / "margin.json").read_text())
-                     for where in (remote, local)]
-        for document in documents:
-            for margin in document["margins"]:
-                margin["runs"] = without_wall_time(margin["runs"])
-                margin["last_pass"], margin["first_fail_run"] = without_wall_time(
-                    [margin["last_pass"], margin["first_fail_run"]])
-            for row in document["dt_check"]:
-                row["outcome"], row["base_outcome"] = without_wall_time(
-                    [row["outcome"], row["base_outcome"]])
-        assert documents[0] == documents[1]
-        assert len(documents[0]["margins"][0]["runs"]) >= 2 and documents[0]["dt_check"]
-    finally:
-        client.close()
+    address, _ = two_workers
+    sweep = ["sweep", "--example", "1", "--taus", "0.02,0.1", "--methods", "paper",
+             "--duration", "1"]
+    margin = ["margin", "--example", "1", "--methods", "paper", "--duration", "1",
+              "--start", "0.05", "--max-tau", "0.2", "--resolution", "0.05",
+              "--check-dt", "0.0005"]
+    for where, option in (("remote", ["--scheduler", address]), ("local", ["--jobs", "1"])):
+        assert cli_main(sweep + option + ["--out", str(tmp_path / where / "sweep")]) == 0
+        assert cli_main(margin + option + ["--out", str(tmp_path / where / "margin")]) == 0
+        if where == "remote":
+            assert f"on the cluster at {address}" in capsys.readouterr().out
+    remote, local = tmp_path / "remote", tmp_path / "local"
+    for name in ("table.md", "table.csv", "error_vs_tau.png"):
+        assert (remote / "sweep" / name).read_bytes() == (local / "sweep" / name).read_bytes()
+    runs = [list(csv.DictReader((where / "sweep" / "runs.csv").open(newline="")))
+            for where in (remote, local)]
+    assert len(runs[0]) == 2 and without_wall_time(runs[0]) == without_wall_time(runs[1])
+    assert (remote / "margin" / "margin.md").read_text() == \
+        (local / "margin" / "margin.md").read_text()
+    documents = [json.loads((where / "margin" / "margin.json").read_text())
+                 for where in (remote, local)]
+    for document in documents:
+        for margin in document["margins"]:
+            margin["runs"] = without_wall_time(margin["runs"])
+            margin["last_pass"], margin["first_fail_run"] = without_wall_time(
+                [margin["last_pass"], margin["first_fail_run"]])
+        for row in document["dt_check"]:
+            row["outcome"], row["base_outcome"] = without_wall_time(
+                [row["outcome"], row["base_outcome"]])
+    assert documents[0] == documents[1]
+    assert len(documents[0]["margins"][0]["runs"]) >= 2 and documents[0]["dt_check"]
 
 
 @pytest.mark.slow
