@@ -148,12 +148,11 @@ def test_nodes_still_reading_a_large_configuration_are_named_as_starting_up(
     """Issue 22 item 13: 200 000 RBF centres take the nodes long to read (rcl parses the
     params file in each node): the run says they are still starting, not that discovery
     failed."""
-    import yaml
-
     config = tmp_path / "centres.yaml"
-    config.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"rbf": {
-        "centres": [j / 1000 for j in range(200_000)]}}}}, default_flow_style=True,
-        width=10 ** 9))
+    # Written as JSON (a YAML document too, as a user's flow-style file): PyYAML's dumper
+    # took 2 CPU-s over these numbers.
+    config.write_text(json.dumps({"/**": {"ros__parameters": {"rbf": {
+        "centres": [j / 1000 for j in range(200_000)]}}}}))
     proc = subprocess.run([sys.executable, "-m", "dosc_ros.cli", "run", "--example", "1",
                            "--tau", "0.1", "--config", str(config), "--duration", "0.05",
                            "--no-figures", "--no-bag", "--discovery-timeout", "3",
