@@ -3,10 +3,11 @@ journal line of the wrong shape."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import subprocess
-import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import pandas as pd
 import pytest
@@ -32,9 +33,19 @@ def small(**changes) -> dict:
     return document
 
 
-def study(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "dosc_ros.cli", "study", *map(str, args)],
-                          capture_output=True, text=True, timeout=300, cwd=cwd)
+class Said(NamedTuple):
+    returncode: int
+    stderr: str
+
+
+def study(*args, cwd=REPO) -> Said:
+    """``dosc-ros study ARGS`` run from ``cwd`` in this process (the command line's own
+    ``main``, without a Python start-up and the imports of Dask per case): its exit status
+    and what it wrote to stderr. A traceback would raise here."""
+    stderr = io.StringIO()
+    with contextlib.chdir(cwd), contextlib.redirect_stderr(stderr):
+        code = cli_main(["study", *map(str, args)])
+    return Said(code, stderr.getvalue())
 
 
 def one_error_line(proc) -> str:
