@@ -293,10 +293,10 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
                                                                               ros_domain):
     folder = tmp_path / "out"
     first = held_open(folder)
-    # Stopped while the others try: it holds its lock all the same (a process, alive, with
-    # the folder's lock file locked), and does not burn a core for the test's length.
-    first.send_signal(signal.SIGSTOP)
     try:
+        # Stopped while the others try: it holds its lock all the same (a process, alive,
+        # with the folder's lock file locked), and burns no core for the test's length.
+        first.send_signal(signal.SIGSTOP)
         # The first command's own write probe comes and goes while it starts: not the
         # second command's doing, so it is left out of both listings.
         def listing():
@@ -312,7 +312,7 @@ def test_a_second_command_into_a_folder_in_use_is_refused_and_touches_nothing(tm
             assert f"in use by another dosc-ros command (pid {first.pid}, dosc-ros " \
                    f"simulate)" in lines[0], lines
             assert listing() == before
-        assert first.poll() is None            # the first goes on
+        assert first.poll() is None            # the first is still there, not ended
     finally:
         first.send_signal(signal.SIGCONT)
         first.send_signal(signal.SIGINT)
