@@ -31,8 +31,9 @@ lint_rc=$?
 
 # Byte-compile dosc_ros once: the tests start many Python processes (commands, nodes,
 # workers), each of which would otherwise compile the modules it imports from source again
-# when imports may not write their cache (PYTHONDONTWRITEBYTECODE=1); a pip install does
-# this for every other package. (__pycache__/ is ignored by git.)
+# when imports may not write their cache (PYTHONDONTWRITEBYTECODE=1; the bootstrap then
+# points PYTHONPYCACHEPREFIX into the venv, where this writes and the others' imports
+# cache themselves, the ROS wheels' modules too).
 "$DOSC_VENV/bin/python" -m compileall -q "$repo/dosc_ros" >/dev/null \
     || echo "[test] note: could not byte-compile dosc_ros (the tests run all the same)" >&2
 
