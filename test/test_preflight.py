@@ -25,8 +25,10 @@ from dosc_ros.commands.session import ros_context as new_context  # noqa: E402
 
 HOLD = """
 import sys
-from dosc_ros.commands.suite_lock import suite_lock
-with suite_lock(sys.argv[1], sys.argv[2], "held by a test") as holder:
+from pathlib import Path
+from dosc_ros.commands import suite_lock as lock_module
+lock_module.LOCK_DIR = Path(sys.argv[3])
+with lock_module.suite_lock(sys.argv[1], sys.argv[2], "held by a test") as holder:
     print("held" if holder is None else "refused " + holder, flush=True)
     sys.stdin.read()
 """
@@ -43,7 +45,7 @@ def test_the_second_holder_of_a_domain_and_namespace_is_told_the_first(lock_dir)
     with lock_module.suite_lock("7", "/dosc", "run id a") as first:
         assert first is None
         with lock_module.suite_lock("7", "/dosc", "run id b") as second:
-            assert second == f"pid {os.getpid()}: run id a"
+            assert second == f"pid {os.getpid()}, run id a"
         # Another domain or namespace is another suite's lock.
         with lock_module.suite_lock("8", "/dosc", "c") as other_domain, \
                 lock_module.suite_lock("7", "/lab", "d") as other_namespace:
@@ -54,16 +56,12 @@ def test_the_second_holder_of_a_domain_and_namespace_is_told_the_first(lock_dir)
 
 
 def test_a_lock_is_dropped_when_its_holder_is_killed(lock_dir):
-    env = {**os.environ, "TMPDIR": str(lock_dir.parent)}
-    script = HOLD.replace("from dosc_ros.commands.suite_lock import suite_lock",
-                          "from dosc_ros.commands import suite_lock as m\n"
-                          f"m.LOCK_DIR = m.Path({str(lock_dir)!r})\nsuite_lock = m.suite_lock")
-    holder = subprocess.Popen([sys.executable, "-c", script, "3", "/dosc"], env=env,
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, "3", "/dosc", str(lock_dir)],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
         with lock_module.suite_lock("3", "/dosc", "x") as taken:
-            assert taken == f"pid {holder.pid}: held by a test"
+            assert taken == f"pid {holder.pid}, held by a test"
         holder.kill()
         holder.wait(10)
         with lock_module.suite_lock("3", "/dosc", "x") as taken:

@@ -103,7 +103,7 @@ class FolderLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                holder = _holder(fd)
+                holder = lock_holder(fd)
                 os.close(fd)
                 raise OutputError(f"--out: {str(self.folder)!r} is in use by another "
                                   f"dosc-ros command ({holder}); wait until it ends or "
@@ -118,8 +118,7 @@ class FolderLock:
                 break
             os.close(fd)
         try:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()} {self.command}\n".encode(), 0)
+            write_lock_holder(fd, self.command)
         except OSError as exc:       # a full disk: leave no lock file behind
             with contextlib.suppress(OSError):
                 self.path.unlink()
@@ -137,8 +136,16 @@ class FolderLock:
         self._fd = None
 
 
-def _holder(fd) -> str:
-    """``pid N, command`` of a lock file's holder as it wrote it, else ``pid unknown``."""
+def write_lock_holder(fd, command: str) -> None:
+    """Write ``<pid> <command>`` into the lock file ``fd`` this process holds (``OSError``
+    if it cannot: a full disk, a file opened to read only)."""
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()} {command}\n".encode(), 0)
+
+
+def lock_holder(fd) -> str:
+    """``pid N, command`` of a lock file's holder as :func:`write_lock_holder` wrote it,
+    else ``pid unknown``."""
     try:
         text = os.pread(fd, 200, 0).decode("utf-8", "replace").split(None, 1)
     except OSError:

@@ -20,6 +20,8 @@ import stat
 import tempfile
 from pathlib import Path
 
+from .outputs import lock_holder, write_lock_holder
+
 #: Where the locks are: shared by every user of the host, sticky like /tmp.
 LOCK_DIR = Path(tempfile.gettempdir()) / "dosc_ros-suites"
 
@@ -64,8 +66,8 @@ def _open(path: Path) -> tuple[int, bool]:
 def suite_lock(domain: str, namespace: str, holder: str):
     """Hold the lock of ``(domain, namespace)`` on this host for the ``with`` block.
 
-    Yields ``None`` when this process holds it (its file then reads ``holder``), or the
-    line of the process that holds it (``"pid <pid>: <holder>"``) when another does.
+    Yields ``None`` when this process holds it (its file then names this process and
+    ``holder``), or who holds it (``"pid <pid>, <holder>"``) when another does.
 
     Raises
     ------
@@ -83,12 +85,11 @@ def suite_lock(domain: str, namespace: str, holder: str):
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            yield os.pread(fd, 512, 0).decode(errors="replace").strip() or "a dosc-ros run"
+            yield lock_holder(fd)
             return
         if writable:
             with contextlib.suppress(OSError):   # the line is a courtesy; the lock is the flock
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, f"pid {os.getpid()}: {holder}\n".encode(), 0)
+                write_lock_holder(fd, holder)
         yield None
     finally:
         os.close(fd)
