@@ -4,7 +4,7 @@
 # Usage:  bash scripts/bootstrap.sh        (set up only)
 #         source scripts/bootstrap.sh      (set up, then activate the venv in this shell)
 #         (sourced with PYTHONDONTWRITEBYTECODE set, it keeps compiled modules in
-#         <venv>/pycache instead: PYTHONPYCACHEPREFIX)
+#         PYTHONPYCACHEPREFIX, by default <venv>/pycache, instead)
 #
 # Environment knobs:
 #   DOSC_VENV         venv location (default: <repo>/.venv)
@@ -34,9 +34,10 @@ if [[ "${BASH_SOURCE[0]}" != "$0" ]]; then
         # A shell that sets PYTHONDONTWRITEBYTECODE (to keep __pycache__ folders out of
         # source trees) makes every process compile dosc_ros's modules again: ~0.3 s of CPU
         # a `simulate` here, and a `run` starts four processes. The scripts keep them in the
-        # venv instead (an installed package has its own; a PYTHONPYCACHEPREFIX is kept).
-        if [[ -n "${PYTHONDONTWRITEBYTECODE:-}" && -z "${PYTHONPYCACHEPREFIX:-}" ]]; then
-            export PYTHONPYCACHEPREFIX="$DOSC_VENV/pycache"
+        # venv instead, or in the PYTHONPYCACHEPREFIX already set (an installed package
+        # has its own).
+        if [[ -n "${PYTHONDONTWRITEBYTECODE:-}" ]]; then
+            export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$DOSC_VENV/pycache}"
             unset PYTHONDONTWRITEBYTECODE
             printf '[bootstrap] compiled modules kept in %s (PYTHONDONTWRITEBYTECODE was set)\n' \
                 "$PYTHONPYCACHEPREFIX" >&2

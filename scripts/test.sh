@@ -29,14 +29,6 @@ echo "[test] ruff check" >&2
 "$DOSC_VENV/bin/ruff" check "$repo"
 lint_rc=$?
 
-# Byte-compile dosc_ros once: the tests start many Python processes (commands, nodes,
-# workers), each of which would otherwise compile the modules it imports from source again
-# when imports may not write their cache (PYTHONDONTWRITEBYTECODE=1; the bootstrap then
-# points PYTHONPYCACHEPREFIX into the venv, where this writes and the others' imports
-# cache themselves, the ROS wheels' modules too).
-"$DOSC_VENV/bin/python" -m compileall -q "$repo/dosc_ros" >/dev/null \
-    || echo "[test] note: could not byte-compile dosc_ros (the tests run all the same)" >&2
-
 # Two passes (docs/development.md): the tests not marked `serial` on DOSC_TEST_WORKERS
 # pytest-xdist workers (most tests wait on ROS processes and DDS discovery, not on the CPU),
 # then the `serial` ones (real-time runs, timing under load) one at a time with nothing else
