@@ -283,3 +283,21 @@ def test_the_predictors_affine_reference_loop_is_the_termwise_rk4():
         g[-1] += 0.9 * uj
         x = rk_step(affine, 0.0, x, h, g, tableau=RK4_TERMWISE)
     assert predict_affine_loop(a, c, 0.9, x0, h, u, forcing).tolist() == x
+
+
+def test_the_one_pass_combinations_of_rk4_and_rk4_termwise_equal_the_general_one_bit_for_bit():
+    from dosc_ros.core import integrate
+
+    rng = np.random.default_rng(23)
+    for tableau in (integrate.RK4, integrate.RK4_TERMWISE):
+        _, runs, fused = tableau._plan
+        assert fused is not None
+        for _ in range(200):
+            x = (rng.standard_normal(7) * 10.0 ** rng.integers(-8, 8, 7)).tolist()
+            k = [(rng.standard_normal(7) * 10.0 ** rng.integers(-8, 8, 7)).tolist()
+                 for _ in range(4)]
+            scale = float(rng.uniform(1e-5, 1.0)) / tableau.denominator
+            assert np.array(fused(x, k, runs, scale)).tobytes() == \
+                np.array(integrate._combine(x, k, runs, scale)).tobytes()
+    for other in (integrate.EULER, integrate.HEUN):
+        assert other._plan[2] is None

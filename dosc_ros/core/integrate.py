@@ -32,6 +32,38 @@ __all__ = ["ButcherTableau", "RK4", "RK4_TERMWISE", "EULER", "HEUN", "ROS2_GAMMA
            "equal_steps", "rk_step", "rosenbrock_step", "lu_factor", "lu_solve"]
 
 
+def _fused_combine(runs):
+    """The one-comprehension form of :func:`_combine` for the two four-stage summation
+    orders of :data:`RK4` and :data:`RK4_TERMWISE` (first and last weights 1), or None.
+
+    The same additions and products in the same order as :func:`_combine`; one pass over
+    the state instead of two or three (the plant and the controllers step every sample).
+    """
+    shape = tuple((weight == 1.0, len(run)) for weight, run in runs)
+    if len(runs) == 3 and shape[0] == (True, 1) and shape[1][1] == 2 and \
+            shape[2] == (True, 1) and runs[0][1] + runs[1][1] + runs[2][1] == (0, 1, 2, 3):
+        return _combine_pair if not shape[1][0] else None
+    if len(runs) == 4 and shape[0] == (True, 1) and shape[3] == (True, 1) and \
+            not shape[1][0] and not shape[2][0] and \
+            sum((run for _, run in runs), ()) == (0, 1, 2, 3):
+        return _combine_termwise
+    return None
+
+
+def _combine_pair(x, k, runs, scale) -> list:
+    """``x + scale ((k1 + w (k2 + k3)) + k4)`` (:data:`RK4`'s grouping)."""
+    weight = runs[1][0]
+    return [a + scale * ((p + weight * (q + r)) + s)
+            for a, p, q, r, s in zip(x, k[0], k[1], k[2], k[3])]
+
+
+def _combine_termwise(x, k, runs, scale) -> list:
+    """``x + scale (((k1 + w2 k2) + w3 k3) + k4)`` (:data:`RK4_TERMWISE`'s order)."""
+    second, third = runs[1][0], runs[2][0]
+    return [a + scale * (((p + second * q) + third * r) + s)
+            for a, p, q, r, s in zip(x, k[0], k[1], k[2], k[3])]
+
+
 @dataclass(frozen=True)
 class ButcherTableau:
     """The coefficients of an explicit Runge-Kutta method of ``s`` stages.
@@ -126,7 +158,7 @@ class ButcherTableau:
             first = nonzero[0] if nonzero else (-1, 0.0)
             stages.append((ci, first[0], first[1], nonzero[1:]))
         runs = tuple((b[run[0]], run) for run in groups if b[run[0]] != 0.0)
-        object.__setattr__(self, "_plan", (tuple(stages), runs))
+        object.__setattr__(self, "_plan", (tuple(stages), runs, _fused_combine(runs)))
 
     @property
     def stages(self) -> int:
@@ -232,7 +264,7 @@ def rk_step(f: Callable, t: float, x: Sequence[float], h: float, *args,
     """
     if not 0.0 < h < math.inf:
         raise ValueError(f"rk_step: h must be finite and > 0, got {h!r}")
-    stages, runs = tableau._plan
+    stages, runs, fused = tableau._plan
     n = len(x)
     k = []
     for ci, j, aij, rest in stages:
@@ -248,6 +280,8 @@ def rk_step(f: Callable, t: float, x: Sequence[float], h: float, *args,
         if len(rates) != n:
             raise ValueError(f"rk_step: f returned {len(rates)} rates for a state of {n}")
         k.append(rates)
+    if fused is not None:
+        return fused(x, k, runs, h / tableau.denominator)
     return _combine(x, k, runs, h / tableau.denominator)
 
 
