@@ -125,6 +125,7 @@ class PaperController:
         if max_step is not None and not max_step > 0:
             raise ValueError(f"controller: max_step must be > 0, got {max_step!r}")
         self.max_step = max_step
+        self._steps_for = (None, 1)     # (dt, equal_steps(dt, max_step)) of the last advance
         self.basis = RBFBasis(gains.rbf_centres, gains.rbf_width)
         self.N = self.basis.size
         self._set_gain_arrays()
@@ -205,6 +206,7 @@ class PaperController:
         n = self.n
         self._y = [0.0] * (5 * n) + [1.0] * n
         self._ab = np.zeros((2, n, 1))     # (a, b) of the last step, as columns
+        self._a_end = None                 # the a of self._ab (a list)
         # Two (W, Phi) stacks: a sample reads one and writes the next W into the other.
         self._stacks = np.empty((2, 2, n, self.N))
         self._products = np.empty((2, n, self.N))
@@ -352,7 +354,12 @@ class PaperController:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
-        steps = equal_steps(dt, self.max_step)
+        # Every sample has the same dt: its count of sub-steps is worked out once.
+        if dt == self._steps_for[0]:
+            steps = self._steps_for[1]
+        else:
+            steps = equal_steps(dt, self.max_step)
+            self._steps_for = (dt, steps)
         if steps == 1:
             self._advance_step(dt)
             return
@@ -374,7 +381,10 @@ class PaperController:
         n = self.n
         b, a_end = y[4 * n:5 * n], y[5 * n:]
         ab = self._ab
-        ab[0, :, 0] = a_end
+        # a_i depends on dt and the gains only (a_i' = -leak_i a_i from 1): the same list
+        # every sample of a run, never 0 (RK4's 1 - z + z^2/2 - z^3/6 + z^4/24 > 0.27).
+        if a_end != self._a_end:
+            ab[0, :, 0] = self._a_end = a_end
         ab[1, :, 0] = b
         current = self._current
         new_w = self._views[1 - current][1]
