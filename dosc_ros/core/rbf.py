@@ -28,7 +28,8 @@ class RBFBasis:
             raise ValueError(f"rbf width must be > 0, got {width!r}")
         self.centres = centres
         self.width = float(width)
-        self._scale = -1.0 / self.width ** 2
+        # A 0-d array: a ufunc takes it without converting a Python float every call.
+        self._scale = np.array(-1.0 / self.width ** 2)
 
     @property
     def size(self) -> int:
@@ -60,5 +61,5 @@ class RBFBasis:
         d = np.subtract.outer(np.asarray(x, dtype=float), self.centres)
         d *= d
         np.add.accumulate(d, 0, None, d)
-        d *= self._scale
+        np.multiply(d, self._scale, d)
         return np.exp(d, d if out is None else out)
