@@ -128,6 +128,8 @@ class PaperController:
         self._steps_for = (None, 1)     # (dt, equal_steps(dt, max_step)) of the last advance
         self.basis = RBFBasis(gains.rbf_centres, gains.rbf_width)
         self.N = self.basis.size
+        # Where the blocks of the state list start (mu, omega, rho, phi, b, a): n, 2n, ...
+        self._offsets = tuple(j * n for j in range(1, 6))
         self._set_gain_arrays()
         self.reset()
 
@@ -228,7 +230,7 @@ class PaperController:
         ``c_i = W_i(t_k) . Phi_i`` and ``q_i = |Phi_i|^2``; ``W_i = a_i W_i(t_k) + b_i Phi_i``
         with ``a_i = 1`` at a sample time.
         """
-        n, n2, n3, n4 = self.n, 2 * self.n, 3 * self.n, 4 * self.n
+        n, n2, n3, n4, _ = self._offsets
         aux, obs = self._aux, self._obs
         zs, mus, d_hats, alphas = [], [], [], []
         z_prev = mu_prev = alpha_prev = 0.0
@@ -261,7 +263,7 @@ class PaperController:
         of ``docs/algorithm.md``, integrated by :func:`~.integrate.rk_step`.
         """
         x, x_next, yd, yd_dot, q, u_in = sample
-        n, n2, n3, n4, n5 = self.n, 2 * self.n, 3 * self.n, 4 * self.n, 5 * self.n
+        n, n2, n3, n4, n5 = self._offsets
         aux, obs = self._aux, self._obs
         last = n - 1
         dy = [0.0] * (6 * n)

@@ -193,7 +193,7 @@ class StrictFeedbackPlant:
         """
         f = self._f(x)
         d = self._d(t)
-        truth = [f[i] + d[i] for i in range(self.n)]
+        truth = [fi + di for fi, di in zip(f, d)]
         truth[-1] += (self.b - 1.0) * u + deadzone(v) - deadzone.m * v
         return truth
 
