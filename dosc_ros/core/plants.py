@@ -357,12 +357,15 @@ def example2_plant(x0=(0.0, 0.0, 0.0), disturbance_frequencies=(1.0, 2.0, 1.0),
             raise ValueError(f"example2 plant: {key} must be > 0, got {value!r}")
     D, B, M, K_m, H, N = (c[k] for k in ("D", "B", "M", "K_m", "H", "N"))
     w1, w2, w3 = (float(w) for w in disturbance_frequencies)
+    # The coefficients of f, each computed once as f wrote it (five calls a sample).
+    sin_gain, rate_gain = -(N / D), (B / D)
+    back_emf, resistance = -(K_m / (M * D)), (H / M)
 
     @_returns_float_list
     def f(x):
         try:
-            return [0.0, -(N / D) * math.sin(x[0]) - (B / D) * x[1],
-                    -(K_m / (M * D)) * x[1] - (H / M) * x[2]]
+            return [0.0, sin_gain * math.sin(x[0]) - rate_gain * x[1],
+                    back_emf * x[1] - resistance * x[2]]
         except ValueError as exc:
             raise ModelDomainError(str(exc)) from exc
 
