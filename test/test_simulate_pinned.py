@@ -88,6 +88,8 @@ PINNED = {
 #: ``advance`` over several RK4 sub-steps, as the ROS node runs it): sha256 of every
 #: sample's outputs and the final states.
 GAPS_PINNED = "0c27895c3b9929ce2f9d2676ffdf9bc8b8c478ed152b22e27114e6e564aeedf8"
+#: The same on Example 2 with its gains changed live every 300 samples (computed at ac045c5).
+TUNING_PINNED = "bc1f58c6807a6b20938b3961b09c685c2ca68cf9ed00c272d06381990368899b"
 
 
 def run_case(name: str):
@@ -138,3 +140,43 @@ def run_with_gaps(samples: int = 1500) -> str:
 
 def test_the_paper_controller_over_real_time_gaps_gives_its_pinned_numbers():
     assert run_with_gaps() == GAPS_PINNED
+
+
+def run_with_live_tuning(samples: int = 1200) -> str:
+    """sha256 of Example 2's paper controller whose gains (leak, weight gain, observers)
+    change every 300 samples, as ``set_parameters`` applies them between samples."""
+    params = load_suite_params(example_config_path(2), {"tau.offset": 0.02,
+                                                        "tau.amplitude": 0.0})
+    controller = METHODS["paper"].build(params)
+    plant = make_plant_from_params(params)
+    digest = hashlib.sha256()
+    dt, x = params["dt"], list(plant.x0)
+    for k in range(samples):
+        if k % 300 == 299:
+            scale = 1.0 + 0.25 * (k // 300)
+            controller.set_parameters({**params, "sigma": [s * scale for s in params["sigma"]],
+                                       "Lambda": [v / scale for v in params["Lambda"]],
+                                       "l": [v * scale for v in params["l"]]})
+        t = k * dt
+        out = controller.command(t, x)
+        digest.update(np.array([out.v, *out.d_hat, *out.w_norm]).tobytes())
+        x = plant.step(t, x, out.u_delayed, dt)
+        controller.advance(dt)
+    digest.update(controller.state.tobytes())
+    return digest.hexdigest()
+
+
+def test_the_paper_controller_tuned_live_gives_its_pinned_numbers():
+    assert run_with_live_tuning() == TUNING_PINNED
+
+
+def test_the_reference_gives_each_time_its_own_value_whatever_was_asked_before():
+    from dosc_ros.core.components import make_reference_from_params
+
+    params = load_suite_params(example_config_path(1), {})
+    times = [0.0, -0.0, 0.0, 0.25, 0.25, -0.0, 1e-300, 1e-300, 3.0, 0.25, 0.25]
+    asked = make_reference_from_params(params)
+    for t in times:
+        fresh = make_reference_from_params(params)
+        assert np.array(asked(t)).tobytes() == np.array(fresh(t)).tobytes()
+        assert asked.derivative(t) == fresh.derivative(t)
