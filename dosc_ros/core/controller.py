@@ -384,7 +384,8 @@ class PaperController:
         b, a_end = y[4 * n:5 * n], y[5 * n:]
         ab = self._ab
         # a_i depends on dt and the gains only (a_i' = -leak_i a_i from 1): the same list
-        # every sample of a run, never 0 (RK4's 1 - z + z^2/2 - z^3/6 + z^4/24 > 0.27).
+        # every sample of a run. It is never 0 (RK4's 1 - z + z^2/2 - z^3/6 + z^4/24 > 0.27),
+        # so == on it compares the bits (0.0 == -0.0 is the one pair of unequal bits).
         if a_end != self._a_end:
             ab[0, :, 0] = self._a_end = a_end
         ab[1, :, 0] = b
