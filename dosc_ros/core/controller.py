@@ -128,7 +128,7 @@ class PaperController:
         self._steps_for = (None, 1)     # (dt, equal_steps(dt, max_step)) of the last advance
         self.basis = RBFBasis(gains.rbf_centres, gains.rbf_width)
         self.N = self.basis.size
-        # Where the blocks of the state list start (mu, omega, rho, phi, b, a): n, 2n, ...
+        # Where the state list's blocks (mu, omega, rho, phi, b, a) start: n, 2n, ...
         self._offsets = tuple(j * n for j in range(1, 6))
         self._set_gain_arrays()
         self.reset()
@@ -356,12 +356,9 @@ class PaperController:
             raise RuntimeError("controller: advance() called before command()")
         if not dt > 0:
             raise ValueError(f"controller: dt must be > 0, got {dt!r}")
-        # Every sample has the same dt: its count of sub-steps is worked out once.
-        if dt == self._steps_for[0]:
-            steps = self._steps_for[1]
-        else:
-            steps = equal_steps(dt, self.max_step)
-            self._steps_for = (dt, steps)
+        if dt != self._steps_for[0]:    # every sample has the same dt: count its sub-steps once
+            self._steps_for = (dt, equal_steps(dt, self.max_step))
+        steps = self._steps_for[1]
         if steps == 1:
             self._advance_step(dt)
             return
@@ -383,9 +380,8 @@ class PaperController:
         n = self.n
         b, a_end = y[4 * n:5 * n], y[5 * n:]
         ab = self._ab
-        # a_i depends on dt and the gains only (a_i' = -leak_i a_i from 1): the same list
-        # every sample of a run. It is never 0 (RK4's 1 - z + z^2/2 - z^3/6 + z^4/24 > 0.27),
-        # so == on it compares the bits (0.0 == -0.0 is the one pair of unequal bits).
+        # a_i' = -leak_i a_i from 1: the same a_i every sample of a run. Never 0 (RK4's
+        # 1 - z + z^2/2 - z^3/6 + z^4/24 > 0.27), so == compares its bits (0.0 == -0.0).
         if a_end != self._a_end:
             ab[0, :, 0] = self._a_end = a_end
         ab[1, :, 0] = b
