@@ -79,3 +79,27 @@ def test_pycache_gives_the_children_a_bytecode_cache_of_their_own(tmp_path, monk
     measure_phases(1, 0.1, 0.02, str(tmp_path), figures=False, pycache=True)
     cached = {p.name for p in (tmp_path / "pycache").rglob("*.pyc")}
     assert any(name.startswith("simulator.") for name in cached), sorted(cached)[:5]
+
+
+def test_the_figures_floor_makes_the_run_figures_and_says_what_they_leave(tmp_path):
+    from dosc_ros.benchmarks.startup_bench import measure_figures_floor, report_figures_floor
+    from dosc_ros.cli import main
+    from dosc_ros.plotting import RUN_FIGURES
+
+    run = tmp_path / "run"
+    assert main(["simulate", "--example", "1", "--tau", "0.1", "--duration", "0.05",
+                 "--no-figures", "--no-bag", "--out", str(run)]) == 0
+    (floor,) = measure_figures_floor(1, 0.1, 0.05, str(tmp_path), str(run))
+    assert floor["files"] == len(RUN_FIGURES)
+    assert sorted(p.name for p in (tmp_path / "figures_floor").iterdir()) == sorted(RUN_FIGURES)
+    assert floor["import matplotlib"] > 0 and floor["make and save the figures"] > 0
+
+    def verdict(imported, figures, plain, no_figures):
+        lines = report_figures_floor([{"import matplotlib": imported, "files": 8,
+                                       "make and save the figures": figures}],
+                                     plain, no_figures)
+        assert f"= {(imported + figures) / plain:.2f} of the plain numpy script" in lines[0]
+        return lines[1]
+    assert "cannot be met with matplotlib" in verdict(0.3, 0.5, 2.0, 0.3)
+    assert verdict(0.1, 0.1, 2.0, 0.3).endswith("within reach")
+    assert verdict(0.15, 0.15, 2.0, 0.45).endswith("comes down by 0.10 of the plain script")

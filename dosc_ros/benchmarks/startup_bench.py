@@ -30,7 +30,10 @@ run of a clone, has), filled by one unmeasured run of each command first.
 ``--phases`` adds where one ``simulate`` process's CPU goes (:data:`PHASES_SCRIPT`: the
 command run in a child process with its main steps timed by ``time.process_time``, the
 imports of matplotlib and of the bag writer timed on their own before the run, the
-median of the rounds).
+median of the rounds), and the figures' floor (:data:`FIGURES_FLOOR_SCRIPT`: a process
+that only imports matplotlib and makes and saves the run's PNG files from its envelopes;
+its CPU over the plain script's is the least any ``simulate`` with these figures adds to
+``--no-figures``; printed with what it leaves of the target with figures).
 """
 
 from __future__ import annotations
@@ -131,6 +134,38 @@ status = main(["simulate", "--out", sys.argv[1], *sys.argv[2:]])
 cpu["the rest of the command"] = clock() - start - sum(
     v for k, v in cpu.items() if k not in ("interpreter and site",) and not k.startswith("import"))
 print(json.dumps({"status": status, "cpu": cpu}))
+'''
+
+
+#: The figures' floor (argv: a run folder of ``simulate --example 1``, tau, duration, out
+#: dir): a process that only imports matplotlib and makes and saves the run's PNG files from
+#: its envelopes, each step's CPU printed as JSON (the run's CSV and parameters, read
+#: first, are not counted: a simulate process holds them already).
+FIGURES_FLOOR_SCRIPT = '''\
+import json, sys, time
+from pathlib import Path
+
+from dosc_ros import plotting
+from dosc_ros.commands.outputs import run_title
+from dosc_ros.core.config import example_config_path, load_suite_params
+from dosc_ros.core.recording import read_csv
+
+clock = time.process_time
+run, tau, duration, out = Path(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+params = load_suite_params(example_config_path(1), {
+    "tau.offset": tau, "tau.amplitude": 0.0, "duration": duration})
+summary = json.loads((run / "summary.json").read_text())
+columns, rows = read_csv(run / "trajectory.csv")
+series = plotting.Envelopes(len(rows), len(columns), columns.index("t"))
+series.add(0, rows)
+context = plotting.FigureContext.of_run(summary, params)
+start = clock()
+plotting.new_figure((1, 1), 10)          # matplotlib, its Figure and Agg canvas
+imported = clock()
+written = plotting.draw_envelope_figures(columns, series, out, run_title(summary), context)
+done = clock()
+print(json.dumps({"import matplotlib": imported - start,
+                  "make and save the figures": done - imported, "files": len(written)}))
 '''
 
 
@@ -256,6 +291,59 @@ def report_phases(got: list[dict], label: str) -> list[str]:
     return lines
 
 
+def measure_figures_floor(rounds: int, tau: float, duration: float, work: str, run_dir: str,
+                          pycache: bool = False) -> list[dict]:
+    """Each round's CPU of :data:`FIGURES_FLOOR_SCRIPT` on the run in ``run_dir``: ``import
+    matplotlib``, ``make and save the figures`` (process time, s) and ``files`` written."""
+    import json
+
+    script = Path(work) / "figures_floor.py"
+    script.write_text(FIGURES_FLOOR_SCRIPT)
+    out = Path(work) / "figures_floor"
+    got = []
+    for _ in range(rounds):
+        if out.exists():
+            for old in out.iterdir():
+                old.unlink()
+        out.mkdir(exist_ok=True)
+        done = subprocess.run([sys.executable, str(script), str(run_dir), f"{tau:g}",
+                               f"{duration:g}", str(out)], cwd=work, capture_output=True,
+                              env=child_environment(work, pycache), check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"{script} exited {done.returncode}: "
+                               f"{done.stderr.decode().strip().splitlines()[-1:]}")
+        got.append(json.loads(done.stdout.decode().strip().splitlines()[-1]))
+    return got
+
+
+def report_figures_floor(floor: list[dict], plain_cpu: float,
+                         no_figures_ratio: float) -> list[str]:
+    """The printed lines of :func:`measure_figures_floor`: the floor's CPU, its share of the
+    plain script's CPU ``plain_cpu`` and what it leaves of the target with figures, given
+    ``simulate --no-figures`` at ``no_figures_ratio`` of the plain script."""
+    import statistics
+
+    imported = statistics.median(r["import matplotlib"] for r in floor)
+    figures = statistics.median(r["make and save the figures"] for r in floor)
+    share = (imported + figures) / plain_cpu
+    room = TARGET_WITH_FIGURES - no_figures_ratio
+    best_room = TARGET_WITH_FIGURES - TARGET_WITHOUT_FIGURES
+    lines = [f"figures floor (a process that only imports matplotlib and makes and saves the "
+             f"{floor[0]['files']} PNG files from the run's envelopes; median of {len(floor)}):"
+             f" import matplotlib {imported:.3f} s + figures {figures:.3f} s = "
+             f"{imported + figures:.3f} s CPU = {share:.2f} of the plain numpy script "
+             f"({plain_cpu:.2f} s CPU, median)",
+             f"  the target with figures ({TARGET_WITH_FIGURES:g}) leaves the figures "
+             f"{room:.2f} of the plain script beside simulate --no-figures ({no_figures_ratio:.2f}"
+             f"; {best_room:.2f} at its target {TARGET_WITHOUT_FIGURES:.2f}): "
+             + ("within reach" if share <= room else
+                "the floor alone is above it: the target with figures cannot be met with "
+                "matplotlib making these figures" if share > best_room else
+                "met only if simulate --no-figures comes down by "
+                f"{share - room:.2f} of the plain script")]
+    return lines
+
+
 def _verdict(value: float, target: float) -> str:
     return "met" if value <= target else "MISSED"
 
@@ -316,6 +404,14 @@ def main(args) -> int:
                                         pycache)
                 for line in report_phases(phases, label):
                     print(line)
+            import statistics
+            floor = measure_figures_floor(args.rounds, args.tau, args.duration, work,
+                                          str(Path(work) / "figures"), pycache)
+            no_figures = statistics.median(a[0] / b[0] for a, b in
+                                           zip(got["no_figures"], got["plain"]))
+            for line in report_figures_floor(floor, statistics.median(
+                    v[0] for v in got["plain"]), no_figures):
+                print(line)
     load = load_average()
     print(f"load average at the end: {'unknown' if load is None else f'{load:.2f}'}")
     return 0
