@@ -333,11 +333,13 @@ def report_figures_floor(floor: list[dict], plain_cpu: float,
              f" import matplotlib {imported:.3f} s + figures {figures:.3f} s = "
              f"{imported + figures:.3f} s CPU = {share:.2f} of the plain numpy script "
              f"({plain_cpu:.2f} s CPU, median)",
-             f"  the target with figures ({TARGET_WITH_FIGURES:g}) leaves the figures "
-             f"{room:.2f} of the plain script beside simulate --no-figures ({no_figures_ratio:.2f}"
-             f"; {best_room:.2f} at its target {TARGET_WITHOUT_FIGURES:.2f}): "
+             f"  room for the figures in the target {TARGET_WITH_FIGURES:g}: "
+             f"{TARGET_WITH_FIGURES:g} - simulate --no-figures {no_figures_ratio:.2f} = "
+             f"{room:.2f} of the plain script ({best_room:.2f} with --no-figures at its "
+             f"target {TARGET_WITHOUT_FIGURES:.2f}); the floor is {share:.2f}: "
              + ("within reach" if share <= room else
-                "the floor alone is above it: the target with figures cannot be met with "
+                "above the room even with --no-figures at its target: the target with "
+                "figures cannot be met with "
                 "matplotlib making these figures" if share > best_room else
                 "met only if simulate --no-figures comes down by "
                 f"{share - room:.2f} of the plain script")]
