@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import re
 import sys
@@ -26,50 +25,13 @@ def _matplotlib():
 def new_figure(figsize: tuple, dpi: int):
     """A ``Figure`` on an Agg canvas, outside pyplot: the figure ``plt.figure`` makes with
     the Agg backend, without importing pyplot (its GUI helpers) or registering a manager
-    (nothing to close: the garbage collector frees the figure once nothing refers to it).
-
-    The canvas shares its renderer with the other live figures of the same pixel size made
-    in this thread (:func:`_shared_renderer_canvas`): the same pixels, each text measured
-    once for all of them. A figure's pixel buffer (``canvas.buffer_rgba()``) is therefore
-    its own only until another figure of its size is drawn: ``savefig`` draws and encodes
-    in one call, so the files are each figure's own.
-    """
+    (nothing to close: the garbage collector frees the figure once nothing refers to it)."""
     _matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=figsize, dpi=dpi)
-    _shared_renderer_canvas()(fig)
+    FigureCanvasAgg(fig)
     return fig
-
-
-@functools.cache
-def _shared_renderer_canvas():
-    """``FigureCanvasAgg`` whose renderer is shared by the live canvases of one pixel size and
-    dpi in one thread.
-
-    matplotlib caches the size of each text per renderer, and each ``FigureCanvasAgg`` makes
-    its own; a run's figures of one size (five of the eight) label the same time axis, so
-    with one renderer each label is laid out once, not once a figure (measured: 158 text
-    measurements of Example 1's figures, 125 shared, about 1 ms each). Each draw clears the
-    renderer first, so a figure's pixels do not depend on what was drawn on it before. The
-    renderers are held by the canvases only (weakly here): memory is freed with the figures.
-    """
-    import threading
-    import weakref
-
-    from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
-    renderers = weakref.WeakValueDictionary()
-
-    class SharedRendererCanvasAgg(FigureCanvasAgg):
-        def get_renderer(self):
-            w, h = self.get_width_height(physical=True)
-            key = (threading.get_ident(), w, h, self.figure.dpi)
-            if self._lastKey != key:
-                renderer = renderers.get(key)
-                if renderer is None:
-                    renderer = renderers[key] = RendererAgg(w, h, self.figure.dpi)
-                self.renderer, self._lastKey = renderer, key
-            return self.renderer
-    return SharedRendererCanvasAgg
 
 
 def _close(fig) -> None:
