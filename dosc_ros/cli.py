@@ -3,28 +3,21 @@ param."""
 
 from __future__ import annotations
 
-import signal
+import _signal
 import sys
 
-#: Signals noted while the console script imports this module (see :func:`_note_early`).
-_early_signals: list[int] = []
+from . import _early_signals, _note_early
 
-
-def _note_early(signum, frame):
-    """Ctrl-C during the first imports: noted, turned into a quiet exit 130 by :func:`main`."""
-    _early_signals.append(signum)
-
-
-if __name__ == "__main__" or sys.argv[0].rsplit("/", 1)[-1] == "dosc-ros":
-    # The console script imports this module before it calls main(): a Ctrl-C from here on
-    # must not be a traceback from the middle of an import.
-    signal.signal(signal.SIGINT, _note_early)
-    signal.signal(signal.SIGTERM, _note_early)
+if __name__ == "__main__":
+    # ``python -m dosc_ros.cli``: the package saw argv[0] "-m" and installed nothing.
+    _signal.signal(_signal.SIGINT, _note_early)
+    _signal.signal(_signal.SIGTERM, _note_early)
 
 import argparse  # noqa: E402 - after the early signal handler, on purpose
+import signal  # noqa: E402
 
 from .commands.subcommands import add_module_subcommands  # noqa: E402
-from .errors import EXIT_INTERRUPTED, EXIT_USAGE, CommandLineError  # noqa: E402
+from .errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CommandLineError  # noqa: E402
 
 #: Subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int``.
 SUBCOMMANDS = {
@@ -62,27 +55,46 @@ def main(argv=None) -> int:
     included, ends with one line and status 130, never a traceback.
     """
     command = "dosc-ros"
+    # Started by the console script: the signals stay only noted while the parser imports
+    # the command's module (a KeyboardInterrupt raised inside a library's import can come
+    # out as another error, or be swallowed by it), and are raised from the command on.
+    console = signal.getsignal(signal.SIGINT) is _note_early
+    _raised_signals.clear()
     # SIGTERM ends a command the way Ctrl-C does (KeyboardInterrupt, status 130); the
     # commands defer both while they write their files.
-    previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)
+    previous_sigterm = signal.getsignal(signal.SIGTERM)
+    if not console:
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         try:
-            if signal.getsignal(signal.SIGINT) is _note_early:
-                signal.signal(signal.SIGINT, signal.default_int_handler)
-            if _early_signals:
-                raise KeyboardInterrupt
             words = sys.argv[1:] if argv is None else list(map(str, argv))
             parser = build_parser(words)
             args = parser.parse_args(words)
             command = f"dosc-ros {args.command}"
+            if console:
+                signal.signal(signal.SIGINT, _interrupt)
+                signal.signal(signal.SIGTERM, _interrupt)
+            if _early_signals:
+                raise KeyboardInterrupt
             try:
-                return int(args.handler(args) or 0)
+                status = int(args.handler(args) or 0)
             except Exception as exc:
-                if not _is_usage_error(exc):
+                if _was_interrupted(exc) or not _is_usage_error(exc):
                     raise
                 print(f"{command}: error: {exc}", file=sys.stderr)
                 return EXIT_USAGE
+            if _raised_signals and status == EXIT_OK:
+                # The interrupt was raised but a library swallowed it (e.g. an ``except
+                # Exception`` around the RuntimeError it became): the run went on to the
+                # end, yet it was asked to stop.
+                raise KeyboardInterrupt
+            return status
         except KeyboardInterrupt:
+            print(f"{command}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except Exception as exc:
+            if not _was_interrupted(exc):   # e.g. numpy's import, cut in the command's start
+                raise
             print(f"{command}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
     finally:
@@ -112,8 +124,27 @@ def _is_usage_error(exc: BaseException) -> bool:
     return parameters is not None and isinstance(exc, parameters.ConfigError)
 
 
+#: Signals :func:`_interrupt` raised in this :func:`main` (remembered: a library may
+#: swallow the KeyboardInterrupt or turn it into another exception).
+_raised_signals: list[int] = []
+
+
 def _interrupt(signum, frame):
+    _raised_signals.append(signum)
     raise KeyboardInterrupt
+
+
+def _was_interrupted(exc: BaseException) -> bool:
+    """True if ``exc`` comes of a Ctrl-C or SIGTERM: one was raised in this :func:`main`,
+    or a KeyboardInterrupt is in its cause/context chain (Python 3.11 wraps one raised in
+    ``__set_name__``, e.g. during numpy's import, in a RuntimeError)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return bool(_raised_signals)
 
 
 if __name__ == "__main__":

@@ -359,6 +359,7 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
                             cwd=REPO)
     try:
         time.sleep(delay)
+        sent_at = time.time()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
@@ -375,10 +376,18 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
         # signal handler is installed first. (A fast start-up makes 0.05 s land here.)
         pytest.skip(f"SIGINT at {delay} s landed before dosc_ros.cli was imported")
     assert "Traceback" not in stderr, stderr
+    out = tmp_path / "out"
+    if proc.returncode == 0:
+        # Right only for a run that had ended before the signal (a very fast machine): its
+        # summary says finished and was written before the signal was sent. A signal lost
+        # on the way (the run then finishes too, later) fails here.
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["finished"] is True, summary
+        assert (out / "summary.json").stat().st_mtime <= sent_at, "exit 0 after a Ctrl-C"
+        return
     # 130 from the command; -SIGINT only if the signal came before Python set its handler.
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
     assert len([line for line in stderr.splitlines() if line.strip()]) <= 2, stderr
-    out = tmp_path / "out"
     if (out / "summary.json").exists():     # the loop had started: the files are whole
         assert leftovers(out) == []
         summary = json.loads((out / "summary.json").read_text())
