@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -392,6 +393,35 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
         assert leftovers(out) == []
         summary = json.loads((out / "summary.json").read_text())
         assert read_csv(out / "trajectory.csv")[1].shape[0] == summary["steps"]
+
+
+@pytest.mark.parametrize("how", ["wrapped", "unchained", "swallowed"])
+def test_an_interrupt_a_library_wraps_or_swallows_is_still_exit_130(monkeypatch, capsys, how):
+    # What an early Ctrl-C did inside numpy's import: a RuntimeError from __set_name__
+    # with the KeyboardInterrupt as cause, an ImportError without it (a C extension's
+    # import of datetime cut), or nothing at all (an error cleared by C code).
+    from dosc_ros import cli
+
+    def handler(args):
+        try:
+            cli._interrupt(signal.SIGTERM, None)   # what the signal runs, in-process
+        except KeyboardInterrupt as exc:
+            if how == "wrapped":
+                raise RuntimeError("Error calling __set_name__") from exc
+        if how == "unchained":
+            raise ImportError('PyCapsule_Import could not import module "datetime"')
+        return 0
+
+    module = types.ModuleType("fake_command")
+    module.__doc__ = "A command cut by a Ctrl-C."
+    module.add_arguments = lambda parser: None
+    module.main = handler
+    monkeypatch.setitem(sys.modules, "fake_command", module)
+    monkeypatch.setitem(cli.SUBCOMMANDS, "fake", "fake_command")
+    assert cli.main(["fake"]) == 130
+    assert capsys.readouterr().err == "dosc-ros fake: interrupted\n"
+    module.main = lambda args: 0                   # no signal: 0 as ever
+    assert cli.main(["fake"]) == 0
 
 
 def test_a_long_series_is_drawn_from_its_envelope_keeping_every_peak():
