@@ -74,6 +74,7 @@ def main(argv=None) -> int:
             if console:
                 signal.signal(signal.SIGINT, _interrupt)
                 signal.signal(signal.SIGTERM, _interrupt)
+                sys.unraisablehook = _quiet_interrupts(sys.unraisablehook)
             if _early_signals:
                 raise KeyboardInterrupt
             try:
@@ -132,6 +133,16 @@ _raised_signals: list[int] = []
 def _interrupt(signum, frame):
     _raised_signals.append(signum)
     raise KeyboardInterrupt
+
+
+def _quiet_interrupts(hook):
+    """``hook`` but silent on a KeyboardInterrupt: one raised in a weakref callback or
+    ``__del__`` (importlib's module-lock callback, during an import) is ``Exception
+    ignored`` with a traceback; remembered by :func:`_interrupt`, it ends the command."""
+    def quiet(unraisable):
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            hook(unraisable)
+    return quiet
 
 
 def _was_interrupted(exc: BaseException) -> bool:
