@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -359,6 +360,7 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
                             cwd=REPO)
     try:
         time.sleep(delay)
+        sent_at = time.time()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
@@ -375,14 +377,51 @@ def test_ctrl_c_in_the_first_fraction_of_a_second_is_quiet(tmp_path, delay):
         # signal handler is installed first. (A fast start-up makes 0.05 s land here.)
         pytest.skip(f"SIGINT at {delay} s landed before dosc_ros.cli was imported")
     assert "Traceback" not in stderr, stderr
+    out = tmp_path / "out"
+    if proc.returncode == 0:
+        # Right only for a run that had ended before the signal (a very fast machine): its
+        # summary says finished and was written before the signal was sent. A signal lost
+        # on the way (the run then finishes too, later) fails here.
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["finished"] is True, summary
+        assert (out / "summary.json").stat().st_mtime <= sent_at, "exit 0 after a Ctrl-C"
+        return
     # 130 from the command; -SIGINT only if the signal came before Python set its handler.
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
     assert len([line for line in stderr.splitlines() if line.strip()]) <= 2, stderr
-    out = tmp_path / "out"
     if (out / "summary.json").exists():     # the loop had started: the files are whole
         assert leftovers(out) == []
         summary = json.loads((out / "summary.json").read_text())
         assert read_csv(out / "trajectory.csv")[1].shape[0] == summary["steps"]
+
+
+@pytest.mark.parametrize("how", ["wrapped", "unchained", "swallowed"])
+def test_an_interrupt_a_library_wraps_or_swallows_is_still_exit_130(monkeypatch, capsys, how):
+    # What an early Ctrl-C did inside numpy's import: a RuntimeError from __set_name__
+    # with the KeyboardInterrupt as cause, an ImportError without it (a C extension's
+    # import of datetime cut), or nothing at all (an error cleared by C code).
+    from dosc_ros import cli
+
+    def handler(args):
+        try:
+            cli._interrupt(signal.SIGTERM, None)   # what the signal runs, in-process
+        except KeyboardInterrupt as exc:
+            if how == "wrapped":
+                raise RuntimeError("Error calling __set_name__") from exc
+        if how == "unchained":
+            raise ImportError('PyCapsule_Import could not import module "datetime"')
+        return 0
+
+    module = types.ModuleType("fake_command")
+    module.__doc__ = "A command cut by a Ctrl-C."
+    module.add_arguments = lambda parser: None
+    module.main = handler
+    monkeypatch.setitem(sys.modules, "fake_command", module)
+    monkeypatch.setitem(cli.SUBCOMMANDS, "fake", "fake_command")
+    assert cli.main(["fake"]) == 130
+    assert capsys.readouterr().err == "dosc-ros fake: interrupted\n"
+    module.main = lambda args: 0                   # no signal: 0 as ever
+    assert cli.main(["fake"]) == 0
 
 
 def test_a_long_series_is_drawn_from_its_envelope_keeping_every_peak():
