@@ -32,18 +32,9 @@ class SinusoidReference:
         object.__setattr__(self, "_terms", tuple(
             (float(a), float(w), float(p))
             for a, w, p in zip(self.amplitudes, self.frequencies, self.phases)))
-        object.__setattr__(self, "_last", (math.nan, 0.0))
 
     def __call__(self, t: float) -> float:
-        # Each sample's t is asked twice in a row (the controller, then the record): the
-        # last answer is kept. A nonzero float equal to t is t bit for bit (0.0 == -0.0 is
-        # not); one tuple, so that a reader in another thread sees a t with its own value.
-        last_t, last_value = self._last
-        if t == last_t and t != 0.0:
-            return last_value
-        value = sum(a * math.sin(w * t + p) for a, w, p in self._terms)
-        object.__setattr__(self, "_last", (t, value))
-        return value
+        return sum(a * math.sin(w * t + p) for a, w, p in self._terms)
 
     def derivative(self, t: float) -> float:
         """``dy_d/dt`` at ``t``."""
