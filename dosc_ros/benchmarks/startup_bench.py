@@ -350,12 +350,24 @@ def _verdict(value: float, target: float) -> str:
     return "met" if value <= target else "MISSED"
 
 
+def median_of(got: dict, name: str, index: int) -> float:
+    """The median over the rounds of ``got[name]``'s CPU (``index`` 0) or wall (1) time."""
+    import statistics
+
+    return statistics.median(v[index] for v in got[name])
+
+
+def paired_ratios(got: dict, name: str, base: str) -> list[float]:
+    """Each round's CPU of ``name`` over that same round's CPU of ``base``."""
+    return [a[0] / b[0] for a, b in zip(got[name], got[base])]
+
+
 def report(got: dict) -> list[str]:
     """The printed lines: medians, the paired ratios and the targets."""
     import statistics
 
     def median(name, index):
-        return statistics.median(v[index] for v in got[name])
+        return median_of(got, name, index)
     lines = []
     for name, label in (("help", "dosc-ros --help"),
                         ("usage_error", "dosc-ros simulate --tau (argument error)")):
@@ -372,7 +384,7 @@ def report(got: dict) -> list[str]:
         lines.append(f"{label}: {median(name, 0):.2f} s CPU, {median(name, 1):.2f} s wall")
         for base, base_label, goal in (("plain", "plain numpy script", target),
                                        ("core", "core script", None)):
-            ratios = [a[0] / b[0] for a, b in zip(got[name], got[base])]
+            ratios = paired_ratios(got, name, base)
             ratio = statistics.median(ratios)
             aim = (f"target <= {goal:.2f}: {_verdict(ratio, goal)}" if goal is not None
                    else "no target: it runs this loop and more")
@@ -409,10 +421,8 @@ def main(args) -> int:
             import statistics
             floor = measure_figures_floor(args.rounds, args.tau, args.duration, work,
                                           str(Path(work) / "figures"), pycache)
-            no_figures = statistics.median(a[0] / b[0] for a, b in
-                                           zip(got["no_figures"], got["plain"]))
-            for line in report_figures_floor(floor, statistics.median(
-                    v[0] for v in got["plain"]), no_figures):
+            no_figures = statistics.median(paired_ratios(got, "no_figures", "plain"))
+            for line in report_figures_floor(floor, median_of(got, "plain", 0), no_figures):
                 print(line)
     load = load_average()
     print(f"load average at the end: {'unknown' if load is None else f'{load:.2f}'}")
